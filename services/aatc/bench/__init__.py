@@ -1,0 +1,1 @@
+"""The test bench: simulated drones and manned aircraft, checks, report, event log."""

@@ -1,0 +1,31 @@
+"""Fly a scenario against the service core in this process (no Zenoh).
+
+The fast path: the genetic algorithm and the unit tests use it; ``aatc run
+--inproc`` too.  The Zenoh path builds the same ``Area`` behind a node.
+"""
+
+from __future__ import annotations
+
+from aatc.bench.sim import BenchConfig, ScenarioRun, run_scenario
+from aatc.reactive.constants import APFConstants
+from aatc.scenario.model import Scenario
+from aatc.service.area import Area
+from aatc.service.environment import Environment
+
+__all__ = ["fly_inproc"]
+
+
+def fly_inproc(
+    scenario: Scenario,
+    constants: APFConstants | None = None,
+    config: BenchConfig | None = None,
+    env: Environment | None = None,
+) -> ScenarioRun:
+    """Build the scenario's environment and an ``Area``, then run the bench on it.
+
+    Pass ``env`` to reuse an environment (its grid is the costly part) across
+    runs of the same scenario, as the tuner does.
+    """
+    env = env or Environment.from_scenario(scenario)
+    area = Area(env, constants=constants)
+    return run_scenario(scenario, area, config, local=env.local)

@@ -1,0 +1,501 @@
+"""The test bench: a whole scenario in discrete time against a drone service.
+
+Simulated drones obey the drone model (``aatc.bench.physics``), send
+telemetry from their start time, follow the service's commands (or their
+scripted ``actions`` while one is active), and manned aircraft fly their
+tracks.  Every sub-step the bench checks, on continuous motion:
+
+* separation: two drones, or a drone and a manned aircraft, closer than
+  ``SEPARATION_M`` centre to centre at any moment -> both drones die (as in
+  the 2017 system; a manned aircraft flies on);
+* no-fly zones: a drone's body touching an NFZ polygon -> an intrusion;
+* stuck: a drone that stays within ``stuck_radius_m`` of one point for the
+  scenario's ``stuck_timeout_s`` without a scripted action -> stuck, grounded.
+
+The run ends at ``timeLimit`` or when no drone is pending or flying.  The
+service is anything with ``register``/``ingest``/``tick``/``drain_events``
+(``ServiceLink``): the in-process ``Area`` or, over Zenoh, a client.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from enum import IntEnum
+from typing import Any, Protocol
+
+import numpy as np
+import shapely
+from scipy.spatial import cKDTree
+
+from aatc.bench.energy import power_w
+from aatc.bench.physics import step
+from aatc.constants import (
+    DRONE_RADIUS_M,
+    LINK_LOSS_HOLD_S,
+    MAX_SPEED_MPS,
+    SEPARATION_M,
+    TICK_S,
+)
+from aatc.scenario.local import LocalScenario, waypoints_array
+from aatc.scenario.model import Scenario
+from aatc.service.types import (
+    CommandBatch,
+    CommandKind,
+    IngestReport,
+    Registration,
+    RegistrationResult,
+    TelemetryBatch,
+)
+
+__all__ = ["BenchConfig", "DroneState", "ScenarioRun", "ServiceLink", "run_scenario"]
+
+
+class ServiceLink(Protocol):
+    def register(self, reg: Registration) -> RegistrationResult: ...
+    def ingest(self, batch: TelemetryBatch) -> IngestReport: ...
+    def tick(self, now_s: float) -> CommandBatch: ...
+    def drain_events(self) -> list[dict[str, Any]]: ...
+
+
+class DroneState(IntEnum):
+    PENDING = 0
+    FLYING = 1
+    LANDED = 2
+    DEAD = 3
+    STUCK = 4
+    #: The service found no route at registration: the drone never departed.
+    UNROUTED = 5
+
+
+STATE_NAMES = tuple(s.name.lower() for s in DroneState)
+
+
+@dataclass(frozen=True)
+class BenchConfig:
+    substeps: int = 10
+    stuck_radius_m: float = 20.0
+    #: Keep every tick's positions for the event log.
+    record_frames: bool = True
+
+
+@dataclass
+class ScenarioRun:
+    """What a bench run produces: the report (``report``) and the event log entry."""
+
+    report: dict[str, Any]
+    log: dict[str, Any]
+    events: list[dict[str, Any]] = field(default_factory=list)
+
+
+def run_scenario(
+    scenario: Scenario,
+    service: ServiceLink,
+    config: BenchConfig | None = None,
+    local: LocalScenario | None = None,
+) -> ScenarioRun:
+    """Fly ``scenario`` against ``service``; see the module docstring."""
+    return _Bench(scenario, service, config or BenchConfig(), local).run()
+
+
+class _Bench:
+    def __init__(
+        self,
+        scenario: Scenario,
+        service: ServiceLink,
+        config: BenchConfig,
+        local: LocalScenario | None,
+    ) -> None:
+        self.s = scenario
+        self.service = service
+        self.cfg = config
+        self.local = local or LocalScenario.build(scenario)
+        self.frame = self.local.frame
+        self.uids = [d.uid for d in scenario.drones]
+        n = len(self.uids)
+        self.index = {u: i for i, u in enumerate(self.uids)}
+        self.start_time = np.array([d.start_time_s for d in scenario.drones], float)
+        self.goals = self.local.drone_waypoints_m
+        self.goal_count = np.array([len(w) for w in self.goals], np.int64)
+        self.goal_start = np.concatenate([[0], np.cumsum(self.goal_count)[:-1]]).astype(np.int64)
+        self.goal_flat = np.concatenate(self.goals) if n else np.zeros((0, 3))
+        self.state = np.full(n, DroneState.PENDING, np.int8)
+        self.pos = np.array([w[0] for w in self.goals]).reshape(n, 3)
+        self.vel = np.zeros((n, 3))
+        self.cmd_kind = np.full(n, -1, np.int8)
+        self.cmd_vel = np.zeros((n, 3))
+        self.cmd_time = np.full(n, -np.inf)
+        self.next_goal = np.ones(n, np.int64)
+        self.anchor = self.pos.copy()
+        self.anchor_t = np.zeros(n)
+        self.distance = np.zeros(n)
+        self.energy = np.zeros(n)
+        self.min_sep = np.full(n, np.inf)
+        self.t_start = np.full(n, np.nan)
+        self.t_end = np.full(n, np.nan)
+        self.in_nfz = np.zeros(n, bool)
+        self.intrusions = np.zeros(n, np.int64)
+        self.missed = np.zeros(n, np.int64)
+        self.reached = np.zeros(n, bool)
+        self.dead_reason: list[str | None] = [None] * n
+        self.dead_with: list[str | None] = [None] * n
+        self.route_status = ["pending"] * n
+        self.route_message = [""] * n
+        self.route_length = np.zeros(n)
+        self.routes: list[list[list[float]]] = [[] for _ in range(n)]
+        self.events: list[dict[str, Any]] = []
+        self.frames: list[dict[str, Any]] = []
+        self.losses = 0
+        self.radius = scenario.settings.waypoint_radius_m
+        self.nfz_union = (
+            shapely.union_all(list(self.local.nfz_polygons)) if self.local.nfz_polygons else None
+        )
+        if self.nfz_union is not None:
+            shapely.prepare(self.nfz_union)
+        self._build_actions()
+
+    # --- the run -------------------------------------------------------------
+
+    def run(self) -> ScenarioRun:
+        wall = time.perf_counter()
+        t = 0.0
+        limit = self.s.time_limit_s
+        self._record_frame(0.0)
+        while t < limit:
+            t = round(t + TICK_S, 9)
+            self._spawn(t)
+            if not ((self.state == DroneState.FLYING) | (self.state == DroneState.PENDING)).any():
+                break
+            mode_move, move_target, silenced = self._active_actions(t)
+            self._exchange(t, silenced)
+            desired = self._desired_velocity(t, mode_move, move_target, silenced)
+            self._fly(t, desired)
+            self._check_progress(t, mode_move | silenced)
+            self._record_frame(t)
+            for ev in self.service.drain_events():
+                self.events.append({**ev, "source": "service"})
+            if not ((self.state == DroneState.FLYING) | (self.state == DroneState.PENDING)).any():
+                break
+        end_t = t
+        flying = self.state == DroneState.FLYING
+        for i in np.nonzero(flying)[0]:
+            self._event(end_t, "timeout", self.uids[i])
+        self.t_end[flying] = end_t
+        report = self._report(end_t, time.perf_counter() - wall)
+        return ScenarioRun(report, self._log(report), self.events)
+
+    def _spawn(self, t: float) -> None:
+        due = np.nonzero((self.state == DroneState.PENDING) & (self.start_time <= t))[0]
+        for i in due:  # registration is one request per drone, by nature
+            spec = self.s.drones[i]
+            res = self.service.register(
+                Registration(spec.uid, waypoints_array(spec.waypoints), time_s=t)
+            )
+            self.route_status[i] = res.status
+            self.route_message[i] = res.message
+            if res.routed:
+                self.state[i] = DroneState.FLYING
+                self.t_start[i] = t
+                self.anchor_t[i] = t
+                self.route_length[i] = res.route_length_m
+                self.routes[i] = np.round(res.route, 7).tolist()
+                self._event(t, "takeoff", spec.uid, route_length_m=round(res.route_length_m, 1))
+            else:
+                self.state[i] = DroneState.UNROUTED
+                self._event(t, "unroutable", spec.uid, status=res.status, message=res.message)
+
+    def _exchange(self, t: float, silenced: np.ndarray) -> None:
+        """Telemetry from every linked flying drone; its command back."""
+        talk = np.nonzero((self.state == DroneState.FLYING) & ~silenced)[0]
+        if len(talk):
+            lla = self.frame.to_lnglatalt(self.pos[talk])
+            batch = TelemetryBatch(
+                tuple(self.uids[i] for i in talk), np.full(len(talk), t), lla, self.vel[talk]
+            )
+            rep = self.service.ingest(batch)
+            for uid, why in rep.rejected:
+                self._event(t, "telemetry_rejected", uid, reason=why)
+        cmds = self.service.tick(t)
+        got = np.zeros(len(self.uids), bool)
+        if len(cmds):
+            idx = np.array([self.index.get(u, -1) for u in cmds.uids], np.int64)
+            ok = idx >= 0
+            idx, kind, vel = idx[ok], cmds.kind[ok], cmds.vel_enu_mps[ok]
+            # A drone whose link is down hears nothing, even if the service talks.
+            hear = ~silenced[idx] & (self.state[idx] == DroneState.FLYING)
+            idx, kind, vel = idx[hear], kind[hear], vel[hear]
+            got[idx] = True
+            self.cmd_kind[idx] = kind
+            self.cmd_vel[idx] = np.where((kind == CommandKind.VELOCITY)[:, None], vel, 0.0)
+            self.cmd_time[idx] = t
+            for i in idx[kind == CommandKind.LAND]:
+                self._land(t, int(i))
+        missed = np.nonzero((self.state == DroneState.FLYING) & ~silenced & ~got)[0]
+        self.missed[missed] += 1
+        for i in missed:
+            self._event(t, "missed_command", self.uids[i])
+
+    def _desired_velocity(
+        self, t: float, mode_move: np.ndarray, move_target: np.ndarray, silenced: np.ndarray
+    ) -> np.ndarray:
+        # Without a fresh command a drone keeps its last one for the link-loss
+        # hold time, then hovers (the drone contract the service relies on).
+        stale = (t - self.cmd_time) > LINK_LOSS_HOLD_S
+        desired = np.where(stale[:, None], 0.0, self.cmd_vel)
+        # A rogue flies straight at its target at full speed, slowing to arrive.
+        to_target = move_target - self.pos
+        dist = np.linalg.norm(to_target, axis=1, keepdims=True)
+        rogue = to_target / np.maximum(dist, 1e-9) * np.minimum(MAX_SPEED_MPS, dist)
+        return np.where(mode_move[:, None], rogue, desired)
+
+    def _fly(self, t: float, desired: np.ndarray) -> None:
+        sub = self.cfg.substeps
+        dt = TICK_S / sub
+        t0 = t
+        for k in range(sub):
+            flying = self.state == DroneState.FLYING
+            rows = np.nonzero(flying)[0]
+            if not len(rows):
+                break
+            p0 = self.pos[rows]
+            p1, v1, acc = step(p0, self.vel[rows], desired[rows], dt)
+            self.energy[rows] += power_w(v1, acc) * dt
+            self.distance[rows] += np.linalg.norm(p1 - p0, axis=1)
+            self.pos[rows] = p1
+            self.vel[rows] = v1
+            ts = t0 + (k + 1) * dt
+            self._check_separation(ts, rows, p0, p1, ts - dt, dt)
+            self._check_nfz(ts, rows)
+
+    def _check_separation(
+        self, t: float, rows: np.ndarray, p0: np.ndarray, p1: np.ndarray, t_prev: float, dt: float
+    ) -> None:
+        """Closest approach on the straight sub-step motion: drones, aircraft."""
+        n = len(rows)
+        move = np.linalg.norm(p1 - p0, axis=1)
+        if n >= 2:
+            tree = cKDTree(p0)
+            pairs = tree.query_pairs(SEPARATION_M + 2 * float(move.max()) + 1e-6, output_type="ndarray")
+            if len(pairs):
+                i, j = pairs[:, 0], pairs[:, 1]
+                dmin = _segment_min_distance(p0[i], p1[i], p0[j], p1[j])
+                np.minimum.at(self.min_sep, rows[i], dmin)
+                np.minimum.at(self.min_sep, rows[j], dmin)
+                for a, b, d in zip(i[dmin < SEPARATION_M], j[dmin < SEPARATION_M], dmin[dmin < SEPARATION_M], strict=True):
+                    self._kill_pair(t, int(rows[a]), int(rows[b]), float(d))
+            # Nearest neighbour beyond the pair radius, for min_separation_m.
+            dist, _ = tree.query(p1, k=2)
+            np.minimum.at(self.min_sep, rows, dist[:, 1])
+        tracks = self.local.manned
+        if len(tracks) and n:
+            m0, _, air0 = tracks.state_at(t_prev)
+            m1, _, air1 = tracks.state_at(t)
+            air = air0 | air1
+            if air.any():
+                a = np.nonzero(air)[0]
+                dmin = _segment_min_distance(
+                    p0[:, None, :], p1[:, None, :], m0[None, a, :], m1[None, a, :]
+                )  # (n, A)
+                np.minimum.at(self.min_sep, rows, dmin.min(axis=1))
+                hit_d, hit_a = np.nonzero(dmin < SEPARATION_M)
+                for di, ai in zip(hit_d, hit_a, strict=True):
+                    row = int(rows[di])
+                    if self.state[row] == DroneState.FLYING:
+                        uid_m = tracks.uids[a[ai]]
+                        self.losses += 1
+                        self._die(t, row, "manned_separation", uid_m, float(dmin[di, ai]))
+
+    def _kill_pair(self, t: float, a: int, b: int, d: float) -> None:
+        self.losses += 1
+        self._die(t, a, "separation", self.uids[b], d)
+        self._die(t, b, "separation", self.uids[a], d)
+
+    def _die(self, t: float, i: int, reason: str, other: str, d: float) -> None:
+        if self.state[i] != DroneState.FLYING:
+            return
+        self.state[i] = DroneState.DEAD
+        self.t_end[i] = t
+        self.dead_reason[i] = reason
+        self.dead_with[i] = other
+        self._event(t, "dead", self.uids[i], reason=reason, other=other, distance_m=round(d, 2))
+
+    def _check_nfz(self, t: float, rows: np.ndarray) -> None:
+        if self.nfz_union is None:
+            return
+        rows = rows[self.state[rows] == DroneState.FLYING]
+        pts = shapely.points(self.pos[rows, 0], self.pos[rows, 1])
+        inside = shapely.dwithin(self.nfz_union, pts, DRONE_RADIUS_M)
+        entered = rows[inside & ~self.in_nfz[rows]]
+        self.intrusions[entered] += 1
+        for i in entered:
+            self._event(t, "nfz_intrusion", self.uids[i])
+        self.in_nfz[rows] = inside
+
+    def _land(self, t: float, i: int) -> None:
+        self.state[i] = DroneState.LANDED
+        self.t_end[i] = t
+        self.vel[i] = 0.0
+        final = self.goals[i][-1]
+        self.reached[i] = bool(
+            self.next_goal[i] >= len(self.goals[i]) - 1
+            and np.linalg.norm(self.pos[i] - final) <= self.radius + 0.1
+        )
+        kind = "landed" if self.reached[i] else "landed_off_goal"
+        self._event(t, kind, self.uids[i])
+
+    def _check_progress(self, t: float, scripted: np.ndarray) -> None:
+        """Goals passed (bench's own view) and the stuck rule."""
+        flying = self.state == DroneState.FLYING
+        rows = np.nonzero(flying)[0]
+        if not len(rows):
+            return
+        last = self.goal_count[rows] - 1
+        goal_pts = self.goal_flat[self.goal_start[rows] + np.minimum(self.next_goal[rows], last)]
+        at_goal = np.linalg.norm(self.pos[rows] - goal_pts, axis=1) <= self.radius + 0.1
+        adv = at_goal & (self.next_goal[rows] < last)
+        self.next_goal[rows[adv]] += 1
+        moved = np.linalg.norm(self.pos[rows] - self.anchor[rows], axis=1) > self.cfg.stuck_radius_m
+        reset = rows[moved | at_goal | scripted[rows]]
+        self.anchor[reset] = self.pos[reset]
+        self.anchor_t[reset] = t
+        stuck = rows[(t - self.anchor_t[rows]) >= self.s.settings.stuck_timeout_s]
+        for i in stuck:
+            self.state[i] = DroneState.STUCK
+            self.t_end[i] = t
+            self._event(t, "stuck", self.uids[i], since_s=float(self.anchor_t[i]))
+
+    # --- scripted actions --------------------------------------------------------
+
+    def _build_actions(self) -> None:
+        rows, kinds, starts, ends, targets = [], [], [], [], []
+        for i, d in enumerate(self.s.drones):
+            for a in d.actions:
+                rows.append(i)
+                kinds.append(a.action)
+                starts.append(a.start_time_s)
+                ends.append(a.start_time_s + a.ttl_s)
+                if a.target is not None:
+                    targets.append(self.frame.to_local(a.target.lng, a.target.lat, a.target.alt))
+                else:
+                    targets.append(np.zeros(3))
+        self.act_row = np.array(rows, np.int64)
+        self.act_move = np.array([k == "move" for k in kinds], bool)
+        self.act_start = np.array(starts, float)
+        self.act_end = np.array(ends, float)
+        self.act_target = np.array(targets, float).reshape(-1, 3)
+        self.act_on = np.zeros(len(rows), bool)
+
+    def _active_actions(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        n = len(self.uids)
+        on = (self.act_start <= t) & (t < self.act_end)
+        for k in np.nonzero(on != self.act_on)[0]:  # action starts/ends: rare events
+            what = "move" if self.act_move[k] else "silence"
+            self._event(t, f"{what}_{'start' if on[k] else 'end'}", self.uids[self.act_row[k]])
+        self.act_on = on
+        mode_move = np.zeros(n, bool)
+        target = np.zeros((n, 3))
+        silenced = np.zeros(n, bool)
+        mv = on & self.act_move
+        mode_move[self.act_row[mv]] = True
+        target[self.act_row[mv]] = self.act_target[mv]
+        silenced[self.act_row[on & ~self.act_move]] = True
+        return mode_move, target, silenced
+
+    # --- outputs -------------------------------------------------------------------
+
+    def _event(self, t: float, kind: str, uid: str, **fields: Any) -> None:
+        self.events.append({"t": t, "type": kind, "uid": uid, **fields})
+
+    def _record_frame(self, t: float) -> None:
+        if not self.cfg.record_frames:
+            return
+        lla = self.frame.to_lnglatalt(self.pos)
+        rows = np.column_stack([np.round(lla[:, :2], 7), np.round(lla[:, 2:], 2), np.round(self.vel, 2)])
+        frame: dict[str, Any] = {"t": t, "drones": rows.tolist(), "state": self.state.tolist()}
+        tracks = self.local.manned
+        if len(tracks):
+            mp, _, air = tracks.state_at(t)
+            mlla = self.frame.to_lnglatalt(mp)
+            frame["manned"] = [
+                [round(x, 7) for x in mlla[k, :2]] + [round(float(mlla[k, 2]), 1)] if air[k] else None
+                for k in range(len(tracks))
+            ]
+        self.frames.append(frame)
+
+    def _report(self, end_t: float, wall_s: float) -> dict[str, Any]:
+        drones = []
+        for i, uid in enumerate(self.uids):
+            flown = float(self.distance[i])
+            started = not np.isnan(self.t_start[i])
+            eff = self.route_length[i] / flown if self.reached[i] and flown > 0 else None
+            drones.append(
+                {
+                    "uid": uid,
+                    "state": STATE_NAMES[self.state[i]],
+                    "reached": bool(self.reached[i]),
+                    "dead_reason": self.dead_reason[i],
+                    "dead_with": self.dead_with[i],
+                    "route_status": self.route_status[i],
+                    "route_message": self.route_message[i],
+                    "flight_time_s": float(self.t_end[i] - self.t_start[i]) if started else 0.0,
+                    "distance_m": round(flown, 3),
+                    "route_length_m": round(float(self.route_length[i]), 3),
+                    "path_efficiency": round(eff, 4) if eff is not None else None,
+                    "energy_j": round(float(self.energy[i]), 1),
+                    "min_separation_m": round(float(self.min_sep[i]), 3)
+                    if np.isfinite(self.min_sep[i])
+                    else None,
+                    "nfz_intrusions": int(self.intrusions[i]),
+                    "missed_commands": int(self.missed[i]),
+                }
+            )
+        effs = [d["path_efficiency"] for d in drones if d["path_efficiency"] is not None]
+        count = lambda st: int((self.state == st).sum())  # noqa: E731
+        return {
+            "name": self.s.name,
+            "duration_s": end_t,
+            "wall_time_s": round(wall_s, 3),
+            "drones_total": len(self.uids),
+            "losses_of_separation": self.losses,
+            "nfz_intrusions": int(self.intrusions.sum()),
+            "drones_landed": count(DroneState.LANDED),
+            "drones_reached": int(self.reached.sum()),
+            "drones_dead": count(DroneState.DEAD),
+            "drones_stuck": count(DroneState.STUCK),
+            "drones_unreachable": count(DroneState.UNROUTED),
+            "drones_timeout": count(DroneState.FLYING),
+            "missed_commands": int(self.missed.sum()),
+            "mean_path_efficiency": round(float(np.mean(effs)), 4) if effs else None,
+            "total_distance_m": round(float(self.distance.sum()), 1),
+            "total_energy_j": round(float(self.energy.sum()), 1),
+            "drones": drones,
+        }
+
+    def _log(self, report: dict[str, Any]) -> dict[str, Any]:
+        from aatc.scenario.io import scenario_to_json
+
+        return {
+            "name": self.s.name,
+            "scenario": scenario_to_json(self.s),
+            "state_names": list(STATE_NAMES),
+            "drones": [
+                {"uid": u, "route": self.routes[i], "route_status": self.route_status[i]}
+                for i, u in enumerate(self.uids)
+            ],
+            "manned": list(self.local.manned.uids),
+            "frames": self.frames,
+            "events": self.events,
+            "report": report,
+        }
+
+
+def _segment_min_distance(
+    a0: np.ndarray, a1: np.ndarray, b0: np.ndarray, b1: np.ndarray
+) -> np.ndarray:
+    """Least distance between two points moving linearly over the same interval."""
+    r0 = a0 - b0
+    dr = (a1 - a0) - (b1 - b0)
+    dd = np.einsum("...j,...j->...", dr, dr)
+    s = np.clip(-np.einsum("...j,...j->...", r0, dr) / np.where(dd > 0, dd, 1.0), 0.0, 1.0)
+    return np.linalg.norm(r0 + s[..., None] * dr, axis=-1)
+

@@ -1,0 +1,175 @@
+"""The ``aatc`` command: one entry point, one sub-command per job.
+
+Sub-commands only parse arguments, call the pure core and print; they turn
+every expected failure (a bad scenario, a bad constants file, an area too
+large) into one clear message and a non-zero exit, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+__all__ = ["main"]
+
+EXIT_OK = 0
+#: The run completed but a drone died or entered a no-fly zone.
+EXIT_UNSAFE = 1
+#: Bad input: the scenario, constants or arguments are wrong.
+EXIT_BAD_INPUT = 2
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = _parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return EXIT_BAD_INPUT
+    try:
+        return int(args.func(args))
+    except _InputError as exc:
+        print(f"aatc: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        return 130
+
+
+class _InputError(Exception):
+    pass
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="aatc", description="Autonomous air traffic control for drones")
+    sub = p.add_subparsers(metavar="COMMAND")
+
+    run = sub.add_parser("run", help="fly scenarios through the bench; print and write the report")
+    run.add_argument("scenarios", nargs="+", metavar="SCENARIO", help="scenario JSON file(s)")
+    run.add_argument("--out", default="out", help="directory for report.json and events.json")
+    run.add_argument("--constants", help="APF constants JSON (default: built-in)")
+    run.add_argument("--quiet", action="store_true", help="print only the summary lines")
+    run.set_defaults(func=_cmd_run)
+
+    val = sub.add_parser("validate", help="check scenario files; print every problem")
+    val.add_argument("scenarios", nargs="+", metavar="SCENARIO")
+    val.set_defaults(func=_cmd_validate)
+
+    bench = sub.add_parser(
+        "bench-suite", help="benchmark: wall time of the in-process bench over scenarios"
+    )
+    bench.add_argument("scenarios", nargs="+", metavar="SCENARIO")
+    bench.add_argument("--runs", type=int, default=3, help="repetitions (median reported)")
+    bench.add_argument("--constants", help="APF constants JSON")
+    bench.set_defaults(func=_cmd_bench_suite)
+    return p
+
+
+def _load_all(paths: Sequence[str]):
+    from aatc.scenario.io import ScenarioError, load_scenarios
+
+    scenarios, errors = [], []
+    for path in paths:
+        try:
+            scenarios.extend(load_scenarios(path))
+        except ScenarioError as exc:
+            errors.append(str(exc))
+    if errors:
+        raise _InputError("invalid scenario(s):\n" + "\n".join(errors))
+    return scenarios
+
+
+def _load_constants(path: str | None):
+    from aatc.reactive.constants import APFConstants, ConstantsError
+
+    if path is None:
+        return APFConstants()
+    try:
+        return APFConstants.load(path)
+    except ConstantsError as exc:
+        raise _InputError(str(exc)) from None
+
+
+def _environment(scenario):
+    from aatc.planning import GridError
+    from aatc.service.environment import Environment
+
+    try:
+        return Environment.from_scenario(scenario)
+    except GridError as exc:
+        raise _InputError(f"scenario {scenario.name!r}: {exc}") from None
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from aatc.bench.inproc import fly_inproc
+    from aatc.bench.report import format_table, run_failed, summarise, write_outputs
+
+    scenarios = _load_all(args.scenarios)
+    constants = _load_constants(args.constants)
+    reports, logs = [], []
+    for sc in scenarios:
+        result = fly_inproc(sc, constants=constants, env=_environment(sc))
+        reports.append(result.report)
+        logs.append(result.log)
+        if args.quiet:
+            print(format_table(result.report).splitlines()[-1])
+        else:
+            print(format_table(result.report), end="\n\n")
+    report_path, log_path = write_outputs(args.out, reports, logs)
+    s = summarise(reports)
+    print(
+        f"{s['scenarios']} scenario(s), {s['drones_total']} drones: {s['drones_landed']} landed, "
+        f"{s['drones_dead']} dead, {s['drones_stuck']} stuck, {s['drones_unreachable']} "
+        f"unreachable; losses of separation {s['losses_of_separation']}, NFZ intrusions "
+        f"{s['nfz_intrusions']}; mean path efficiency {s['mean_path_efficiency']}"
+    )
+    print(f"report: {report_path}\nevent log: {log_path}")
+    return EXIT_UNSAFE if run_failed(reports) else EXIT_OK
+
+
+def _cmd_validate(args: argparse.Namespace) -> int:
+    from aatc.scenario.io import ScenarioError, load_scenarios
+
+    bad = 0
+    for path in args.scenarios:
+        try:
+            found = load_scenarios(path)
+        except ScenarioError as exc:
+            bad += 1
+            print(exc)
+            continue
+        names = ", ".join(s.name for s in found)
+        print(f"{path}: ok ({names})")
+    return EXIT_BAD_INPUT if bad else EXIT_OK
+
+
+def _cmd_bench_suite(args: argparse.Namespace) -> int:
+    from aatc.bench.inproc import fly_inproc
+    from aatc.bench.sim import BenchConfig
+
+    scenarios = _load_all(args.scenarios)
+    constants = _load_constants(args.constants)
+    envs = [_environment(sc) for sc in scenarios]
+    cfg = BenchConfig(record_frames=False)
+    # One warm-up run compiles the planners; it is not counted.
+    fly_inproc(scenarios[0], constants, cfg, envs[0])
+    totals = []
+    sim_s = 0.0
+    for _ in range(max(1, args.runs)):
+        t0 = time.perf_counter()
+        sim_s = 0.0
+        for sc, env in zip(scenarios, envs, strict=True):
+            sim_s += fly_inproc(sc, constants, cfg, env).report["duration_s"]
+        totals.append(time.perf_counter() - t0)
+    med = statistics.median(totals)
+    print(
+        f"{len(scenarios)} scenarios, {sim_s:.0f} simulated seconds: median {med:.2f} s wall "
+        f"over {len(totals)} runs ({', '.join(f'{t:.2f}' for t in totals)})"
+    )
+    return EXIT_OK
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,29 @@
+"""Physical constants of the drone model and of the airspace rules.
+
+These are the numbers DESIGN.md section 2 fixes.  Every module that needs one
+imports it from here; none spells the value again.  A scenario may override
+the service-side settings through its ``settings`` object (see
+``aatc.scenario.model.ScenarioSettings``), never the drone model itself.
+"""
+
+from __future__ import annotations
+
+#: A drone is a sphere of this radius.
+DRONE_RADIUS_M = 1.0
+#: Maximum speed of a drone, in any direction.
+MAX_SPEED_MPS = 5.0
+#: Maximum norm of a drone's acceleration vector.
+MAX_ACCEL_MPS2 = 2.0
+#: Closer than this (centre to centre) between two drones, or a drone and a
+#: manned aircraft, is a loss of separation: both are "dead" in the bench.
+SEPARATION_M = 10.0
+#: Telemetry and command period (1 Hz).
+TICK_S = 1.0
+#: Reference cell size of the global-layer grid.
+CELL_SIZE_M = 10.0
+#: Largest global-layer area the grid must hold: 40 km x 40 km.
+MAX_AREA_SIDE_M = 40_000.0
+#: The drone's link-loss contract: with no command for this long it stops
+#: using the last one and hovers.  The service dead-reckons silent drones by
+#: the same rule, so both sides agree on where a silent drone can be.
+LINK_LOSS_HOLD_S = 2.0

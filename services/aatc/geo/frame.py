@@ -1,0 +1,83 @@
+"""One local metric frame per scenario: UTM through ``utm``, zone fixed.
+
+Every position inside the system is in local metres ``(x east, y north, z up)``
+relative to the frame's origin; lng/lat/alt exist only at the edges (scenario
+files, wire messages, event logs).  The UTM zone is chosen once, from the
+reference point, and forced for every conversion, so that a scenario straddling
+a zone boundary (London sits on the 0 deg meridian, between zones 30 and 31)
+stays one continuous, undistorted plane instead of jumping by hundreds of km.
+
+Altitude passes through unchanged (metres above the scenario's datum).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import utm
+
+__all__ = ["LocalFrame"]
+
+
+@dataclass(frozen=True)
+class LocalFrame:
+    """A UTM zone plus an origin; converts vectorised over any array shape."""
+
+    zone_number: int
+    northern: bool
+    origin_e_m: float
+    origin_n_m: float
+    ref_lng: float
+    ref_lat: float
+
+    @classmethod
+    def around(cls, lng: float, lat: float) -> LocalFrame:
+        """The frame whose origin is the point (lng, lat), in that point's zone."""
+        if not (np.isfinite(lng) and np.isfinite(lat)):
+            raise ValueError(f"reference point must be finite, got lng={lng}, lat={lat}")
+        if not (-180.0 <= lng <= 180.0 and -80.0 <= lat <= 84.0):
+            raise ValueError(
+                f"reference point outside the UTM domain (lat -80..84): lng={lng}, lat={lat}"
+            )
+        e, n, zone, _letter = utm.from_latlon(lat, lng)
+        return cls(int(zone), lat >= 0.0, float(e), float(n), float(lng), float(lat))
+
+    def to_local(self, lng: np.ndarray, lat: np.ndarray, alt: np.ndarray | float = 0.0) -> np.ndarray:
+        """lng/lat/alt arrays -> local metres, shape ``(..., 3)``."""
+        lng_a = np.asarray(lng, dtype=np.float64)
+        lat_a = np.asarray(lat, dtype=np.float64)
+        alt_a = np.broadcast_to(np.asarray(alt, dtype=np.float64), lng_a.shape)
+        if lng_a.size == 0:
+            return np.zeros((*lng_a.shape, 3))
+        e, n, _, _ = utm.from_latlon(
+            lat_a, lng_a, force_zone_number=self.zone_number, force_northern=self.northern
+        )
+        out = np.empty((*lng_a.shape, 3))
+        out[..., 0] = np.asarray(e) - self.origin_e_m
+        out[..., 1] = np.asarray(n) - self.origin_n_m
+        out[..., 2] = alt_a
+        return out
+
+    def xy(self, lng: np.ndarray, lat: np.ndarray) -> np.ndarray:
+        """lng/lat arrays -> local metres, shape ``(..., 2)``."""
+        return self.to_local(lng, lat)[..., :2]
+
+    def to_lnglatalt(self, xyz: np.ndarray) -> np.ndarray:
+        """Local metres ``(..., 3)`` (or ``(..., 2)``) -> lng/lat/alt ``(..., 3)``."""
+        p = np.asarray(xyz, dtype=np.float64)
+        out = np.zeros((*p.shape[:-1], 3))
+        if p.size == 0:
+            return out
+        lat, lng = utm.to_latlon(
+            p[..., 0] + self.origin_e_m,
+            p[..., 1] + self.origin_n_m,
+            self.zone_number,
+            northern=self.northern,
+            strict=False,
+        )
+        out[..., 0] = lng
+        out[..., 1] = lat
+        if p.shape[-1] > 2:
+            out[..., 2] = p[..., 2]
+        return out

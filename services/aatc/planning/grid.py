@@ -1,0 +1,442 @@
+"""The global layer's grid: no-fly zones rasterised onto cells, a danger band and a distance field.
+
+Everything here is pure and in local metres (x east, y north); callers convert
+lng/lat.  Cell ``(row, col)`` covers ``[x0 + col*s, x0 + (col+1)*s) x
+[y0 + row*s, y0 + (row+1)*s)`` where ``(x0, y0)`` is the grid's origin (its
+lower-left corner) and ``s`` the cell size: row index grows northwards.
+
+* ``blocked``: the cell's centre is inside an NFZ, or an NFZ edge passes
+  through the cell.  Rings are filled even-odd per polygon (so holes are not
+  NFZ) and polygons are unioned (so overlapping NFZs stay NFZ).
+* ``danger``: not blocked, but the cell centre is within ``margin_m`` of a
+  blocked cell centre; searches never route through it.
+* ``distance_m``: Euclidean distance from each cell centre to the nearest
+  blocked cell centre (0 in blocked cells, ``inf`` everywhere if there is no NFZ).
+
+Because distances are centre-to-centre, a traversable cell's centre is more
+than ``margin_m`` from any blocked centre, i.e. more than about
+``margin_m - cell_size_m / sqrt(2)`` from the NFZ boundary itself.
+
+The exact segment/grid traversal (``_walk_one``) is shared with
+``aatc.planning.search`` so that the planner's clearance checks and the
+searches' line-of-sight test agree cell for cell.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+import shapely
+from numba import njit
+from scipy import ndimage
+
+from aatc.constants import CELL_SIZE_M, MAX_AREA_SIDE_M
+
+__all__ = ["MAX_CELLS", "PADDING_ALLOWANCE_M", "Grid", "GridError", "build_grid"]
+
+#: Bounds may exceed the fixed 40 km area by this much per side (padding around a patch).
+PADDING_ALLOWANCE_M = 2_000.0
+#: Largest grid accepted: bounds memory (a search keeps ~13 bytes per cell plus its heap).
+MAX_CELLS = 20_000_000
+#: Two crossing parameters closer than this count as an exact corner crossing.  Centre-to-centre
+#: segments in cell units produce exactly equal parameters at true corners, so this only
+#: matters for arbitrary float endpoints, where treating a near-corner as a corner is the
+#: conservative choice.
+_TIE_EPS = 1e-12
+
+
+class GridError(ValueError):
+    """The requested grid is unusable (too big, degenerate bounds, bad cell size...)."""
+
+
+# --------------------------------------------------------------------------------------------
+# Exact segment traversal (numba).  Coordinates are in cell units: y along rows, x along cols;
+# cell (r, c) is [c, c+1) x [r, r+1).  One kernel serves three uses so that there is a single
+# definition of "the cells a segment touches" and few compiled signatures:
+#   check mode (mark=False): is every touched cell != bad (and inside the array)?
+#   mark mode  (mark=True):  set every touched in-array cell to `bad` (NFZ edge rasterisation).
+# --------------------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def _visit(mask: np.ndarray, bad: bool, r: int, c: int) -> bool:
+    """Check mode: is cell (r, c) acceptable?"""
+    rows, cols = mask.shape
+    if 0 <= r < rows and 0 <= c < cols:
+        return mask[r, c] != bad
+    # Outside the array nothing is known, so a checked segment leaving it is not clear.
+    return False
+
+
+@njit(cache=True)
+def _walk_one(
+    mask: np.ndarray, bad: bool, mark: bool, y0: float, x0: float, y1: float, x1: float
+) -> bool:
+    """Walk the cells of segment (y0, x0)-(y1, x1); see the section comment.
+
+    Check mode uses closed cells, i.e. touching counts: at an exact corner crossing both side
+    cells are visited and an endpoint on a cell boundary visits the cells on both sides.  Mark
+    mode uses open cells: a cell is marked only if the segment passes through its interior (the
+    midpoint of the segment's piece inside the cell is strictly inside), so an NFZ edge lying on
+    a grid line does not spill into the neighbouring row or column.  Crossing parameters are
+    computed afresh at each step (not accumulated), so ties are exact for centre-to-centre
+    segments.
+    """
+    rows, cols = mask.shape
+    r = math.floor(y0)
+    c = math.floor(x0)
+    dx = x1 - x0
+    dy = y1 - y0
+    sx = 1 if dx > 0.0 else (-1 if dx < 0.0 else 0)
+    sy = 1 if dy > 0.0 else (-1 if dy < 0.0 else 0)
+    adx = abs(dx)
+    ady = abs(dy)
+    t_prev = 0.0
+    # Each step advances at least one of r, c towards the end cell; +4 covers boundary touches.
+    max_steps = abs(math.floor(x1) - c) + abs(math.floor(y1) - r) + 4
+    for _ in range(max_steps):
+        if sx > 0:
+            tx = (c + 1 - x0) / adx
+        elif sx < 0:
+            tx = (x0 - c) / adx
+        else:
+            tx = np.inf
+        if sy > 0:
+            ty = (r + 1 - y0) / ady
+        elif sy < 0:
+            ty = (y0 - r) / ady
+        else:
+            ty = np.inf
+        if mark:
+            tm = 0.5 * (t_prev + min(tx, ty, 1.0))
+            xm = x0 + tm * dx
+            ym = y0 + tm * dy
+            if c < xm < c + 1 and r < ym < r + 1 and 0 <= r < rows and 0 <= c < cols:
+                mask[r, c] = bad
+        elif not _visit(mask, bad, r, c):
+            return False
+        if tx > 1.0 and ty > 1.0:
+            return True
+        if abs(tx - ty) <= _TIE_EPS:
+            # Exact corner: the segment touches both side cells at a point.  Checking them is
+            # what stops an any-angle path from squeezing diagonally between two blocked cells.
+            if not mark and not (_visit(mask, bad, r, c + sx) and _visit(mask, bad, r + sy, c)):
+                return False
+            r += sy
+            c += sx
+            t_prev = tx
+        elif tx < ty:
+            c += sx
+            t_prev = tx
+        else:
+            r += sy
+            t_prev = ty
+    return True
+
+
+@njit(cache=True)
+def _walk_segments(mask: np.ndarray, bad: bool, mark: bool, seg: np.ndarray, out: np.ndarray):
+    """Batch of `_walk_one` over seg rows (y0, x0, y1, x1); writes the check results to out."""
+    rows, cols = mask.shape
+    for i in range(seg.shape[0]):
+        y0 = seg[i, 0]
+        x0 = seg[i, 1]
+        y1 = seg[i, 2]
+        x1 = seg[i, 3]
+        if mark:
+            # Clip to the array (plus one cell) first: an NFZ edge may run far outside the grid
+            # and walking those cells would be wasted time (Liang-Barsky).
+            t0 = 0.0
+            t1 = 1.0
+            dx = x1 - x0
+            dy = y1 - y0
+            ps = (-dx, dx, -dy, dy)
+            qs = (x0 + 1.0, cols + 1.0 - x0, y0 + 1.0, rows + 1.0 - y0)
+            keep = True
+            for k in range(4):
+                p = ps[k]
+                q = qs[k]
+                if p == 0.0:
+                    if q < 0.0:
+                        keep = False
+                elif p < 0.0:
+                    t0 = max(t0, q / p)
+                else:
+                    t1 = min(t1, q / p)
+            if not keep or t0 > t1:
+                out[i] = True
+                continue
+            x0, y0, x1, y1 = x0 + t0 * dx, y0 + t0 * dy, x0 + t1 * dx, y0 + t1 * dy
+        out[i] = _walk_one(mask, bad, mark, y0, x0, y1, x1)
+
+
+def _bool_c(a: np.ndarray) -> np.ndarray:
+    """A C-contiguous, writable bool array: the one layout the kernels are compiled for."""
+    a = np.ascontiguousarray(a, dtype=np.bool_)
+    return a if a.flags.writeable else a.copy()
+
+
+# --------------------------------------------------------------------------------------------
+# Grid
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class Grid:
+    """An NFZ raster in local metres; arrays are (rows, cols), row = north, col = east.
+
+    The arrays are shared, not copied: treat them as read-only.
+    """
+
+    origin_xy_m: tuple[float, float]
+    cell_size_m: float
+    blocked: np.ndarray
+    danger: np.ndarray
+    distance_m: np.ndarray
+    margin_m: float
+
+    def __post_init__(self) -> None:
+        shape = self.blocked.shape
+        if len(shape) != 2 or self.danger.shape != shape or self.distance_m.shape != shape:
+            raise GridError("blocked, danger and distance_m must be 2-D arrays of one shape")
+        if not (self.cell_size_m > 0.0 and math.isfinite(self.cell_size_m)):
+            raise GridError(f"cell size must be positive and finite, got {self.cell_size_m}")
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.blocked.shape
+
+    @property
+    def extent_xy_m(self) -> tuple[float, float, float, float]:
+        """(xmin, ymin, xmax, ymax) of the cells (may exceed the requested bounds by < 1 cell)."""
+        rows, cols = self.shape
+        x0, y0 = self.origin_xy_m
+        return (x0, y0, x0 + cols * self.cell_size_m, y0 + rows * self.cell_size_m)
+
+    @cached_property
+    def traversable(self) -> np.ndarray:
+        """Cells a search may route through: neither blocked nor in the danger band."""
+        return ~self.blocked & ~self.danger
+
+    def _to_cell_units(self, xy: np.ndarray) -> np.ndarray:
+        """(N,2) xy metres -> (N,2) float (row, col) coordinates in cell units."""
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        out = np.empty_like(xy)
+        out[:, 0] = (xy[:, 1] - self.origin_xy_m[1]) / self.cell_size_m
+        out[:, 1] = (xy[:, 0] - self.origin_xy_m[0]) / self.cell_size_m
+        return out
+
+    def cell_of(self, xy: np.ndarray) -> np.ndarray:
+        """(N,2) xy -> (N,2) int (row, col) of the containing cell (not clamped: see contains)."""
+        return np.floor(self._to_cell_units(xy)).astype(np.int64)
+
+    def centre_of(self, rc: np.ndarray) -> np.ndarray:
+        """(N,2) int (row, col) -> (N,2) xy of the cell centres."""
+        rc = np.asarray(rc).reshape(-1, 2)
+        xy = np.empty(rc.shape, dtype=np.float64)
+        xy[:, 0] = self.origin_xy_m[0] + (rc[:, 1] + 0.5) * self.cell_size_m
+        xy[:, 1] = self.origin_xy_m[1] + (rc[:, 0] + 0.5) * self.cell_size_m
+        return xy
+
+    def contains(self, xy: np.ndarray) -> np.ndarray:
+        """(N,) bool: the point lies inside the grid's extent (half-open, like the cells)."""
+        rc = self._to_cell_units(xy)
+        rows, cols = self.shape
+        return (rc[:, 0] >= 0) & (rc[:, 0] < rows) & (rc[:, 1] >= 0) & (rc[:, 1] < cols)
+
+    def distance_to_nfz(self, xy: np.ndarray) -> np.ndarray:
+        """(N,) metres: bilinear interpolation of distance_m between cell centres.
+
+        Points outside the grid are clamped to its edge (the value there, not a true distance).
+        """
+        rc = self._to_cell_units(xy) - 0.5  # 0 at the first cell centre
+        rows, cols = self.shape
+        if not self.blocked.any():
+            return np.full(rc.shape[0], np.inf)
+        v = np.clip(rc[:, 0], 0.0, rows - 1.0)
+        u = np.clip(rc[:, 1], 0.0, cols - 1.0)
+        r0 = np.minimum(v.astype(np.int64), rows - 1)  # v >= 0, so truncation is floor
+        c0 = np.minimum(u.astype(np.int64), cols - 1)
+        r1 = np.minimum(r0 + 1, rows - 1)
+        c1 = np.minimum(c0 + 1, cols - 1)
+        fv = v - r0
+        fu = u - c0
+        d = self.distance_m
+        top = d[r1, c0] * (1.0 - fu) + d[r1, c1] * fu
+        bottom = d[r0, c0] * (1.0 - fu) + d[r0, c1] * fu
+        return bottom * (1.0 - fv) + top * fv
+
+    def segments_clear(
+        self, a_xy: np.ndarray, b_xy: np.ndarray, mask: np.ndarray | None = None
+    ) -> np.ndarray:
+        """(N,) bool: segment a->b touches no True cell of `mask` (default: blocked).
+
+        Exact traversal: every cell the segment passes through, both side cells at exact corner
+        crossings.  A segment that leaves the grid, or has a non-finite end, is not clear.
+        """
+        a = self._to_cell_units(a_xy)
+        b = self._to_cell_units(b_xy)
+        a, b = np.broadcast_arrays(a, b)
+        m = self.blocked if mask is None else mask
+        if m.shape != self.shape:
+            raise ValueError(f"mask shape {m.shape} differs from the grid's {self.shape}")
+        seg = np.ascontiguousarray(np.hstack([a, b]))
+        finite = np.isfinite(seg).all(axis=1)
+        out = np.zeros(seg.shape[0], dtype=np.bool_)
+        if finite.all():
+            _walk_segments(_bool_c(m), True, False, seg, out)
+        elif finite.any():
+            part = np.zeros(int(finite.sum()), dtype=np.bool_)
+            _walk_segments(_bool_c(m), True, False, np.ascontiguousarray(seg[finite]), part)
+            out[finite] = part
+        return out
+
+
+# --------------------------------------------------------------------------------------------
+# Rasterisation
+# --------------------------------------------------------------------------------------------
+
+
+def _iter_polygons(polygons: Sequence[shapely.geometry.base.BaseGeometry]) -> Iterator:
+    for geom in polygons:
+        if geom is None or geom.is_empty:
+            continue
+        if isinstance(geom, shapely.Polygon):
+            yield geom
+        elif isinstance(geom, shapely.MultiPolygon):
+            yield from (p for p in geom.geoms if not p.is_empty)
+        else:
+            raise GridError(f"no-fly zones must be polygons, got {geom.geom_type}")
+
+
+def _polygon_edges(poly: shapely.Polygon) -> np.ndarray:
+    """(E,4) x0, y0, x1, y1 of every ring's edges (exterior and holes) in metres."""
+    parts = []
+    for ring in (poly.exterior, *poly.interiors):
+        xy = np.asarray(ring.coords, dtype=np.float64)[:, :2]
+        if len(xy) >= 2:
+            parts.append(np.hstack([xy[:-1], xy[1:]]))
+    return np.concatenate(parts) if parts else np.empty((0, 4))
+
+
+def _fill_even_odd(blocked: np.ndarray, e: np.ndarray) -> None:
+    """OR into blocked the cells whose centre is inside one polygon (even-odd over its rings).
+
+    e is (E,4) u0, v0, u1, v1 in cell units (u along cols, v along rows).  For each row whose
+    centre line v = r + 0.5 an edge crosses (half-open in v so a vertex is counted once), the
+    crossing toggles parity for every cell whose centre lies right of it: +1 at the first such
+    column, then a cumulative sum along the row.  The work is confined to the polygon's bounding
+    box so that polygons are handled separately and unioned.
+    """
+    rows, cols = blocked.shape
+    u0, v0, u1, v1 = e[:, 0], e[:, 1], e[:, 2], e[:, 3]
+    vmin = np.minimum(v0, v1)
+    vmax = np.maximum(v0, v1)
+    # rows r with vmin <= r + 0.5 < vmax
+    r_lo = np.clip(np.ceil(vmin - 0.5), 0, rows).astype(np.int64)
+    r_hi = np.clip(np.ceil(vmax - 0.5) - 1, -1, rows - 1).astype(np.int64)
+    cnt = np.maximum(r_hi - r_lo + 1, 0)
+    total = int(cnt.sum())
+    if total == 0:
+        return
+    # Columns whose centre is right of u: c >= floor(u - 0.5) + 1.
+    umin = min(u0.min(), u1.min())
+    umax = max(u0.max(), u1.max())
+    cc0 = int(np.clip(math.floor(umin - 0.5) + 1, 0, cols))
+    cc1 = int(np.clip(math.floor(umax - 0.5) + 1, 0, cols))
+    if cc1 <= cc0:
+        return  # no cell centre lies between the polygon's extreme x values
+    has = cnt > 0
+    rr0 = int(r_lo[has].min())
+    rr1 = int(r_hi[has].max())
+    idx = np.repeat(np.arange(len(cnt)), cnt)
+    start = np.cumsum(cnt) - cnt
+    r = r_lo[idx] + (np.arange(total) - np.repeat(start, cnt))
+    t = (r + 0.5 - v0[idx]) / (v1[idx] - v0[idx])
+    u = u0[idx] + t * (u1[idx] - u0[idx])
+    c = np.clip(np.floor(u - 0.5) + 1, cc0, cc1).astype(np.int64)
+    acc = np.zeros((rr1 - rr0 + 1, cc1 - cc0 + 1), dtype=np.uint8)
+    np.add.at(acc, (r - rr0, c - cc0), 1)
+    # uint8 wraps modulo 256, which preserves parity.
+    inside = (np.cumsum(acc, axis=1, dtype=np.uint8) & 1).astype(np.bool_)[:, :-1]
+    blocked[rr0 : rr1 + 1, cc0:cc1] |= inside
+
+
+def build_grid(
+    polygons: Sequence[shapely.Polygon],
+    bounds_xy_m: tuple[float, float, float, float],
+    cell_size_m: float = CELL_SIZE_M,
+    margin_m: float = 30.0,
+) -> Grid:
+    """Rasterise NFZ polygons (local metres) over bounds (xmin, ymin, xmax, ymax).
+
+    The grid starts at (xmin, ymin) and has ceil(side / cell_size_m) cells per axis.
+    """
+    try:
+        cell_size_m = float(cell_size_m)
+        margin_m = float(margin_m)
+    except (TypeError, ValueError) as exc:
+        raise GridError(f"cell size and margin must be numbers: {exc}") from None
+    if not math.isfinite(cell_size_m):
+        raise GridError(f"cell size must be finite, got {cell_size_m}")
+    if cell_size_m <= 0:
+        raise GridError(f"cell size must be positive, got {cell_size_m}")
+    if not (math.isfinite(margin_m) and margin_m >= 0):
+        raise GridError(f"margin must be finite and >= 0, got {margin_m}")
+    if len(bounds_xy_m) != 4 or not all(math.isfinite(b) for b in bounds_xy_m):
+        raise GridError(f"bounds must be 4 finite numbers (xmin, ymin, xmax, ymax): {bounds_xy_m}")
+    xmin, ymin, xmax, ymax = (float(b) for b in bounds_xy_m)
+    width, height = xmax - xmin, ymax - ymin
+    if width <= 0 or height <= 0:
+        raise GridError(f"bounds are empty: {bounds_xy_m}")
+    limit = MAX_AREA_SIDE_M + PADDING_ALLOWANCE_M
+    if width > limit or height > limit:
+        raise GridError(
+            f"bounds {width:.0f} m x {height:.0f} m exceed the largest area side "
+            f"{MAX_AREA_SIDE_M:.0f} m (+{PADDING_ALLOWANCE_M:.0f} m padding)"
+        )
+    # A side that is an exact multiple of the cell size must not gain a row to rounding.
+    cols = max(1, math.ceil(width / cell_size_m - 1e-9))
+    rows = max(1, math.ceil(height / cell_size_m - 1e-9))
+    if rows * cols > MAX_CELLS:
+        raise GridError(
+            f"{rows} x {cols} = {rows * cols} cells exceeds the limit of {MAX_CELLS}; "
+            "use a larger cell size"
+        )
+
+    blocked = np.zeros((rows, cols), dtype=np.bool_)
+    all_edges = []
+    for poly in _iter_polygons(polygons):
+        e = _polygon_edges(poly)
+        if len(e) == 0:
+            continue
+        e = e.copy()
+        e[:, [0, 2]] = (e[:, [0, 2]] - xmin) / cell_size_m
+        e[:, [1, 3]] = (e[:, [1, 3]] - ymin) / cell_size_m
+        _fill_even_odd(blocked, e)
+        all_edges.append(e)
+    if all_edges:
+        e = np.concatenate(all_edges)
+        # Kernel order is (y0, x0, y1, x1): rows first.
+        seg = np.ascontiguousarray(e[:, [1, 0, 3, 2]])
+        seg = seg[np.isfinite(seg).all(axis=1)]
+        _walk_segments(blocked, True, True, seg, np.empty(len(seg), dtype=np.bool_))
+
+    if blocked.any():
+        # Distance from each free cell centre to the nearest blocked cell centre, in metres.
+        distance = ndimage.distance_transform_edt(~blocked, sampling=cell_size_m).astype(np.float32)
+    else:
+        distance = np.full((rows, cols), np.inf, dtype=np.float32)
+    danger = ~blocked & (distance <= margin_m)
+    return Grid(
+        origin_xy_m=(xmin, ymin),
+        cell_size_m=float(cell_size_m),
+        blocked=blocked,
+        danger=danger,
+        distance_m=distance,
+        margin_m=float(margin_m),
+    )

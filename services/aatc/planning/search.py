@@ -1,0 +1,368 @@
+"""Grid searches for the global layer: A*, Basic Theta* and Lazy Theta* (numba-compiled).
+
+They run over a bool ``traversable`` array (rows, cols); nodes are cell centres, 8-connected.
+A diagonal move needs both orthogonal neighbours traversable (no corner cutting), which is
+exactly the rule ``line_of_sight`` applies to a one-cell diagonal, so every edge of every path
+has line of sight.
+
+* ``astar``: octile heuristic, optimal over the 8-connected graph.
+* ``theta_star``: Basic Theta* (Nash, Daniel, Koenig, Felner 2007): on relaxing a neighbour,
+  try the expanding node's parent directly when it has line of sight.
+* ``lazy_theta_star``: Lazy Theta* (Nash, Koenig, Tovey 2010): assume line of sight when
+  relaxing, verify once when the node is expanded, and repair from the closed neighbours if not.
+
+All three share one compiled kernel (``_search``, selected by ``mode``) and the segment
+traversal of ``aatc.planning.grid``, to keep numba's compile time and signature count small.
+Per search the kernel allocates g (float64), parent (int32 flat index) and closed (uint8) per
+cell plus a binary heap with lazy deletion (stale entries are skipped when popped).  Heap ties
+on f are broken toward larger g, which keeps A* from flooding the many equal-f nodes of open
+terrain.
+
+Note on numba's cache: it does not notice edits to ``aatc.planning.grid``'s kernels when
+loading this module's cached machine code; delete ``__pycache__/*.nbi|*.nbc`` after editing
+them.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from aatc.planning.grid import _bool_c, _walk_one, _walk_segments
+from aatc.scenario.model import PLANNER_ALGORITHMS
+
+__all__ = [
+    "SEARCHES",
+    "SearchResult",
+    "astar",
+    "drop_collinear",
+    "lazy_theta_star",
+    "line_of_sight",
+    "path_length",
+    "theta_star",
+]
+
+_ASTAR, _THETA, _LAZY = 0, 1, 2
+_SQRT2 = math.sqrt(2.0)
+#: f values closer than this are a tie (broken toward larger g).  Costs are sums of 1 and sqrt2
+#: (or Euclidean lengths), so rounding makes truly equal f differ by a few ulp; 1e-9 absorbs that
+#: while being far below any real difference between path lengths on grids of this size.
+_F_EPS = 1e-9
+
+
+@dataclass(frozen=True, eq=False)
+class SearchResult:
+    found: bool
+    #: (K,2) int (row, col) from start to goal inclusive; empty if not found.
+    cells: np.ndarray
+    #: Path length in cell units (Euclidean between consecutive cells).
+    length_cells: float
+    #: Nodes expanded (popped and closed).
+    expanded: int
+    #: Line-of-sight checks (0 for A*).
+    los_checks: int
+
+
+# --------------------------------------------------------------------------------------------
+# Heap: parallel arrays (f, g, node); the root is the smallest f, ties to the largest g.
+# --------------------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def _before(fa: float, ga: float, fb: float, gb: float) -> bool:
+    if fa < fb - _F_EPS:
+        return True
+    if fb < fa - _F_EPS:
+        return False
+    return ga > gb
+
+
+@njit(cache=True)
+def _sift_up(hf: np.ndarray, hg: np.ndarray, hn: np.ndarray, i: int) -> None:
+    f, g, n = hf[i], hg[i], hn[i]
+    while i > 0:
+        p = (i - 1) >> 1
+        if not _before(f, g, hf[p], hg[p]):
+            break
+        hf[i], hg[i], hn[i] = hf[p], hg[p], hn[p]
+        i = p
+    hf[i], hg[i], hn[i] = f, g, n
+
+
+@njit(cache=True)
+def _sift_down(hf: np.ndarray, hg: np.ndarray, hn: np.ndarray, size: int) -> None:
+    f, g, n = hf[0], hg[0], hn[0]
+    i = 0
+    while True:
+        child = 2 * i + 1
+        if child >= size:
+            break
+        right = child + 1
+        if right < size and _before(hf[right], hg[right], hf[child], hg[child]):
+            child = right
+        if not _before(hf[child], hg[child], f, g):
+            break
+        hf[i], hg[i], hn[i] = hf[child], hg[child], hn[child]
+        i = child
+    hf[i], hg[i], hn[i] = f, g, n
+
+
+@njit(cache=True)
+def _los(trav: np.ndarray, ra: int, ca: int, rb: int, cb: int) -> bool:
+    # Centre to centre in cell units; a cell is bad when trav is False.
+    return _walk_one(trav, False, False, ra + 0.5, ca + 0.5, rb + 0.5, cb + 0.5)
+
+
+@njit(cache=True)
+def _search(trav: np.ndarray, sr: int, sc: int, gr: int, gc: int, mode: int):
+    """Returns (found, cells (K,2) int64, length, expanded, los_checks)."""
+    rows, cols = trav.shape
+    n_cells = rows * cols
+    g = np.full(n_cells, np.inf)
+    parent = np.full(n_cells, -1, dtype=np.int32)
+    closed = np.zeros(n_cells, dtype=np.uint8)
+    cap = 1024
+    hf = np.empty(cap)
+    hg = np.empty(cap)
+    hn = np.empty(cap, dtype=np.int32)
+
+    start = sr * cols + sc
+    goal = gr * cols + gc
+    g[start] = 0.0
+    parent[start] = start
+    dr0 = abs(gr - sr)
+    dc0 = abs(gc - sc)
+    if mode == _ASTAR:
+        h0 = max(dr0, dc0) + (_SQRT2 - 1.0) * min(dr0, dc0)
+    else:
+        h0 = math.sqrt(dr0 * dr0 + dc0 * dc0)
+    hf[0], hg[0], hn[0] = h0, 0.0, start
+    size = 1
+    expanded = 0
+    los_checks = 0
+    found = False
+
+    while size > 0:
+        gs, s = hg[0], hn[0]
+        size -= 1
+        if size > 0:
+            hf[0], hg[0], hn[0] = hf[size], hg[size], hn[size]
+            _sift_down(hf, hg, hn, size)
+        if closed[s] or gs > g[s]:
+            continue  # stale entry (lazy deletion)
+        r = s // cols
+        c = s - r * cols
+
+        if mode == _LAZY:
+            # Lazy Theta* SetVertex: the parent was assumed visible; verify now.
+            p = parent[s]
+            if p != s:
+                los_checks += 1
+                pr = p // cols
+                if not _los(trav, pr, p - pr * cols, r, c):
+                    best = np.inf
+                    best_p = -1
+                    for dr in range(-1, 2):
+                        for dc in range(-1, 2):
+                            if dr == 0 and dc == 0:
+                                continue
+                            nr = r + dr
+                            nc = c + dc
+                            if nr < 0 or nr >= rows or nc < 0 or nc >= cols:
+                                continue
+                            if not trav[nr, nc]:
+                                continue
+                            if dr != 0 and dc != 0 and not (trav[r, nc] and trav[nr, c]):
+                                continue
+                            nb = nr * cols + nc
+                            if not closed[nb]:
+                                continue
+                            cand = g[nb] + (_SQRT2 if dr != 0 and dc != 0 else 1.0)
+                            if cand < best:
+                                best = cand
+                                best_p = nb
+                    # s was reached from a closed neighbour, so best_p always exists.
+                    if best_p >= 0:
+                        g[s] = best
+                        parent[s] = best_p
+
+        closed[s] = 1
+        expanded += 1
+        if s == goal:
+            found = True
+            break
+
+        gcur = g[s]
+        p = parent[s]
+        pr = p // cols
+        pc = p - pr * cols
+        for dr in range(-1, 2):
+            for dc in range(-1, 2):
+                if dr == 0 and dc == 0:
+                    continue
+                nr = r + dr
+                nc = c + dc
+                if nr < 0 or nr >= rows or nc < 0 or nc >= cols:
+                    continue
+                if not trav[nr, nc]:
+                    continue
+                diagonal = dr != 0 and dc != 0
+                if diagonal and not (trav[r, nc] and trav[nr, c]):
+                    continue  # no corner cutting
+                nb = nr * cols + nc
+                if closed[nb]:
+                    continue
+                step = _SQRT2 if diagonal else 1.0
+                if mode == _ASTAR or p == s:
+                    ng = gcur + step
+                    np_ = s
+                else:
+                    er = nr - pr
+                    ec = nc - pc
+                    via_parent = g[p] + math.sqrt(er * er + ec * ec)
+                    if mode == _THETA:
+                        los_checks += 1
+                        if _los(trav, pr, pc, nr, nc):
+                            ng = via_parent
+                            np_ = p
+                        else:
+                            ng = gcur + step
+                            np_ = s
+                    else:
+                        ng = via_parent
+                        np_ = p
+                if ng < g[nb]:
+                    g[nb] = ng
+                    parent[nb] = np_
+                    hr = abs(gr - nr)
+                    hc = abs(gc - nc)
+                    if mode == _ASTAR:
+                        h = max(hr, hc) + (_SQRT2 - 1.0) * min(hr, hc)
+                    else:
+                        h = math.sqrt(hr * hr + hc * hc)
+                    if size == cap:
+                        cap *= 2
+                        nf = np.empty(cap)
+                        ngv = np.empty(cap)
+                        nn = np.empty(cap, dtype=np.int32)
+                        nf[:size] = hf[:size]
+                        ngv[:size] = hg[:size]
+                        nn[:size] = hn[:size]
+                        hf, hg, hn = nf, ngv, nn
+                    hf[size], hg[size], hn[size] = ng + h, ng, nb
+                    _sift_up(hf, hg, hn, size)
+                    size += 1
+
+    if not found:
+        return False, np.empty((0, 2), dtype=np.int64), 0.0, expanded, los_checks
+    k = 1
+    v = goal
+    while v != start:
+        v = parent[v]
+        k += 1
+    cells = np.empty((k, 2), dtype=np.int64)
+    v = goal
+    for i in range(k - 1, -1, -1):
+        vr = v // cols
+        cells[i, 0] = vr
+        cells[i, 1] = v - vr * cols
+        v = parent[v]
+    length = 0.0
+    for i in range(1, k):
+        er = cells[i, 0] - cells[i - 1, 0]
+        ec = cells[i, 1] - cells[i - 1, 1]
+        length += math.sqrt(er * er + ec * ec)
+    return True, cells, length, expanded, los_checks
+
+
+# --------------------------------------------------------------------------------------------
+# Python API
+# --------------------------------------------------------------------------------------------
+
+
+def _rc(rc: object, shape: tuple[int, int], what: str) -> tuple[int, int]:
+    r, c = (int(v) for v in np.asarray(rc).reshape(2))
+    if not (0 <= r < shape[0] and 0 <= c < shape[1]):
+        raise ValueError(f"{what} cell ({r}, {c}) is outside the grid of shape {shape}")
+    return r, c
+
+
+def _run(traversable: np.ndarray, start_rc: object, goal_rc: object, mode: int) -> SearchResult:
+    trav = _bool_c(traversable)
+    if trav.ndim != 2:
+        raise ValueError(f"traversable must be 2-D, got shape {trav.shape}")
+    if trav.size >= 2**31:
+        raise ValueError("grid too large for int32 node indices")
+    sr, sc = _rc(start_rc, trav.shape, "start")
+    gr, gc = _rc(goal_rc, trav.shape, "goal")
+    if not (trav[sr, sc] and trav[gr, gc]):
+        return SearchResult(False, np.empty((0, 2), dtype=np.int64), 0.0, 0, 0)
+    found, cells, length, expanded, los_checks = _search(trav, sr, sc, gr, gc, mode)
+    return SearchResult(bool(found), cells, float(length), int(expanded), int(los_checks))
+
+
+def astar(traversable: np.ndarray, start_rc: object, goal_rc: object) -> SearchResult:
+    """Optimal 8-connected path (octile heuristic, no corner cutting)."""
+    return _run(traversable, start_rc, goal_rc, _ASTAR)
+
+
+def theta_star(traversable: np.ndarray, start_rc: object, goal_rc: object) -> SearchResult:
+    """Basic Theta* any-angle path (Euclidean heuristic)."""
+    return _run(traversable, start_rc, goal_rc, _THETA)
+
+
+def lazy_theta_star(traversable: np.ndarray, start_rc: object, goal_rc: object) -> SearchResult:
+    """Lazy Theta* any-angle path (one line-of-sight check per expansion)."""
+    return _run(traversable, start_rc, goal_rc, _LAZY)
+
+
+def line_of_sight(traversable: np.ndarray, a_rc: object, b_rc: object) -> bool:
+    """Centre-to-centre visibility: False if the segment touches any non-traversable cell.
+
+    Touching includes both side cells at an exact corner crossing, so a line of sight never
+    slips diagonally between two blocked cells.  Cells outside the array are not traversable.
+    """
+    trav = _bool_c(traversable)
+    a = np.asarray(a_rc, dtype=np.float64).reshape(2) + 0.5
+    b = np.asarray(b_rc, dtype=np.float64).reshape(2) + 0.5
+    seg = np.array([[a[0], a[1], b[0], b[1]]])
+    out = np.zeros(1, dtype=np.bool_)
+    _walk_segments(trav, False, False, seg, out)
+    return bool(out[0])
+
+
+def drop_collinear(cells: np.ndarray) -> np.ndarray:
+    """Keep only the first, last and turning points of a path (for waypoint lists).
+
+    A point is dropped when the incoming and outgoing steps point the same way (zero cross
+    product, positive dot product); on an A* path that leaves one point per straight run.
+    """
+    cells = np.asarray(cells)
+    if len(cells) <= 2:
+        return cells.copy()
+    d = np.diff(cells.astype(np.int64), axis=0)
+    d_in, d_out = d[:-1], d[1:]
+    cross = d_in[:, 0] * d_out[:, 1] - d_in[:, 1] * d_out[:, 0]
+    dot = (d_in * d_out).sum(axis=1)
+    keep = np.ones(len(cells), dtype=np.bool_)
+    keep[1:-1] = ~((cross == 0) & (dot > 0))
+    return cells[keep]
+
+
+def path_length(cells: np.ndarray) -> float:
+    """Sum of Euclidean lengths between consecutive points (any units)."""
+    cells = np.asarray(cells, dtype=np.float64)
+    if len(cells) < 2:
+        return 0.0
+    return float(np.hypot(*np.diff(cells, axis=0).T).sum())
+
+
+#: The searches by the names ``aatc.scenario.model.PLANNER_ALGORITHMS`` uses.
+#: PLANNER_ALGORITHMS lists them in this order: A*, Theta*, Lazy Theta*.
+SEARCHES: dict[str, Callable[[np.ndarray, object, object], SearchResult]] = dict(
+    zip(PLANNER_ALGORITHMS, (astar, theta_star, lazy_theta_star), strict=True)
+)

@@ -1,0 +1,1 @@
+"""The drone service core (pure): an ``Area`` ingests telemetry and emits commands."""

@@ -1,0 +1,544 @@
+"""The drone service core: one area's drones, routes and per-tick commands.
+
+An ``Area`` is pure: no I/O, no clock of its own, no Zenoh.  The bench drives
+it in-process; the Zenoh nodes wrap it.  Its life cycle per drone:
+
+    register (route planned once by the global layer)
+      -> telemetry each tick -> a command each tick (VELOCITY, LAND or HOLD)
+      -> LAND after the last goal  (or LOST after a long silence)
+
+Every drone it has heard from stays an obstacle for all the others, whether
+it follows its commands or not: a *rogue* drone (flying against its commands)
+is detected and given no braking credit; a *silent* drone (no telemetry) is
+dead-reckoned by the drone link-loss contract with a growing uncertainty
+until it reports again or is declared lost.
+
+State is kept as arrays indexed by a row per drone, so a tick is array work
+over every drone of the area.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import IntEnum
+from typing import Any
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from aatc.constants import LINK_LOSS_HOLD_S, MAX_ACCEL_MPS2, MAX_SPEED_MPS, TICK_S
+from aatc.planning import PlanStatus, RoutePlanner
+from aatc.reactive.apf import (
+    DroneObstacles,
+    Guidance,
+    command_velocities,
+    find_obstacles,
+)
+from aatc.reactive.constants import APFConstants
+from aatc.service.environment import Environment
+from aatc.service.types import (
+    CommandBatch,
+    CommandKind,
+    IngestReport,
+    Registration,
+    RegistrationResult,
+    TelemetryBatch,
+)
+
+__all__ = ["Area", "AreaConfig", "DroneStatus", "Route"]
+
+
+class DroneStatus(IntEnum):
+    #: Registered with a route, no telemetry yet.
+    REGISTERED = 0
+    #: Flying its route.
+    ACTIVE = 1
+    #: Registered, but there is no route to its goals: told to HOLD.
+    NO_ROUTE = 2
+    #: Told to LAND at its last goal.
+    LANDED = 3
+    #: Silent for longer than ``lost_after_s``: forgotten.
+    LOST = 4
+
+
+_TERMINAL = (DroneStatus.LANDED, DroneStatus.LOST)
+
+
+@dataclass(frozen=True)
+class AreaConfig:
+    """Service-side behaviour; scenario ``settings`` feed the first fields."""
+
+    waypoint_radius_m: float = 2.0
+    #: Route corners (inserted by the planner) count as passed within this.
+    corner_radius_m: float = 15.0
+    #: Telemetry older than this makes a drone silent.
+    stale_after_s: float = 1.5 * TICK_S
+    #: A silent drone is forgotten after this long.
+    lost_after_s: float = 120.0
+    #: Growth of a silent drone's position uncertainty, and its cap.
+    silent_growth_mps: float = 1.0
+    silent_max_inflate_m: float = 60.0
+    #: Reported velocity this far from what the last command allows: rogue...
+    rogue_tolerance_mps: float = 1.0
+    #: ...for this many consecutive ticks.
+    rogue_ticks: int = 2
+    #: Farther than this from its route segment, a drone gets a new route.
+    stray_m: float = 60.0
+    replan_cooldown_s: float = 10.0
+    max_speed_mps: float = MAX_SPEED_MPS
+    max_accel_mps2: float = MAX_ACCEL_MPS2
+
+    @classmethod
+    def from_settings(cls, env: Environment, **overrides: Any) -> AreaConfig:
+        return cls(waypoint_radius_m=env.settings.waypoint_radius_m, **overrides)
+
+
+@dataclass(frozen=True)
+class Route:
+    """A drone's global route in local metres; point 0 is where it started."""
+
+    points_m: np.ndarray  # (P, 3)
+    is_goal: np.ndarray  # (P,) bool: a scenario goal (else a planner corner)
+    #: Distance along the route from each point to the next goal at or after it.
+    goal_rem_m: np.ndarray  # (P,)
+
+    @property
+    def length_m(self) -> float:
+        return float(np.linalg.norm(np.diff(self.points_m, axis=0), axis=1).sum())
+
+
+class Area:
+    """One area's drones.  See the module docstring."""
+
+    def __init__(
+        self,
+        env: Environment,
+        config: AreaConfig | None = None,
+        constants: APFConstants | None = None,
+        planner: RoutePlanner | None = None,
+    ) -> None:
+        self.env = env
+        self.config = config or AreaConfig.from_settings(env)
+        self.constants = (constants or APFConstants()).validate()
+        self.planner = planner or env.planner()
+        self._events: list[dict[str, Any]] = []
+        self._uids: list[str] = []
+        self._row: dict[str, int] = {}
+        self._routes: list[Route | None] = []
+        self._flat_dirty = True
+        cap = 64
+        self._pos = np.zeros((cap, 3))
+        self._vel = np.zeros((cap, 3))
+        self._t_seen = np.full(cap, -np.inf)
+        self._status = np.zeros(cap, np.int8)
+        self._wp = np.zeros(cap, np.int64)
+        self._cmd_vel = np.zeros((cap, 3))
+        self._cmd_basis_vel = np.zeros((cap, 3))
+        self._cmd_valid = np.zeros(cap, bool)
+        self._rogue_count = np.zeros(cap, np.int64)
+        self._rogue = np.zeros(cap, bool)
+        self._last_replan = np.full(cap, -np.inf)
+        self._reason: list[str] = []
+
+    # --- public interface ------------------------------------------------
+
+    def register(self, reg: Registration) -> RegistrationResult:
+        """Plan the drone's route once; a bad registration changes nothing."""
+        problem = _registration_problem(reg)
+        if problem is None and reg.uid in self._row:
+            row = self._row[reg.uid]
+            if self._status[row] not in _TERMINAL:
+                problem = f"drone {reg.uid!r} is already registered and flying"
+        if problem is not None:
+            return RegistrationResult(reg.uid, False, "invalid", problem)
+        wps = np.asarray(reg.waypoints, dtype=np.float64)
+        local = self.env.frame.to_local(wps[:, 0], wps[:, 1], wps[:, 2])
+        route, status, message = self._plan(local)
+        row = self._allocate(reg.uid)
+        self._pos[row] = local[0]
+        self._vel[row] = 0.0
+        self._t_seen[row] = -np.inf
+        self._cmd_valid[row] = False
+        self._rogue[row] = False
+        self._rogue_count[row] = 0
+        self._last_replan[row] = reg.time_s
+        self._routes[row] = route
+        self._wp[row] = 1
+        self._flat_dirty = True
+        if route is None:
+            self._status[row] = DroneStatus.NO_ROUTE
+            self._reason[row] = f"no route: {message}"
+            self._emit(reg.time_s, "no_route", reg.uid, status=status, message=message)
+            return RegistrationResult(reg.uid, True, status, message)
+        self._status[row] = DroneStatus.REGISTERED
+        self._reason[row] = ""
+        lla = self.env.frame.to_lnglatalt(route.points_m)
+        self._emit(reg.time_s, "route", reg.uid, length_m=round(route.length_m, 2))
+        return RegistrationResult(reg.uid, True, "ok", message, lla, route.length_m)
+
+    def ingest(self, batch: TelemetryBatch) -> IngestReport:
+        """Take the latest position/velocity of each drone in the batch."""
+        n = len(batch)
+        if n == 0:
+            return IngestReport(0)
+        rows = np.array([self._row.get(u, -1) for u in batch.uids], dtype=np.int64)
+        t = np.asarray(batch.time_s, dtype=np.float64).reshape(n)
+        pos = np.asarray(batch.pos, dtype=np.float64).reshape(n, 3)
+        vel = np.asarray(batch.vel_enu_mps, dtype=np.float64).reshape(n, 3)
+        finite = np.isfinite(pos).all(axis=1) & np.isfinite(vel).all(axis=1) & np.isfinite(t)
+        in_range = (np.abs(pos[:, 0]) <= 180.0) & (np.abs(pos[:, 1]) <= 90.0)
+        known = rows >= 0
+        safe_rows = np.where(known, rows, 0)
+        live = known & ~np.isin(self._status[safe_rows], _TERMINAL)
+        fresh = t > self._t_seen[safe_rows]
+        ok = finite & in_range & live & fresh
+        # A batch holding one drone twice keeps its last row only.
+        if ok.any():
+            last = np.zeros(len(self._uids), np.int64) - 1
+            last[rows[ok]] = np.nonzero(ok)[0]
+            dup = ok.copy()
+            dup[last[rows[ok]]] = False
+            ok &= ~dup
+        else:
+            dup = np.zeros(n, bool)
+        rejected: list[tuple[str, str]] = []
+        for i in np.nonzero(~ok)[0]:
+            uid = batch.uids[i]
+            if not known[i]:
+                why = "unknown uid: drone is not registered"
+            elif not live[i]:
+                why = f"drone is {DroneStatus(self._status[rows[i]]).name.lower()}"
+            elif not finite[i]:
+                why = "non-finite position, velocity or time"
+            elif not in_range[i]:
+                why = "position out of range (lng -180..180, lat -90..90)"
+            elif dup[i]:
+                why = "duplicate row in batch (the last one was taken)"
+            else:
+                why = "out-of-order telemetry (older than the last report)"
+            rejected.append((uid, why))
+        r = rows[ok]
+        if len(r):
+            self._pos[r] = self.env.frame.to_local(pos[ok, 0], pos[ok, 1], pos[ok, 2])
+            self._vel[r] = vel[ok]
+            self._t_seen[r] = t[ok]
+            started = self._status[r] == DroneStatus.REGISTERED
+            self._status[r[started]] = DroneStatus.ACTIVE
+        return IngestReport(int(ok.sum()), tuple(rejected))
+
+    def tick(self, now_s: float) -> CommandBatch:
+        """One command for every drone that reported within ``stale_after_s``."""
+        n = len(self._uids)
+        if n == 0:
+            return CommandBatch.empty(now_s)
+        cfg = self.config
+        status = self._status[:n]
+        age = now_s - self._t_seen[:n]
+        heard = np.isfinite(age) & ~np.isin(status, _TERMINAL)
+        fresh = heard & (age <= cfg.stale_after_s)
+        silent = heard & ~fresh
+        lost = silent & (age > cfg.lost_after_s)
+        for row in np.nonzero(lost)[0]:
+            self._status[row] = DroneStatus.LOST
+            self._emit(now_s, "lost", self._uids[row], silent_s=round(float(age[row]), 1))
+        silent &= ~lost
+        self._detect_rogues(fresh, now_s)
+
+        # Every drone heard from is an obstacle, at its best-known position.
+        obstacle_rows = np.nonzero(fresh | silent)[0]
+        obs_pos, obs_vel, inflate = self._obstacle_state(obstacle_rows, age)
+        coop = fresh[obstacle_rows] & ~self._rogue[obstacle_rows]
+        drones = DroneObstacles(obs_pos, obs_vel, inflate, coop)
+        obstacle_of_row = np.full(n, -1, np.int64)
+        obstacle_of_row[obstacle_rows] = np.arange(len(obstacle_rows))
+
+        flying = fresh & (status == DroneStatus.ACTIVE)
+        rows = np.nonzero(flying)[0]
+        self._ensure_flat()
+        land = self._advance_waypoints(rows)
+        self._replan_strays(rows[~land], now_s)
+        self._ensure_flat()
+        steer = rows[~land]
+
+        vel_cmd = np.zeros((len(steer), 3))
+        if len(steer):
+            g = self._guidance(steer, obstacle_of_row)
+            manned = self.env.manned_prediction(now_s, self.constants.manned_horizon_s)
+            terms = find_obstacles(
+                g.pos_m,
+                g.obstacle_row,
+                drones,
+                manned,
+                self.env.nfz,
+                self.constants,
+                drone_tree=cKDTree(obs_pos) if len(obs_pos) else None,
+            )
+            vel_cmd = command_velocities(g, terms, self.constants, cfg.max_speed_mps)
+
+        # Assemble: steered drones, drones landing now, drones with no route.
+        landing = rows[land]
+        holding = np.nonzero(fresh & (status == DroneStatus.NO_ROUTE))[0]
+        out_rows = np.concatenate([steer, landing, holding])
+        kinds = np.concatenate(
+            [
+                np.full(len(steer), CommandKind.VELOCITY, np.int8),
+                np.full(len(landing), CommandKind.LAND, np.int8),
+                np.full(len(holding), CommandKind.HOLD, np.int8),
+            ]
+        )
+        vel = np.concatenate([vel_cmd, np.zeros((len(landing) + len(holding), 3))])
+        self._cmd_vel[out_rows] = vel
+        self._cmd_basis_vel[out_rows] = self._vel[out_rows]
+        self._cmd_valid[out_rows] = kinds == CommandKind.VELOCITY
+        self._status[landing] = DroneStatus.LANDED
+        for row in landing:
+            self._emit(now_s, "land", self._uids[row])
+        wp = self._wp[out_rows].copy()
+        nxt = np.full((len(out_rows), 3), np.nan)
+        has_route = np.array([self._routes[r] is not None for r in out_rows], bool)
+        if has_route.any():
+            idx = self._flat_start[out_rows[has_route]] + np.minimum(
+                wp[has_route], self._flat_len[out_rows[has_route]] - 1
+            )
+            nxt[has_route] = self.env.frame.to_lnglatalt(self._flat_pts[idx])
+        reasons = tuple(self._reason[r] for r in out_rows)
+        return CommandBatch(
+            now_s, tuple(self._uids[r] for r in out_rows), kinds, vel, nxt, wp, reasons
+        )
+
+    # --- read-only views -----------------------------------------------------
+
+    def status_of(self, uid: str) -> DroneStatus:
+        return DroneStatus(self._status[self._row[uid]])
+
+    def route_of(self, uid: str) -> Route | None:
+        return self._routes[self._row[uid]]
+
+    def is_rogue(self, uid: str) -> bool:
+        return bool(self._rogue[self._row[uid]])
+
+    def drain_events(self) -> list[dict[str, Any]]:
+        """Service events since the last call (route, replan, rogue, lost, land...)."""
+        events, self._events = self._events, []
+        return events
+
+    # --- details ----------------------------------------------------------------
+
+    def _emit(self, t: float, kind: str, uid: str, **fields: Any) -> None:
+        self._events.append({"t": t, "type": kind, "uid": uid, **fields})
+
+    def _allocate(self, uid: str) -> int:
+        if uid in self._row:
+            return self._row[uid]
+        row = len(self._uids)
+        if row >= len(self._pos):
+            self._grow(2 * len(self._pos))
+        self._uids.append(uid)
+        self._row[uid] = row
+        self._routes.append(None)
+        self._reason.append("")
+        return row
+
+    def _grow(self, cap: int) -> None:
+        for name in (
+            "_pos", "_vel", "_t_seen", "_status", "_wp", "_cmd_vel", "_cmd_basis_vel",
+            "_cmd_valid", "_rogue_count", "_rogue", "_last_replan",
+        ):  # fmt: skip
+            old = getattr(self, name)
+            fill = -np.inf if name in ("_t_seen", "_last_replan") else 0
+            new = np.full((cap, *old.shape[1:]), fill, dtype=old.dtype)
+            new[: len(old)] = old
+            setattr(self, name, new)
+
+    def _plan(self, local: np.ndarray) -> tuple[Route | None, str, str]:
+        """Route through ``local`` (K, 3): the first point is the start."""
+        pts: list[np.ndarray] = [local[:1]]
+        goal: list[np.ndarray] = [np.zeros(1, bool)]
+        for leg in range(len(local) - 1):
+            a, b = local[leg], local[leg + 1]
+            res = self.planner.plan(a[:2], b[:2])
+            if res.status != PlanStatus.OK:
+                where = f"leg {leg} (waypoint {leg} -> {leg + 1})"
+                return None, str(res.status.value), f"{where}: {res.message}"
+            xy = np.asarray(res.path_xy, dtype=np.float64)
+            seg = np.linalg.norm(np.diff(xy, axis=0), axis=1)
+            frac = np.concatenate([[0.0], np.cumsum(seg)]) / max(float(seg.sum()), 1e-9)
+            z = a[2] + frac * (b[2] - a[2])
+            leg_pts = np.column_stack([xy, z])[1:]
+            pts.append(leg_pts)
+            flags = np.zeros(len(leg_pts), bool)
+            flags[-1] = True
+            goal.append(flags)
+        points = np.concatenate(pts)
+        is_goal = np.concatenate(goal)
+        return Route(points, is_goal, _goal_remaining(points, is_goal)), "ok", ""
+
+    def _ensure_flat(self) -> None:
+        """Concatenate every route into flat arrays (only after a change)."""
+        if not self._flat_dirty:
+            return
+        n = len(self._uids)
+        lens = np.array([len(r.points_m) if r is not None else 0 for r in self._routes], np.int64)
+        starts = np.concatenate([[0], np.cumsum(lens)[:-1]]).astype(np.int64)
+        routes = [r for r in self._routes if r is not None]
+        if routes:
+            self._flat_pts = np.concatenate([r.points_m for r in routes])
+            self._flat_goal = np.concatenate([r.is_goal for r in routes])
+            self._flat_rem = np.concatenate([r.goal_rem_m for r in routes])
+        else:
+            self._flat_pts, self._flat_goal, self._flat_rem = np.zeros((0, 3)), np.zeros(0, bool), np.zeros(0)
+        self._flat_start = np.zeros(max(n, 1), np.int64)
+        self._flat_len = np.zeros(max(n, 1), np.int64)
+        self._flat_start[:n] = starts
+        self._flat_len[:n] = lens
+        self._flat_dirty = False
+
+    def _advance_waypoints(self, rows: np.ndarray) -> np.ndarray:
+        """Move each drone's target past reached waypoints; True where it lands."""
+        land = np.zeros(len(rows), bool)
+        if not len(rows):
+            return land
+        p = self._pos[rows]
+        cfg = self.config
+        # A drone may pass a few close corners within one tick.
+        for _ in range(4):
+            start, length, wp = self._flat_start[rows], self._flat_len[rows], self._wp[rows]
+            tgt_i = start + wp
+            tgt = self._flat_pts[tgt_i]
+            prev = self._flat_pts[tgt_i - 1]
+            is_goal = self._flat_goal[tgt_i]
+            d = np.linalg.norm(p - tgt, axis=1)
+            seg = tgt - prev
+            passed = (np.einsum("ij,ij->i", p - tgt, seg) > 0) & (d < 3 * cfg.corner_radius_m)
+            reached = np.where(
+                is_goal, d <= cfg.waypoint_radius_m, (d <= cfg.corner_radius_m) | passed
+            )
+            reached &= ~land
+            last = wp >= length - 1
+            land |= reached & last
+            step = reached & ~last
+            if not step.any():
+                break
+            self._wp[rows[step]] += 1
+        return land
+
+    def _replan_strays(self, rows: np.ndarray, now_s: float) -> None:
+        """New route for drones far off theirs or with an NFZ in the way."""
+        if not len(rows):
+            return
+        cfg = self.config
+        start, wp = self._flat_start[rows], self._wp[rows]
+        tgt = self._flat_pts[start + wp]
+        prev = self._flat_pts[start + wp - 1]
+        p = self._pos[rows]
+        off = _distance_to_segments(p[:, :2], prev[:, :2], tgt[:, :2])
+        cool = now_s - self._last_replan[rows] >= cfg.replan_cooldown_s
+        need = cool & (off > cfg.stray_m)
+        check = cool & ~need
+        if check.any():
+            clear = self.env.grid.segments_clear(p[check, :2], tgt[check, :2])
+            need[np.nonzero(check)[0][~clear]] = True
+        for row in rows[need]:
+            self._replan(int(row), now_s)
+
+    def _replan(self, row: int, now_s: float) -> None:
+        route = self._routes[row]
+        assert route is not None
+        self._last_replan[row] = now_s
+        goals = route.points_m[self._wp[row] :][route.is_goal[self._wp[row] :]]
+        new, status, message = self._plan(np.vstack([self._pos[row], goals]))
+        uid = self._uids[row]
+        if new is None:
+            self._emit(now_s, "replan_failed", uid, status=status, message=message)
+            return
+        self._routes[row] = new
+        self._wp[row] = 1
+        self._flat_dirty = True
+        self._emit(now_s, "replan", uid, length_m=round(new.length_m, 2))
+
+    def _guidance(self, rows: np.ndarray, obstacle_of_row: np.ndarray) -> Guidance:
+        idx = self._flat_start[rows] + self._wp[rows]
+        tgt = self._flat_pts[idx]
+        p = self._pos[rows]
+        goal_dist = np.linalg.norm(p - tgt, axis=1) + self._flat_rem[idx]
+        return Guidance(
+            p, self._vel[rows], tgt, self._flat_pts[idx - 1], goal_dist, obstacle_of_row[rows]
+        )
+
+    def _obstacle_state(
+        self, rows: np.ndarray, age: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Positions now, velocities and uncertainty of the drones at ``rows``."""
+        cfg = self.config
+        dt = np.maximum(age[rows], 0.0)
+        # What a drone flies without a link: its last command (or, never
+        # commanded, what it reported) for the hold time, then it brakes.
+        v = np.where(self._cmd_valid[rows, None], self._cmd_vel[rows], self._vel[rows])
+        silent = dt > cfg.stale_after_s
+        v = np.where(silent[:, None], v, self._vel[rows])
+        coast = np.minimum(dt, LINK_LOSS_HOLD_S)
+        speed = np.linalg.norm(v, axis=1, keepdims=True)
+        brake = np.where(dt[:, None] > LINK_LOSS_HOLD_S, v * speed / (2 * cfg.max_accel_mps2), 0.0)
+        pos = self._pos[rows] + v * coast[:, None] + np.where(silent[:, None], brake, 0.0)
+        vel = np.where((silent & (dt > LINK_LOSS_HOLD_S))[:, None], 0.0, v)
+        inflate = np.where(
+            silent, np.minimum(cfg.silent_growth_mps * dt, cfg.silent_max_inflate_m), 0.0
+        )
+        return pos, vel, inflate
+
+    def _detect_rogues(self, fresh: np.ndarray, now_s: float) -> None:
+        """Flag drones whose velocity disagrees with their last command."""
+        n = len(fresh)
+        rows = np.nonzero(fresh & self._cmd_valid[:n])[0]
+        if not len(rows):
+            return
+        cfg = self.config
+        basis = self._cmd_basis_vel[rows]
+        dv = self._cmd_vel[rows] - basis
+        reach = cfg.max_accel_mps2 * TICK_S
+        norm = np.linalg.norm(dv, axis=1, keepdims=True)
+        expected = basis + np.where(norm > reach, dv * (reach / np.maximum(norm, 1e-12)), dv)
+        off = np.linalg.norm(self._vel[rows] - expected, axis=1) > cfg.rogue_tolerance_mps
+        self._rogue_count[rows] = np.where(off, self._rogue_count[rows] + 1, 0)
+        now_rogue = self._rogue_count[rows] >= cfg.rogue_ticks
+        calm = ~off
+        changed = rows[(now_rogue & ~self._rogue[rows]) | (calm & self._rogue[rows])]
+        self._rogue[rows[now_rogue]] = True
+        self._rogue[rows[calm]] = False
+        for row in changed:
+            state = "rogue" if self._rogue[row] else "cooperative"
+            self._emit(now_s, state, self._uids[row])
+
+
+def _registration_problem(reg: Registration) -> str | None:
+    if not isinstance(reg.uid, str) or not reg.uid:
+        return "uid must be a non-empty string"
+    wps = np.asarray(reg.waypoints)
+    if wps.ndim != 2 or wps.shape[1] != 3 or len(wps) < 2:
+        return f"drone {reg.uid!r}: waypoints must be K >= 2 rows of (lng, lat, alt)"
+    if not np.issubdtype(wps.dtype, np.number) or not np.isfinite(wps).all():
+        return f"drone {reg.uid!r}: waypoints must be finite numbers"
+    if (np.abs(wps[:, 0]) > 180).any() or (np.abs(wps[:, 1]) > 84).any():
+        return f"drone {reg.uid!r}: waypoint lng/lat out of range"
+    if not math.isfinite(reg.time_s):
+        return f"drone {reg.uid!r}: registration time must be finite"
+    return None
+
+
+def _goal_remaining(points: np.ndarray, is_goal: np.ndarray) -> np.ndarray:
+    """Distance along the polyline from each point to the next goal point."""
+    seg = np.concatenate([np.linalg.norm(np.diff(points, axis=0), axis=1), [0.0]])
+    rem = np.zeros(len(points))
+    acc = 0.0
+    for i in range(len(points) - 1, -1, -1):  # route points, not drones
+        acc = 0.0 if is_goal[i] else acc + seg[i]
+        rem[i] = acc
+    return rem
+
+
+def _distance_to_segments(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    d = b - a
+    dd = np.einsum("ij,ij->i", d, d)
+    s = np.clip(np.einsum("ij,ij->i", p - a, d) / np.where(dd > 0, dd, 1.0), 0.0, 1.0)
+    return np.linalg.norm(p - (a + s[:, None] * d), axis=1)
