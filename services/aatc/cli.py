@@ -12,7 +12,6 @@ import statistics
 import sys
 import time
 from collections.abc import Sequence
-from pathlib import Path
 
 __all__ = ["main"]
 
@@ -43,7 +42,9 @@ class _InputError(Exception):
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="aatc", description="Autonomous air traffic control for drones")
+    p = argparse.ArgumentParser(
+        prog="aatc", description="Autonomous air traffic control for drones"
+    )
     sub = p.add_subparsers(metavar="COMMAND")
 
     run = sub.add_parser("run", help="fly scenarios through the bench; print and write the report")

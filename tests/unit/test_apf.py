@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import shapely
-
 from aatc.constants import MAX_SPEED_MPS, SEPARATION_M
 from aatc.reactive.apf import (
     DroneObstacles,
@@ -120,7 +119,9 @@ def test_head_on_drones_both_keep_right() -> None:
     pos = np.array([[0.0, 0.0, 60.0], [60.0, 0.0, 60.0]])
     target = np.array([[1000.0, 0.0, 60.0], [-1000.0, 0.0, 60.0]])
     g = _guidance(pos, target)
-    obstacles = DroneObstacles(pos, np.array([[5.0, 0, 0], [-5.0, 0, 0]]), np.zeros(2), np.ones(2, bool))
+    obstacles = DroneObstacles(
+        pos, np.array([[5.0, 0, 0], [-5.0, 0, 0]]), np.zeros(2), np.ones(2, bool)
+    )
     v = command_velocities(g, _terms_for(g, obstacles), C)
     assert v[0, 1] < -0.1  # A (heading east) veers south: its right
     assert v[1, 1] > 0.1  # B (heading west) veers north: its right
@@ -145,7 +146,9 @@ def test_approach_speed_is_capped_close_to_another_drone() -> None:
 def test_silent_drone_uncertainty_widens_the_berth() -> None:
     pos = np.array([[0.0, 0.0, 60.0]])
     other = np.array([[40.0, 5.0, 60.0]])
-    g = Guidance(pos, np.zeros((1, 3)), np.array([[1000.0, 0, 60]]), pos, np.array([1000.0]), np.array([-1]))
+    g = Guidance(
+        pos, np.zeros((1, 3)), np.array([[1000.0, 0, 60]]), pos, np.array([1000.0]), np.array([-1])
+    )
     sure = DroneObstacles(other, np.zeros((1, 3)), np.zeros(1), np.zeros(1, bool))
     vague = DroneObstacles(other, np.zeros((1, 3)), np.array([20.0]), np.zeros(1, bool))
     v_sure = command_velocities(g, _terms_for(g, sure), C)

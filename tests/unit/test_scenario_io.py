@@ -622,3 +622,12 @@ def test_every_suite_scenario_loads(path: Path) -> None:
     for s in scenarios:
         assert s.description
         assert parse_scenario(scenario_to_json(s)) == s
+
+
+def test_the_documented_example_is_valid() -> None:
+    doc = (SCENARIO_DIR.parent / "docs" / "scenario-format.md").read_text()
+    example = doc.split("```json\n", 1)[1].split("```", 1)[0]
+    s = parse_scenario(json.loads(example), "docs/scenario-format.md")
+    assert [d.uid for d in s.drones] == ["d1", "d2", "r1"]
+    assert s.settings.planner == "theta"
+    assert s.manned[0].uid == "heli1"

@@ -16,7 +16,14 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["DRAG_W_PER_MPS3", "DRIVE_EFFICIENCY", "GRAVITY_MPS2", "HOVER_POWER_W", "MASS_KG", "power_w"]
+__all__ = [
+    "DRAG_W_PER_MPS3",
+    "DRIVE_EFFICIENCY",
+    "GRAVITY_MPS2",
+    "HOVER_POWER_W",
+    "MASS_KG",
+    "power_w",
+]
 
 MASS_KG = 2.0
 GRAVITY_MPS2 = 9.81

@@ -38,7 +38,9 @@ def summarise(scenarios: list[dict[str, Any]]) -> dict[str, Any]:
 
 def run_failed(scenarios: list[dict[str, Any]]) -> bool:
     """The run fails if any drone died or entered a no-fly zone."""
-    return any(s["drones_dead"] or s["nfz_intrusions"] or s["losses_of_separation"] for s in scenarios)
+    return any(
+        s["drones_dead"] or s["nfz_intrusions"] or s["losses_of_separation"] for s in scenarios
+    )
 
 
 def write_outputs(

@@ -275,13 +275,20 @@ class _Bench:
         move = np.linalg.norm(p1 - p0, axis=1)
         if n >= 2:
             tree = cKDTree(p0)
-            pairs = tree.query_pairs(SEPARATION_M + 2 * float(move.max()) + 1e-6, output_type="ndarray")
+            pairs = tree.query_pairs(
+                SEPARATION_M + 2 * float(move.max()) + 1e-6, output_type="ndarray"
+            )
             if len(pairs):
                 i, j = pairs[:, 0], pairs[:, 1]
                 dmin = _segment_min_distance(p0[i], p1[i], p0[j], p1[j])
                 np.minimum.at(self.min_sep, rows[i], dmin)
                 np.minimum.at(self.min_sep, rows[j], dmin)
-                for a, b, d in zip(i[dmin < SEPARATION_M], j[dmin < SEPARATION_M], dmin[dmin < SEPARATION_M], strict=True):
+                for a, b, d in zip(
+                    i[dmin < SEPARATION_M],
+                    j[dmin < SEPARATION_M],
+                    dmin[dmin < SEPARATION_M],
+                    strict=True,
+                ):
                     self._kill_pair(t, int(rows[a]), int(rows[b]), float(d))
             # Nearest neighbour beyond the pair radius, for min_separation_m.
             dist, _ = tree.query(p1, k=2)
@@ -410,14 +417,18 @@ class _Bench:
         if not self.cfg.record_frames:
             return
         lla = self.frame.to_lnglatalt(self.pos)
-        rows = np.column_stack([np.round(lla[:, :2], 7), np.round(lla[:, 2:], 2), np.round(self.vel, 2)])
+        rows = np.column_stack(
+            [np.round(lla[:, :2], 7), np.round(lla[:, 2:], 2), np.round(self.vel, 2)]
+        )
         frame: dict[str, Any] = {"t": t, "drones": rows.tolist(), "state": self.state.tolist()}
         tracks = self.local.manned
         if len(tracks):
             mp, _, air = tracks.state_at(t)
             mlla = self.frame.to_lnglatalt(mp)
             frame["manned"] = [
-                [round(x, 7) for x in mlla[k, :2]] + [round(float(mlla[k, 2]), 1)] if air[k] else None
+                [round(x, 7) for x in mlla[k, :2]] + [round(float(mlla[k, 2]), 1)]
+                if air[k]
+                else None
                 for k in range(len(tracks))
             ]
         self.frames.append(frame)
@@ -498,4 +509,3 @@ def _segment_min_distance(
     dd = np.einsum("...j,...j->...", dr, dr)
     s = np.clip(-np.einsum("...j,...j->...", r0, dr) / np.where(dd > 0, dd, 1.0), 0.0, 1.0)
     return np.linalg.norm(r0 + s[..., None] * dr, axis=-1)
-

@@ -43,7 +43,9 @@ class LocalFrame:
         e, n, zone, _letter = utm.from_latlon(lat, lng)
         return cls(int(zone), lat >= 0.0, float(e), float(n), float(lng), float(lat))
 
-    def to_local(self, lng: np.ndarray, lat: np.ndarray, alt: np.ndarray | float = 0.0) -> np.ndarray:
+    def to_local(
+        self, lng: np.ndarray, lat: np.ndarray, alt: np.ndarray | float = 0.0
+    ) -> np.ndarray:
         """lng/lat/alt arrays -> local metres, shape ``(..., 3)``."""
         lng_a = np.asarray(lng, dtype=np.float64)
         lat_a = np.asarray(lat, dtype=np.float64)

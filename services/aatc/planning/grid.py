@@ -17,9 +17,11 @@ Because distances are centre-to-centre, a traversable cell's centre is more
 than ``margin_m`` from any blocked centre, i.e. more than about
 ``margin_m - cell_size_m / sqrt(2)`` from the NFZ boundary itself.
 
-The exact segment/grid traversal (``_walk_one``) is shared with
-``aatc.planning.search`` so that the planner's clearance checks and the
-searches' line-of-sight test agree cell for cell.
+The exact segment/grid traversal (``search._walk_one``) is shared with the
+searches, so that the planner's clearance checks and the searches' line of sight
+agree cell for cell; it lives in ``search`` with all the other numba code
+because numba's on-disk cache does not notice edits to jitted functions in
+other modules.
 """
 
 from __future__ import annotations
@@ -31,153 +33,21 @@ from functools import cached_property
 
 import numpy as np
 import shapely
-from numba import njit
 from scipy import ndimage
 
 from aatc.constants import CELL_SIZE_M, MAX_AREA_SIDE_M
+from aatc.planning.search import _bool_c, _walk_segments
 
 __all__ = ["MAX_CELLS", "PADDING_ALLOWANCE_M", "Grid", "GridError", "build_grid"]
 
 #: Bounds may exceed the fixed 40 km area by this much per side (padding around a patch).
 PADDING_ALLOWANCE_M = 2_000.0
-#: Largest grid accepted: bounds memory (a search keeps ~13 bytes per cell plus its heap).
+#: Largest grid accepted: bounds memory (a search keeps ~14 bytes per cell plus its heap).
 MAX_CELLS = 20_000_000
-#: Two crossing parameters closer than this count as an exact corner crossing.  Centre-to-centre
-#: segments in cell units produce exactly equal parameters at true corners, so this only
-#: matters for arbitrary float endpoints, where treating a near-corner as a corner is the
-#: conservative choice.
-_TIE_EPS = 1e-12
 
 
 class GridError(ValueError):
     """The requested grid is unusable (too big, degenerate bounds, bad cell size...)."""
-
-
-# --------------------------------------------------------------------------------------------
-# Exact segment traversal (numba).  Coordinates are in cell units: y along rows, x along cols;
-# cell (r, c) is [c, c+1) x [r, r+1).  One kernel serves three uses so that there is a single
-# definition of "the cells a segment touches" and few compiled signatures:
-#   check mode (mark=False): is every touched cell != bad (and inside the array)?
-#   mark mode  (mark=True):  set every touched in-array cell to `bad` (NFZ edge rasterisation).
-# --------------------------------------------------------------------------------------------
-
-
-@njit(cache=True)
-def _visit(mask: np.ndarray, bad: bool, r: int, c: int) -> bool:
-    """Check mode: is cell (r, c) acceptable?"""
-    rows, cols = mask.shape
-    if 0 <= r < rows and 0 <= c < cols:
-        return mask[r, c] != bad
-    # Outside the array nothing is known, so a checked segment leaving it is not clear.
-    return False
-
-
-@njit(cache=True)
-def _walk_one(
-    mask: np.ndarray, bad: bool, mark: bool, y0: float, x0: float, y1: float, x1: float
-) -> bool:
-    """Walk the cells of segment (y0, x0)-(y1, x1); see the section comment.
-
-    Check mode uses closed cells, i.e. touching counts: at an exact corner crossing both side
-    cells are visited and an endpoint on a cell boundary visits the cells on both sides.  Mark
-    mode uses open cells: a cell is marked only if the segment passes through its interior (the
-    midpoint of the segment's piece inside the cell is strictly inside), so an NFZ edge lying on
-    a grid line does not spill into the neighbouring row or column.  Crossing parameters are
-    computed afresh at each step (not accumulated), so ties are exact for centre-to-centre
-    segments.
-    """
-    rows, cols = mask.shape
-    r = math.floor(y0)
-    c = math.floor(x0)
-    dx = x1 - x0
-    dy = y1 - y0
-    sx = 1 if dx > 0.0 else (-1 if dx < 0.0 else 0)
-    sy = 1 if dy > 0.0 else (-1 if dy < 0.0 else 0)
-    adx = abs(dx)
-    ady = abs(dy)
-    t_prev = 0.0
-    # Each step advances at least one of r, c towards the end cell; +4 covers boundary touches.
-    max_steps = abs(math.floor(x1) - c) + abs(math.floor(y1) - r) + 4
-    for _ in range(max_steps):
-        if sx > 0:
-            tx = (c + 1 - x0) / adx
-        elif sx < 0:
-            tx = (x0 - c) / adx
-        else:
-            tx = np.inf
-        if sy > 0:
-            ty = (r + 1 - y0) / ady
-        elif sy < 0:
-            ty = (y0 - r) / ady
-        else:
-            ty = np.inf
-        if mark:
-            tm = 0.5 * (t_prev + min(tx, ty, 1.0))
-            xm = x0 + tm * dx
-            ym = y0 + tm * dy
-            if c < xm < c + 1 and r < ym < r + 1 and 0 <= r < rows and 0 <= c < cols:
-                mask[r, c] = bad
-        elif not _visit(mask, bad, r, c):
-            return False
-        if tx > 1.0 and ty > 1.0:
-            return True
-        if abs(tx - ty) <= _TIE_EPS:
-            # Exact corner: the segment touches both side cells at a point.  Checking them is
-            # what stops an any-angle path from squeezing diagonally between two blocked cells.
-            if not mark and not (_visit(mask, bad, r, c + sx) and _visit(mask, bad, r + sy, c)):
-                return False
-            r += sy
-            c += sx
-            t_prev = tx
-        elif tx < ty:
-            c += sx
-            t_prev = tx
-        else:
-            r += sy
-            t_prev = ty
-    return True
-
-
-@njit(cache=True)
-def _walk_segments(mask: np.ndarray, bad: bool, mark: bool, seg: np.ndarray, out: np.ndarray):
-    """Batch of `_walk_one` over seg rows (y0, x0, y1, x1); writes the check results to out."""
-    rows, cols = mask.shape
-    for i in range(seg.shape[0]):
-        y0 = seg[i, 0]
-        x0 = seg[i, 1]
-        y1 = seg[i, 2]
-        x1 = seg[i, 3]
-        if mark:
-            # Clip to the array (plus one cell) first: an NFZ edge may run far outside the grid
-            # and walking those cells would be wasted time (Liang-Barsky).
-            t0 = 0.0
-            t1 = 1.0
-            dx = x1 - x0
-            dy = y1 - y0
-            ps = (-dx, dx, -dy, dy)
-            qs = (x0 + 1.0, cols + 1.0 - x0, y0 + 1.0, rows + 1.0 - y0)
-            keep = True
-            for k in range(4):
-                p = ps[k]
-                q = qs[k]
-                if p == 0.0:
-                    if q < 0.0:
-                        keep = False
-                elif p < 0.0:
-                    t0 = max(t0, q / p)
-                else:
-                    t1 = min(t1, q / p)
-            if not keep or t0 > t1:
-                out[i] = True
-                continue
-            x0, y0, x1, y1 = x0 + t0 * dx, y0 + t0 * dy, x0 + t1 * dx, y0 + t1 * dy
-        out[i] = _walk_one(mask, bad, mark, y0, x0, y1, x1)
-
-
-def _bool_c(a: np.ndarray) -> np.ndarray:
-    """A C-contiguous, writable bool array: the one layout the kernels are compiled for."""
-    a = np.ascontiguousarray(a, dtype=np.bool_)
-    return a if a.flags.writeable else a.copy()
 
 
 # --------------------------------------------------------------------------------------------
@@ -221,6 +91,17 @@ class Grid:
     def traversable(self) -> np.ndarray:
         """Cells a search may route through: neither blocked nor in the danger band."""
         return ~self.blocked & ~self.danger
+
+    @cached_property
+    def components(self) -> np.ndarray:
+        """int32 label of each cell's traversable region (0 on non-traversable cells).
+
+        Regions are 4-connected: without corner cutting a diagonal move needs both orthogonal
+        neighbours, so 8-connected search paths connect exactly these regions.  Comparing two
+        labels answers "is there any path?" without a search that would flood the whole grid.
+        """
+        labels, _ = ndimage.label(self.traversable)
+        return labels
 
     def _to_cell_units(self, xy: np.ndarray) -> np.ndarray:
         """(N,2) xy metres -> (N,2) float (row, col) coordinates in cell units."""

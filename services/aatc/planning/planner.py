@@ -159,14 +159,16 @@ class RoutePlanner:
                 "open airspace exists",
             )
 
+        unreachable = (
+            f"goal {_fmt(g)} is not reachable from start {_fmt(s)}: separated by no-fly zones"
+        )
+        labels = grid.components
+        if labels[s_rc[0], s_rc[1]] != labels[g_rc[0], g_rc[1]]:
+            # Known without searching: a failing search would expand the whole region.
+            return _failure(PlanStatus.UNREACHABLE, unreachable)
         res: SearchResult = self._search(self._trav, s_rc, g_rc)
-        if not res.found:
-            return _failure(
-                PlanStatus.UNREACHABLE,
-                f"goal {_fmt(g)} is not reachable from start {_fmt(s)}: separated by no-fly zones",
-                res.expanded,
-                res.los_checks,
-            )
+        if not res.found:  # cannot happen within one component; kept as a safety net
+            return _failure(PlanStatus.UNREACHABLE, unreachable, res.expanded, res.los_checks)
         corners = grid.centre_of(drop_collinear(res.cells))
         # The exact endpoint replaces its own cell's centre when it sees the next corner
         # directly (it always lies in that cell, so this only removes a tiny dog-leg).  Not for

@@ -12,15 +12,15 @@ has line of sight.
   relaxing, verify once when the node is expanded, and repair from the closed neighbours if not.
 
 All three share one compiled kernel (``_search``, selected by ``mode``) and the segment
-traversal of ``aatc.planning.grid``, to keep numba's compile time and signature count small.
+traversal below, to keep numba's compile time and signature count small.
 Per search the kernel allocates g (float64), parent (int32 flat index) and closed (uint8) per
-cell plus a binary heap with lazy deletion (stale entries are skipped when popped).  Heap ties
-on f are broken toward larger g, which keeps A* from flooding the many equal-f nodes of open
-terrain.
+cell, for the any-angle searches a uint8 clearance map (see ``_clearance``), plus a binary
+heap with lazy deletion (stale entries are skipped when popped).  Heap ties on f are broken
+toward larger g, which keeps A* from flooding the many equal-f nodes of open terrain.
 
-Note on numba's cache: it does not notice edits to ``aatc.planning.grid``'s kernels when
-loading this module's cached machine code; delete ``__pycache__/*.nbi|*.nbc`` after editing
-them.
+The exact segment/grid traversal (``_walk_one``) also lives here, though ``aatc.planning.grid``
+uses it too (NFZ edge rasterisation, ``Grid.segments_clear``): numba's on-disk cache does not
+notice edits to jitted functions in other modules, so all of them stay in this one file.
 """
 
 from __future__ import annotations
@@ -32,7 +32,6 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from aatc.planning.grid import _bool_c, _walk_one, _walk_segments
 from aatc.scenario.model import PLANNER_ALGORITHMS
 
 __all__ = [
@@ -52,6 +51,11 @@ _SQRT2 = math.sqrt(2.0)
 #: (or Euclidean lengths), so rounding makes truly equal f differ by a few ulp; 1e-9 absorbs that
 #: while being far below any real difference between path lengths on grids of this size.
 _F_EPS = 1e-9
+#: Two crossing parameters closer than this count as an exact corner crossing.  Centre-to-centre
+#: segments in cell units produce exactly equal parameters at true corners, so this only
+#: matters for arbitrary float endpoints, where treating a near-corner as a corner is the
+#: conservative choice.
+_TIE_EPS = 1e-12
 
 
 @dataclass(frozen=True, eq=False)
@@ -65,6 +69,191 @@ class SearchResult:
     expanded: int
     #: Line-of-sight checks (0 for A*).
     los_checks: int
+
+
+# --------------------------------------------------------------------------------------------
+# Exact segment traversal (numba).  Coordinates are in cell units: y along rows, x along cols;
+# cell (r, c) is [c, c+1) x [r, r+1).  One kernel serves three uses so that there is a single
+# definition of "the cells a segment touches" and few compiled signatures:
+#   check mode (mark=False): is every touched cell != bad (and inside the array)?
+#   mark mode  (mark=True):  set every touched in-array cell to `bad` (NFZ edge rasterisation).
+# --------------------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def _visit(mask: np.ndarray, bad: bool, r: int, c: int) -> bool:
+    """Check mode: is cell (r, c) acceptable?"""
+    rows, cols = mask.shape
+    if 0 <= r < rows and 0 <= c < cols:
+        return mask[r, c] != bad
+    # Outside the array nothing is known, so a checked segment leaving it is not clear.
+    return False
+
+
+@njit(cache=True)
+def _touch_ok(mask: np.ndarray, bad: bool, r: int, c: int) -> bool:
+    """Check mode, for a cell the segment only touches on its boundary: cells outside the array
+    are ignored (the array's own edge is inside the grid)."""
+    rows, cols = mask.shape
+    return not (0 <= r < rows and 0 <= c < cols) or mask[r, c] != bad
+
+
+@njit(cache=True)
+def _point_ok(mask: np.ndarray, bad: bool, y: float, x: float) -> bool:
+    """Check mode: every cell whose closed square contains (y, x) (up to 4 on a corner)."""
+    r = math.floor(y)
+    c = math.floor(x)
+    r_lo = r - 1 if y == r else r
+    c_lo = c - 1 if x == c else c
+    for rr in range(r_lo, r + 1):
+        for cc in range(c_lo, c + 1):
+            if not _touch_ok(mask, bad, rr, cc):
+                return False
+    return True
+
+
+@njit(cache=True)
+def _walk_one(
+    mask: np.ndarray,
+    bad: bool,
+    mark: bool,
+    clear: np.ndarray,
+    y0: float,
+    x0: float,
+    y1: float,
+    x1: float,
+) -> bool:
+    """Walk the cells of segment (y0, x0)-(y1, x1); see the section comment.
+
+    Check mode uses closed cells, i.e. touching counts: at an exact corner crossing both side
+    cells are checked, an endpoint on a cell boundary checks the cells on both sides, and a
+    segment running exactly along a grid line checks the cells on both sides of it.  Mark
+    mode uses open cells: a cell is marked only if the segment passes through its interior (the
+    midpoint of the segment's piece inside the cell is strictly inside), so an NFZ edge lying on
+    a grid line does not spill into the neighbouring row or column.  Crossing parameters are
+    computed afresh at each step (not accumulated), so ties are exact for centre-to-centre
+    segments.
+
+    Check mode may skip ahead using `clear` when it has mask's shape: a uint8 lower bound k on
+    the Chebyshev distance (in cells) from each cell to the nearest bad or outside cell.  Every
+    point within L-inf distance k - 0.5 of a cell's centre is then strictly inside good cells,
+    and the current point is within 0.5 of its cell's centre, so advancing by an L-inf extent
+    below k - 1 cannot touch a bad cell.  The result is the same as walking cell by cell; long
+    lines of sight through open airspace cost a few jumps instead of thousands of cells.
+    """
+    rows, cols = mask.shape
+    jump = not mark and clear.shape[0] == rows and clear.shape[1] == cols
+    r = math.floor(y0)
+    c = math.floor(x0)
+    dx = x1 - x0
+    dy = y1 - y0
+    sx = 1 if dx > 0.0 else (-1 if dx < 0.0 else 0)
+    sy = 1 if dy > 0.0 else (-1 if dy < 0.0 else 0)
+    adx = abs(dx)
+    ady = abs(dy)
+    amax = max(adx, ady)
+    t_prev = 0.0
+    # Running exactly along a grid line touches the cells on its other side too.
+    along_row_line = not mark and sy == 0 and y0 == r
+    along_col_line = not mark and sx == 0 and x0 == c
+    if not mark and not (_point_ok(mask, bad, y0, x0) and _point_ok(mask, bad, y1, x1)):
+        return False
+    # Each step advances at least one of r, c towards the end cell; +4 covers boundary touches.
+    max_steps = abs(math.floor(x1) - c) + abs(math.floor(y1) - r) + 4
+    for _ in range(max_steps):
+        if not mark:
+            if not _visit(mask, bad, r, c):
+                return False
+            if along_row_line and not _touch_ok(mask, bad, r - 1, c):
+                return False
+            if along_col_line and not _touch_ok(mask, bad, r, c - 1):
+                return False
+            if jump and amax > 0.0 and clear[r, c] >= 4:
+                # 1.5 instead of 1: a safety allowance for rounding of the jump's end point.
+                t_prev += (clear[r, c] - 1.5) / amax
+                if t_prev >= 1.0:
+                    return True
+                r = math.floor(y0 + t_prev * dy)
+                c = math.floor(x0 + t_prev * dx)
+                continue
+        if sx > 0:
+            tx = (c + 1 - x0) / adx
+        elif sx < 0:
+            tx = (x0 - c) / adx
+        else:
+            tx = np.inf
+        if sy > 0:
+            ty = (r + 1 - y0) / ady
+        elif sy < 0:
+            ty = (y0 - r) / ady
+        else:
+            ty = np.inf
+        if mark:
+            tm = 0.5 * (t_prev + min(tx, ty, 1.0))
+            xm = x0 + tm * dx
+            ym = y0 + tm * dy
+            if c < xm < c + 1 and r < ym < r + 1 and 0 <= r < rows and 0 <= c < cols:
+                mask[r, c] = bad
+        if tx > 1.0 and ty > 1.0:
+            return True
+        if abs(tx - ty) <= _TIE_EPS:
+            # Exact corner: the segment touches both side cells at a point.  Checking them is
+            # what stops an any-angle path from squeezing diagonally between two blocked cells.
+            if not mark and not (_visit(mask, bad, r, c + sx) and _visit(mask, bad, r + sy, c)):
+                return False
+            r += sy
+            c += sx
+            t_prev = tx
+        elif tx < ty:
+            c += sx
+            t_prev = tx
+        else:
+            r += sy
+            t_prev = ty
+    return True
+
+
+@njit(cache=True)
+def _walk_segments(mask: np.ndarray, bad: bool, mark: bool, seg: np.ndarray, out: np.ndarray):
+    """Batch of `_walk_one` over seg rows (y0, x0, y1, x1); writes the check results to out."""
+    rows, cols = mask.shape
+    no_clearance = np.zeros((0, 0), dtype=np.uint8)
+    for i in range(seg.shape[0]):
+        y0 = seg[i, 0]
+        x0 = seg[i, 1]
+        y1 = seg[i, 2]
+        x1 = seg[i, 3]
+        if mark:
+            # Clip to the array (plus one cell) first: an NFZ edge may run far outside the grid
+            # and walking those cells would be wasted time (Liang-Barsky).
+            t0 = 0.0
+            t1 = 1.0
+            dx = x1 - x0
+            dy = y1 - y0
+            ps = (-dx, dx, -dy, dy)
+            qs = (x0 + 1.0, cols + 1.0 - x0, y0 + 1.0, rows + 1.0 - y0)
+            keep = True
+            for k in range(4):
+                p = ps[k]
+                q = qs[k]
+                if p == 0.0:
+                    if q < 0.0:
+                        keep = False
+                elif p < 0.0:
+                    t0 = max(t0, q / p)
+                else:
+                    t1 = min(t1, q / p)
+            if not keep or t0 > t1:
+                out[i] = True
+                continue
+            x0, y0, x1, y1 = x0 + t0 * dx, y0 + t0 * dy, x0 + t1 * dx, y0 + t1 * dy
+        out[i] = _walk_one(mask, bad, mark, no_clearance, y0, x0, y1, x1)
+
+
+def _bool_c(a: np.ndarray) -> np.ndarray:
+    """A C-contiguous, writable bool array: the one layout the kernels are compiled for."""
+    a = np.ascontiguousarray(a, dtype=np.bool_)
+    return a if a.flags.writeable else a.copy()
 
 
 # --------------------------------------------------------------------------------------------
@@ -112,9 +301,42 @@ def _sift_down(hf: np.ndarray, hg: np.ndarray, hn: np.ndarray, size: int) -> Non
 
 
 @njit(cache=True)
-def _los(trav: np.ndarray, ra: int, ca: int, rb: int, cb: int) -> bool:
+def _los(trav: np.ndarray, clear: np.ndarray, ra: int, ca: int, rb: int, cb: int) -> bool:
     # Centre to centre in cell units; a cell is bad when trav is False.
-    return _walk_one(trav, False, False, ra + 0.5, ca + 0.5, rb + 0.5, cb + 0.5)
+    return _walk_one(trav, False, False, clear, ra + 0.5, ca + 0.5, rb + 0.5, cb + 0.5)
+
+
+@njit(cache=True)
+def _clearance(trav: np.ndarray) -> np.ndarray:
+    """Chebyshev distance (cells, capped at 255) from each cell to the nearest non-traversable
+    or outside cell; 0 on non-traversable cells.  Two-pass chamfer, exact for this metric.
+
+    It lets line-of-sight checks jump across open airspace (see _walk_one); one byte per
+    cell, and 255-cell jumps are plenty.
+    """
+    rows, cols = trav.shape
+    d = np.zeros((rows, cols), dtype=np.uint8)
+    for r in range(rows):
+        for c in range(cols):
+            if not trav[r, c]:
+                continue
+            m = 255
+            if r == 0 or c == 0 or c == cols - 1:
+                m = 0
+            else:
+                m = min(m, d[r - 1, c - 1], d[r - 1, c], d[r - 1, c + 1], d[r, c - 1])
+            d[r, c] = min(m + 1, 255)
+    for r in range(rows - 1, -1, -1):
+        for c in range(cols - 1, -1, -1):
+            if d[r, c] == 0:
+                continue
+            m = 255
+            if r == rows - 1 or c == 0 or c == cols - 1:
+                m = 0
+            else:
+                m = min(m, d[r + 1, c - 1], d[r + 1, c], d[r + 1, c + 1], d[r, c + 1])
+            d[r, c] = min(d[r, c], m + 1)
+    return d
 
 
 @njit(cache=True)
@@ -129,6 +351,7 @@ def _search(trav: np.ndarray, sr: int, sc: int, gr: int, gc: int, mode: int):
     hf = np.empty(cap)
     hg = np.empty(cap)
     hn = np.empty(cap, dtype=np.int32)
+    clear = np.zeros((0, 0), dtype=np.uint8) if mode == _ASTAR else _clearance(trav)
 
     start = sr * cols + sc
     goal = gr * cols + gc
@@ -163,7 +386,7 @@ def _search(trav: np.ndarray, sr: int, sc: int, gr: int, gc: int, mode: int):
             if p != s:
                 los_checks += 1
                 pr = p // cols
-                if not _los(trav, pr, p - pr * cols, r, c):
+                if not _los(trav, clear, pr, p - pr * cols, r, c):
                     best = np.inf
                     best_p = -1
                     for dr in range(-1, 2):
@@ -226,7 +449,7 @@ def _search(trav: np.ndarray, sr: int, sc: int, gr: int, gc: int, mode: int):
                     via_parent = g[p] + math.sqrt(er * er + ec * ec)
                     if mode == _THETA:
                         los_checks += 1
-                        if _los(trav, pr, pc, nr, nc):
+                        if _los(trav, clear, pr, pc, nr, nc):
                             ng = via_parent
                             np_ = p
                         else:

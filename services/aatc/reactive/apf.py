@@ -299,7 +299,9 @@ def _stop_speed(gap_m: np.ndarray, c: APFConstants) -> np.ndarray:
     return np.where(gap_m > 0, pos, gap_m / tau)
 
 
-def _cap_toward(vel: np.ndarray, w: np.ndarray, allowed: np.ndarray, valid: np.ndarray) -> np.ndarray:
+def _cap_toward(
+    vel: np.ndarray, w: np.ndarray, allowed: np.ndarray, valid: np.ndarray
+) -> np.ndarray:
     comp = np.einsum("ij,ij->i", vel, w)
     excess = np.where(valid, np.maximum(comp - allowed, 0.0), 0.0)
     return vel - excess[:, None] * w

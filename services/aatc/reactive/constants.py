@@ -105,9 +105,9 @@ class APFConstants:
                 f"{source}: unknown constant(s) {', '.join(unknown)} (allowed: {', '.join(known)})"
             )
         values = dict(data)
-        if "neighbours" in values and isinstance(values["neighbours"], float):
-            if values["neighbours"].is_integer():
-                values["neighbours"] = int(values["neighbours"])
+        k = values.get("neighbours")
+        if isinstance(k, float) and k.is_integer():
+            values["neighbours"] = int(k)
         try:
             return replace(cls(), **values).validate()
         except ConstantsError as exc:

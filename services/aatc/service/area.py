@@ -387,7 +387,11 @@ class Area:
             self._flat_goal = np.concatenate([r.is_goal for r in routes])
             self._flat_rem = np.concatenate([r.goal_rem_m for r in routes])
         else:
-            self._flat_pts, self._flat_goal, self._flat_rem = np.zeros((0, 3)), np.zeros(0, bool), np.zeros(0)
+            self._flat_pts, self._flat_goal, self._flat_rem = (
+                np.zeros((0, 3)),
+                np.zeros(0, bool),
+                np.zeros(0),
+            )
         self._flat_start = np.zeros(max(n, 1), np.int64)
         self._flat_len = np.zeros(max(n, 1), np.int64)
         self._flat_start[:n] = starts

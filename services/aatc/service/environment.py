@@ -29,9 +29,7 @@ class Environment:
     nfz: NFZObstacles
 
     @classmethod
-    def from_scenario(
-        cls, scenario: Scenario, padding_m: float = GRID_PADDING_M
-    ) -> Environment:
+    def from_scenario(cls, scenario: Scenario, padding_m: float = GRID_PADDING_M) -> Environment:
         local = LocalScenario.build(scenario)
         s = scenario.settings
         grid = build_grid(

@@ -72,9 +72,15 @@ class TelemetryBatch:
 
     @classmethod
     def single(
-        cls, uid: str, time_s: float, pos: tuple[float, float, float], vel: tuple[float, float, float]
+        cls,
+        uid: str,
+        time_s: float,
+        pos: tuple[float, float, float],
+        vel: tuple[float, float, float],
     ) -> TelemetryBatch:
-        return cls((uid,), np.array([time_s], float), np.array([pos], float), np.array([vel], float))
+        return cls(
+            (uid,), np.array([time_s], float), np.array([pos], float), np.array([vel], float)
+        )
 
 
 @dataclass(frozen=True)
