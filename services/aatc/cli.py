@@ -20,6 +20,8 @@ EXIT_OK = 0
 EXIT_UNSAFE = 1
 #: Bad input: the scenario, constants or arguments are wrong.
 EXIT_BAD_INPUT = 2
+#: The run was safe, but a drone had no route and the scenario did not expect that.
+EXIT_UNROUTED = 3
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -105,7 +107,13 @@ def _environment(scenario):
 
 def _cmd_run(args: argparse.Namespace) -> int:
     from aatc.bench.inproc import fly_inproc
-    from aatc.bench.report import format_table, run_failed, summarise, write_outputs
+    from aatc.bench.report import (
+        format_table,
+        run_failed,
+        summarise,
+        unexpected_routing,
+        write_outputs,
+    )
 
     scenarios = _load_all(args.scenarios)
     constants = _load_constants(args.constants)
@@ -127,7 +135,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
         f"{s['nfz_intrusions']}; mean path efficiency {s['mean_path_efficiency']}"
     )
     print(f"report: {report_path}\nevent log: {log_path}")
-    return EXIT_UNSAFE if run_failed(reports) else EXIT_OK
+    unrouted = unexpected_routing(reports)
+    for line in unrouted:
+        print(f"aatc: no route: {line}", file=sys.stderr)
+    if run_failed(reports):
+        return EXIT_UNSAFE
+    return EXIT_UNROUTED if unrouted else EXIT_OK
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import shapely
+
 from aatc.constants import MAX_SPEED_MPS, SEPARATION_M
 from aatc.reactive.apf import (
     DroneObstacles,

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from builders import drone, scenario, square_nfz, wp
+
 from aatc.planning import PlanStatus
 from aatc.service.area import Area, DroneStatus
 from aatc.service.environment import Environment
 from aatc.service.types import CommandKind, Registration, TelemetryBatch
-from builders import drone, scenario, square_nfz, wp
 
 
 def _area(sc) -> Area:

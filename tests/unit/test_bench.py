@@ -5,6 +5,8 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from builders import drone, scenario, square_nfz, wp
+
 from aatc.bench.inproc import fly_inproc
 from aatc.bench.sim import BenchConfig, _segment_min_distance, run_scenario
 from aatc.constants import SEPARATION_M
@@ -16,7 +18,6 @@ from aatc.service.types import (
     RegistrationResult,
     TelemetryBatch,
 )
-from builders import drone, scenario, square_nfz, wp
 
 
 class ScriptedService:

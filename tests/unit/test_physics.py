@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+
 from aatc.bench.energy import HOVER_POWER_W, power_w
 from aatc.bench.physics import step
 from aatc.constants import MAX_ACCEL_MPS2, MAX_SPEED_MPS

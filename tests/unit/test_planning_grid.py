@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 import shapely
+
 from aatc.constants import CELL_SIZE_M
 from aatc.planning import Grid, GridError, build_grid
 
@@ -40,17 +41,18 @@ def test_square_inside_outside_and_danger_band() -> None:
     expected = np.zeros(g.shape, dtype=bool)
     expected[10:20, 10:20] = True
     assert (g.blocked == expected).all()
-    # Danger: free cells whose centre is within 30 m of a blocked cell centre.
+    # Danger: free cells whose centre is within 30 m + one cell diagonal (44.1 m)
+    # of a blocked cell centre.
     rows, cols = np.indices(g.shape)
     dr = np.maximum(np.maximum(10 - rows, rows - 19), 0)
     dc = np.maximum(np.maximum(10 - cols, cols - 19), 0)
-    within = np.hypot(dr, dc) * CS <= 30.0
+    within = np.hypot(dr, dc) * CS <= 30.0 + CS * np.sqrt(2)
     assert (g.danger == (within & ~expected)).all()
-    # Spot checks of the band's width: 3 cells straight out (30 m), (2, 2) cells diagonally
-    # (28.3 m), but not (1, 3) cells (31.6 m) nor (3, 3).
-    assert g.danger[15, 7] and g.danger[15, 22] and not g.danger[15, 6]
-    assert g.danger[8, 8] and not g.danger[7, 7]
-    assert not g.danger[9, 7] and not g.danger[20, 22]
+    # Spot checks of the band's width: 4 cells straight out (40 m) but not 5 (50 m);
+    # (3, 3) cells diagonally (42.4 m) but not (4, 3) (50 m) nor (4, 4).
+    assert g.danger[15, 6] and g.danger[15, 23] and not g.danger[15, 5]
+    assert g.danger[7, 7] and not g.danger[6, 6]
+    assert not g.danger[6, 7] and not g.danger[23, 24]
     assert (g.traversable == (~g.blocked & ~g.danger)).all()
 
 
@@ -127,7 +129,9 @@ def test_distance_field_vs_shapely() -> None:
     # Centre-to-blocked-centre distance is within half a cell diagonal of the true distance.
     assert np.abs(g.distance_m[free] - true[free]).max() <= CS * math.sqrt(0.5) + 1e-3
     assert g.distance_m.dtype == np.float32
-    assert (g.danger == (free & (g.distance_m <= 25.0))).all()
+    assert (g.danger == (free & (g.distance_m <= 25.0 + CS * math.sqrt(2)))).all()
+    # The margin holds for the true distance of every traversable cell centre.
+    assert true[g.traversable].min() > 25.0
 
 
 def test_distance_to_nfz_random_points() -> None:

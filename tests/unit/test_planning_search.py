@@ -9,6 +9,7 @@ import math
 import numpy as np
 import pytest
 import shapely
+
 from aatc.planning import SEARCHES, Grid, PlanStatus, RoutePlanner, build_grid
 from aatc.planning.search import (
     _clearance,
@@ -273,11 +274,11 @@ def test_route_around_square_stays_clear(algorithm: str) -> None:
     # Longer than the straight line, shorter than going around the margin-inflated box badly.
     assert 800.0 < res.length_m < 800.0 + 2 * 250.0
     assert res.expanded > 0 and (res.los_checks > 0) == (algorithm != "astar")
-    # Clearance from the real polygon: at least the margin minus a cell diagonal.
+    # Clearance from the real polygon: at least the margin, everywhere along the route.
     pts = np.concatenate(
         [a + np.linspace(0, 1, 200)[:, None] * (b - a) for a, b in itertools.pairwise(path)]
     )
-    assert shapely.distance(shapely.points(pts), SQUARE).min() >= 30.0 - CS * math.sqrt(2)
+    assert shapely.distance(shapely.points(pts), SQUARE).min() >= 30.0
 
 
 def test_direct_route_when_visible() -> None:

@@ -14,7 +14,14 @@ import os
 from pathlib import Path
 from typing import Any
 
-__all__ = ["REPORT_VERSION", "format_table", "run_failed", "summarise", "write_outputs"]
+__all__ = [
+    "REPORT_VERSION",
+    "format_table",
+    "run_failed",
+    "summarise",
+    "unexpected_routing",
+    "write_outputs",
+]
 
 REPORT_VERSION = 1
 
@@ -37,10 +44,31 @@ def summarise(scenarios: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def run_failed(scenarios: list[dict[str, Any]]) -> bool:
-    """The run fails if any drone died or entered a no-fly zone."""
-    return any(
-        s["drones_dead"] or s["nfz_intrusions"] or s["losses_of_separation"] for s in scenarios
+    """Unsafe or unfinished: a drone died, entered an NFZ, got stuck or timed out."""
+    keys = (
+        "drones_dead",
+        "nfz_intrusions",
+        "losses_of_separation",
+        "drones_stuck",
+        "drones_timeout",
     )
+    return any(s[k] for s in scenarios for k in keys)
+
+
+def unexpected_routing(scenarios: list[dict[str, Any]]) -> list[str]:
+    """Drones with no route that the scenario did not mark ``expectUnreachable``,
+    and marked drones that were routed after all: one line each."""
+    out = []
+    for s in scenarios:
+        for d in s["drones"]:
+            routed = d["route_status"] == "ok"
+            if not routed and not d["expect_unreachable"]:
+                out.append(
+                    f"{s['name']}: drone {d['uid']}: {d['route_status']}: {d['route_message']}"
+                )
+            elif routed and d["expect_unreachable"]:
+                out.append(f"{s['name']}: drone {d['uid']}: expected unreachable, but was routed")
+    return out
 
 
 def write_outputs(
@@ -70,7 +98,8 @@ def format_table(report: dict[str, Any]) -> str:
         if d["dead_reason"]:
             note = f"{d['dead_reason']} with {d['dead_with']}"
         elif d["route_status"] not in ("ok", "pending"):
-            note = f"{d['route_status']}: {d['route_message']}"
+            expected = " (expected)" if d["expect_unreachable"] else ""
+            note = f"{d['route_status']}{expected}: {d['route_message']}"
         elif d["nfz_intrusions"]:
             note = f"{d['nfz_intrusions']} NFZ intrusion(s)"
         lines.append(

@@ -447,11 +447,12 @@ class _Bench:
                     "dead_reason": self.dead_reason[i],
                     "dead_with": self.dead_with[i],
                     "route_status": self.route_status[i],
+                    "expect_unreachable": self.s.drones[i].expect_unreachable,
                     "route_message": self.route_message[i],
                     "flight_time_s": float(self.t_end[i] - self.t_start[i]) if started else 0.0,
                     "distance_m": round(flown, 3),
                     "route_length_m": round(float(self.route_length[i]), 3),
-                    "path_efficiency": round(eff, 4) if eff is not None else None,
+                    "path_efficiency": round(float(eff), 4) if eff is not None else None,
                     "energy_j": round(float(self.energy[i]), 1),
                     "min_separation_m": round(float(self.min_sep[i]), 3)
                     if np.isfinite(self.min_sep[i])

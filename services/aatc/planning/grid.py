@@ -8,14 +8,17 @@ lower-left corner) and ``s`` the cell size: row index grows northwards.
 * ``blocked``: the cell's centre is inside an NFZ, or an NFZ edge passes
   through the cell.  Rings are filled even-odd per polygon (so holes are not
   NFZ) and polygons are unioned (so overlapping NFZs stay NFZ).
-* ``danger``: not blocked, but the cell centre is within ``margin_m`` of a
-  blocked cell centre; searches never route through it.
+* ``danger``: not blocked, but the cell centre is within ``margin_m +
+  sqrt(2) * cell_size_m`` of a blocked cell centre; searches never route
+  through it.
 * ``distance_m``: Euclidean distance from each cell centre to the nearest
   blocked cell centre (0 in blocked cells, ``inf`` everywhere if there is no NFZ).
 
-Because distances are centre-to-centre, a traversable cell's centre is more
-than ``margin_m`` from any blocked centre, i.e. more than about
-``margin_m - cell_size_m / sqrt(2)`` from the NFZ boundary itself.
+The extra cell diagonal makes the margin a guarantee for the continuous
+route, not only for cell centres: every point of a traversable cell is within
+half a diagonal of its centre, every point of an NFZ boundary within half a
+diagonal of a blocked centre, so any point of a route through traversable
+cells is more than ``margin_m`` from every NFZ.
 
 The exact segment/grid traversal (``search._walk_one``) is shared with the
 searches, so that the planner's clearance checks and the searches' line of sight
@@ -312,7 +315,7 @@ def build_grid(
         distance = ndimage.distance_transform_edt(~blocked, sampling=cell_size_m).astype(np.float32)
     else:
         distance = np.full((rows, cols), np.inf, dtype=np.float32)
-    danger = ~blocked & (distance <= margin_m)
+    danger = ~blocked & (distance <= margin_m + math.sqrt(2.0) * cell_size_m)
     return Grid(
         origin_xy_m=(xmin, ymin),
         cell_size_m=float(cell_size_m),

@@ -373,7 +373,7 @@ class _Parser:
         obj = self.obj(value, path, "a drone")
         if obj is None:
             return None
-        self.keys(obj, path, _DRONE_KEYS, ("actions",))
+        self.keys(obj, path, _DRONE_KEYS, ("actions", "expectUnreachable"))
         uid = self.field_string(obj, "uid", path)
         start = self.field_number(obj, "startTime", path, lo=0.0, unit="s")
         wps = self.waypoints(obj, path, DRONE_ALT_RANGE_M)
@@ -382,9 +382,14 @@ class _Parser:
         if items is not None:
             p = _key(path, "actions")
             actions = [self.action(a, _index(p, i)) for i, a in enumerate(items)]
+        expect = obj.get("expectUnreachable", False)
+        if not isinstance(expect, bool):
+            self.add(
+                _key(path, "expectUnreachable"), f"must be true or false, got {_describe(expect)}"
+            )
         if len(self.issues) > n0 or uid is None or start is None or wps is None:
             return None
-        return DroneSpec(uid, start, wps, tuple(a for a in actions if a is not None))
+        return DroneSpec(uid, start, wps, tuple(a for a in actions if a is not None), expect)
 
     def manned(self, value: object, path: str, index: int) -> MannedAircraft | None:
         n0 = len(self.issues)
@@ -866,6 +871,8 @@ def scenario_to_json(s: Scenario) -> dict[str, Any]:
                 aj["ttl"] = _num(a.ttl_s)
                 acts.append(aj)
             dj["actions"] = acts
+        if d.expect_unreachable:
+            dj["expectUnreachable"] = True
         drones.append(dj)
     out["drones"] = drones
     zones = []

@@ -62,6 +62,9 @@ class DroneSpec:
     #: The first waypoint is the start position; the rest are goals, in order.
     waypoints: tuple[Waypoint, ...]
     actions: tuple[Action, ...] = ()
+    #: The scenario means this drone's goal to be unreachable (a test of the
+    #: planner's report): ``aatc run`` then does not count it as a failure.
+    expect_unreachable: bool = False
 
 
 @dataclass(frozen=True)
