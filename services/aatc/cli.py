@@ -8,6 +8,7 @@ large) into one clear message and a non-zero exit, never a traceback.
 from __future__ import annotations
 
 import argparse
+import importlib
 import statistics
 import sys
 import time
@@ -43,6 +44,14 @@ class _InputError(Exception):
     pass
 
 
+#: Further sub-commands live next to what they serve: each module listed here
+#: has ``register(subparsers)``, adding parsers whose ``func(args) -> int``
+#: raises ``aatc.cli.InputError`` for bad input.
+COMMAND_MODULES: tuple[str, ...] = ()
+
+InputError = _InputError
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="aatc", description="Autonomous air traffic control for drones"
@@ -67,6 +76,8 @@ def _parser() -> argparse.ArgumentParser:
     bench.add_argument("--runs", type=int, default=3, help="repetitions (median reported)")
     bench.add_argument("--constants", help="APF constants JSON")
     bench.set_defaults(func=_cmd_bench_suite)
+    for name in COMMAND_MODULES:
+        importlib.import_module(name).register(sub)
     return p
 
 
