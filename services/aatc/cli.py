@@ -33,14 +33,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_BAD_INPUT
     try:
         return int(args.func(args))
-    except _InputError as exc:
+    except InputError as exc:
         print(f"aatc: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         return 130
 
 
-class _InputError(Exception):
+class InputError(Exception):
+    """Bad input from the user: printed as one clear line, exit code 2."""
+
     pass
 
 
@@ -48,8 +50,6 @@ class _InputError(Exception):
 #: has ``register(subparsers)``, adding parsers whose ``func(args) -> int``
 #: raises ``aatc.cli.InputError`` for bad input.
 COMMAND_MODULES: tuple[str, ...] = ()
-
-InputError = _InputError
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -91,7 +91,7 @@ def _load_all(paths: Sequence[str]):
         except ScenarioError as exc:
             errors.append(str(exc))
     if errors:
-        raise _InputError("invalid scenario(s):\n" + "\n".join(errors))
+        raise InputError("invalid scenario(s):\n" + "\n".join(errors))
     return scenarios
 
 
@@ -103,7 +103,7 @@ def _load_constants(path: str | None):
     try:
         return APFConstants.load(path)
     except ConstantsError as exc:
-        raise _InputError(str(exc)) from None
+        raise InputError(str(exc)) from None
 
 
 def _environment(scenario):
@@ -113,7 +113,7 @@ def _environment(scenario):
     try:
         return Environment.from_scenario(scenario)
     except GridError as exc:
-        raise _InputError(f"scenario {scenario.name!r}: {exc}") from None
+        raise InputError(f"scenario {scenario.name!r}: {exc}") from None
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
