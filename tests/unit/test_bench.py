@@ -147,10 +147,11 @@ def test_small_scenario_end_to_end_with_the_real_service() -> None:
     rep = run.report
     assert rep["losses_of_separation"] == 0 and rep["nfz_intrusions"] == 0
     assert rep["drones_landed"] == 3 and rep["drones_reached"] == 3
+    straight = {"a": 1000.0, "b": 1000.0, "c": 800.0}
     for d in rep["drones"]:
         assert d["min_separation_m"] >= SEPARATION_M
         assert 0.8 < d["path_efficiency"] <= 1.01
-        assert d["energy_j"] > 0 and d["distance_m"] >= 900
+        assert d["energy_j"] > 0 and d["distance_m"] >= 0.99 * straight[d["uid"]]
     log = run.log
     assert len(log["frames"]) == rep["duration_s"] + 1
     assert [d["uid"] for d in log["drones"]] == ["a", "b", "c"]

@@ -216,10 +216,14 @@ def potential(p: np.ndarray, g: Guidance, t: ObstacleTerms, c: APFConstants) -> 
 
 def potential_gradient(p: np.ndarray, g: Guidance, t: ObstacleTerms, c: APFConstants) -> np.ndarray:
     """Exact grad U at ``p`` (N, 3), matching ``potential``."""
+    return _gradient(p, g, c, list(_repulsion_forces(p, g, t, c)))
+
+
+def _gradient(p: np.ndarray, g: Guidance, c: APFConstants, repulsions: list) -> np.ndarray:
     grad = c.attraction * _unit(p - g.target_m)
     grad -= c.return_gain * _unit(g.target_m - g.last_m)
-    for mag, away, _ahead in _repulsion_forces(p, g, t, c):
-        grad -= (mag[..., None] * away).reshape(len(p), -1, 3).sum(axis=1)
+    for mag, away, _ahead in repulsions:
+        grad -= np.einsum("nk,nkj->nj", mag, away)
     return grad
 
 
@@ -234,22 +238,18 @@ def command_velocities(
     n = len(g.pos_m)
     if n == 0:
         return np.zeros((0, 3))
-    force = -potential_gradient(g.pos_m, g, t, c)
+    repulsions = list(_repulsion_forces(g.pos_m, g, t, c))
+    force = -_gradient(g.pos_m, g, c, repulsions)
     heading = _unit(g.target_m - g.pos_m)
     # Keep-right circulation around obstacles ahead; along-the-wall for NFZs.
-    for kind, (mag, away, ahead) in zip(
-        ("drone", "manned", "nfz"), _repulsion_forces(g.pos_m, g, t, c), strict=True
-    ):
-        away = away.reshape(n, -1, 3)
-        mag = mag.reshape(n, -1)
+    for kind, (mag, away, ahead) in zip(("drone", "manned", "nfz"), repulsions, strict=True):
         right = np.stack([-away[..., 1], away[..., 0], np.zeros_like(mag)], axis=-1)
         right = _unit(right)
         if kind == "nfz":
-            along = np.sign(np.einsum("nkj,nj->nk", right, heading))
-            weight = mag * along
+            weight = mag * np.sign(np.einsum("nkj,nj->nk", right, heading))
         else:
-            weight = mag * np.clip(ahead.reshape(n, -1), 0.0, None)
-        force += c.circulation * (weight[..., None] * right).sum(axis=1)
+            weight = mag * np.clip(ahead, 0.0, None)
+        force += c.circulation * np.einsum("nk,nkj->nj", weight, right)
 
     speed = np.minimum(max_speed_mps, g.goal_dist_m)
     speed = np.minimum(speed, np.sqrt(2.0 * c.brake_accel_mps2 * np.maximum(g.goal_dist_m, 0.0)))

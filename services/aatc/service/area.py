@@ -102,6 +102,8 @@ class Route:
     is_goal: np.ndarray  # (P,) bool: a scenario goal (else a planner corner)
     #: Distance along the route from each point to the next goal at or after it.
     goal_rem_m: np.ndarray  # (P,)
+    #: The same points in lng/lat/alt, for commands and replies.
+    points_lla: np.ndarray  # (P, 3)
 
     @property
     def length_m(self) -> float:
@@ -173,9 +175,8 @@ class Area:
             return RegistrationResult(reg.uid, True, status, message)
         self._status[row] = DroneStatus.REGISTERED
         self._reason[row] = ""
-        lla = self.env.frame.to_lnglatalt(route.points_m)
         self._emit(reg.time_s, "route", reg.uid, length_m=round(route.length_m, 2))
-        return RegistrationResult(reg.uid, True, "ok", message, lla, route.length_m)
+        return RegistrationResult(reg.uid, True, "ok", message, route.points_lla, route.length_m)
 
     def ingest(self, batch: TelemetryBatch) -> IngestReport:
         """Take the latest position/velocity of each drone in the batch."""
@@ -296,12 +297,12 @@ class Area:
             self._emit(now_s, "land", self._uids[row])
         wp = self._wp[out_rows].copy()
         nxt = np.full((len(out_rows), 3), np.nan)
-        has_route = np.array([self._routes[r] is not None for r in out_rows], bool)
+        has_route = self._flat_len[out_rows] > 0
         if has_route.any():
             idx = self._flat_start[out_rows[has_route]] + np.minimum(
                 wp[has_route], self._flat_len[out_rows[has_route]] - 1
             )
-            nxt[has_route] = self.env.frame.to_lnglatalt(self._flat_pts[idx])
+            nxt[has_route] = self._flat_lla[idx]
         reasons = tuple(self._reason[r] for r in out_rows)
         return CommandBatch(
             now_s, tuple(self._uids[r] for r in out_rows), kinds, vel, nxt, wp, reasons
@@ -372,7 +373,8 @@ class Area:
             goal.append(flags)
         points = np.concatenate(pts)
         is_goal = np.concatenate(goal)
-        return Route(points, is_goal, _goal_remaining(points, is_goal)), "ok", ""
+        lla = self.env.frame.to_lnglatalt(points)
+        return Route(points, is_goal, _goal_remaining(points, is_goal), lla), "ok", ""
 
     def _ensure_flat(self) -> None:
         """Concatenate every route into flat arrays (only after a change)."""
@@ -384,14 +386,12 @@ class Area:
         routes = [r for r in self._routes if r is not None]
         if routes:
             self._flat_pts = np.concatenate([r.points_m for r in routes])
+            self._flat_lla = np.concatenate([r.points_lla for r in routes])
             self._flat_goal = np.concatenate([r.is_goal for r in routes])
             self._flat_rem = np.concatenate([r.goal_rem_m for r in routes])
         else:
-            self._flat_pts, self._flat_goal, self._flat_rem = (
-                np.zeros((0, 3)),
-                np.zeros(0, bool),
-                np.zeros(0),
-            )
+            self._flat_pts, self._flat_lla = np.zeros((0, 3)), np.zeros((0, 3))
+            self._flat_goal, self._flat_rem = np.zeros(0, bool), np.zeros(0)
         self._flat_start = np.zeros(max(n, 1), np.int64)
         self._flat_len = np.zeros(max(n, 1), np.int64)
         self._flat_start[:n] = starts
