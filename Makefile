@@ -13,6 +13,8 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[test]'
 	touch $(STAMP)
 
+# Flies over Zenoh: `aatc run` starts an embedded dev node (router + service) on a free
+# loopback port and the bench's drones talk to it through the client library.
 run: $(STAMP)
 	$(BIN)/aatc run scenarios/demo.json --out out/demo
 

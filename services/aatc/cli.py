@@ -8,6 +8,7 @@ large) into one clear message and a non-zero exit, never a traceback.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import statistics
 import sys
@@ -49,7 +50,11 @@ class InputError(Exception):
 #: Further sub-commands live next to what they serve: each module listed here
 #: has ``register(subparsers)``, adding parsers whose ``func(args) -> int``
 #: raises ``aatc.cli.InputError`` for bad input.
-COMMAND_MODULES: tuple[str, ...] = ()
+COMMAND_MODULES: tuple[str, ...] = (
+    "aatc.viz.commands",
+    "aatc.planning.commands",
+    "aatc.tune.commands",
+)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -63,7 +68,54 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--out", default="out", help="directory for report.json and events.json")
     run.add_argument("--constants", help="APF constants JSON (default: built-in)")
     run.add_argument("--quiet", action="store_true", help="print only the summary lines")
+    how = run.add_mutually_exclusive_group()
+    how.add_argument(
+        "--inproc",
+        action="store_true",
+        help="drive the service core in this process (no Zenoh); "
+        "default: over Zenoh against an embedded dev node",
+    )
+    how.add_argument(
+        "--connect",
+        action="append",
+        metavar="ENDPOINT",
+        help="fly against the service at this router endpoint (repeat for every router), "
+        "e.g. tcp/127.0.0.1:7447",
+    )
+    run.add_argument("--config", help="Zenoh json5 config file (default: $ZENOH_CONFIG)")
     run.set_defaults(func=_cmd_run)
+
+    serve = sub.add_parser(
+        "serve", help="run a Zenoh router and the drone service in one process (dev node)"
+    )
+    serve.add_argument(
+        "--listen",
+        action="append",
+        metavar="ENDPOINT",
+        help="router endpoint to listen on (repeatable; default tcp/0.0.0.0:7447)",
+    )
+    serve.add_argument(
+        "--connect",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="other routers to join; with --no-router, the routers this service uses",
+    )
+    serve.add_argument(
+        "--no-router", action="store_true", help="run the service only, as a client of --connect"
+    )
+    serve.add_argument("--config", help="Zenoh json5 config file (default: $ZENOH_CONFIG)")
+    serve.add_argument("--node-id", default="svc-1", help="this service node's name")
+    serve.add_argument("--term", type=int, default=1, help="term stamped on every command")
+    serve.add_argument("--scenario", help="load this scenario's environment at start")
+    serve.add_argument(
+        "--clock",
+        choices=("realtime", "lockstep"),
+        default="realtime",
+        help="clock for --scenario (a bench loads its own environment, lockstep)",
+    )
+    serve.add_argument("--constants", help="APF constants JSON for --scenario")
+    serve.set_defaults(func=_cmd_serve)
 
     val = sub.add_parser("validate", help="check scenario files; print every problem")
     val.add_argument("scenarios", nargs="+", metavar="SCENARIO")
@@ -117,7 +169,6 @@ def _environment(scenario):
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from aatc.bench.inproc import fly_inproc
     from aatc.bench.report import (
         format_table,
         run_failed,
@@ -125,33 +176,128 @@ def _cmd_run(args: argparse.Namespace) -> int:
         unexpected_routing,
         write_outputs,
     )
+    from aatc.viz.summary import viewer_command
 
     scenarios = _load_all(args.scenarios)
     constants = _load_constants(args.constants)
     reports, logs = [], []
-    for sc in scenarios:
-        result = fly_inproc(sc, constants=constants, env=_environment(sc))
-        reports.append(result.report)
-        logs.append(result.log)
-        if args.quiet:
-            print(format_table(result.report).splitlines()[-1])
-        else:
-            print(format_table(result.report), end="\n\n")
+    with contextlib.ExitStack() as stack:
+        fly = _flyer(args, constants, stack)
+        for sc in scenarios:
+            result = fly(sc)
+            reports.append(result.report)
+            logs.append(result.log)
+            if args.quiet:
+                print(format_table(result.report).splitlines()[-1])
+            else:
+                print(format_table(result.report), end="\n\n")
     report_path, log_path = write_outputs(args.out, reports, logs)
     s = summarise(reports)
     print(
         f"{s['scenarios']} scenario(s), {s['drones_total']} drones: {s['drones_landed']} landed, "
         f"{s['drones_dead']} dead, {s['drones_stuck']} stuck, {s['drones_unreachable']} "
         f"unreachable; losses of separation {s['losses_of_separation']}, NFZ intrusions "
-        f"{s['nfz_intrusions']}; mean path efficiency {s['mean_path_efficiency']}"
+        f"{s['nfz_intrusions']}; missed commands {s['missed_commands']}; "
+        f"mean path efficiency {s['mean_path_efficiency']}"
     )
     print(f"report: {report_path}\nevent log: {log_path}")
+    print(f"visualiser: {viewer_command(log_path)}")
     unrouted = unexpected_routing(reports)
     for line in unrouted:
         print(f"aatc: no route: {line}", file=sys.stderr)
     if run_failed(reports):
         return EXIT_UNSAFE
     return EXIT_UNROUTED if unrouted else EXIT_OK
+
+
+def _flyer(args: argparse.Namespace, constants, stack: contextlib.ExitStack):
+    """How ``aatc run`` flies each scenario: in process, or over Zenoh (embedded or --connect)."""
+    from aatc.bench.inproc import fly_inproc
+
+    if args.inproc:
+        print("service: in process (no Zenoh)")
+        return lambda sc: fly_inproc(sc, constants=constants, env=_environment(sc))
+
+    from aatc.client.core import ConnectError, ServiceError, ServiceUnavailableError
+    from aatc.client.lockstep import fly_zenoh
+    from aatc.nodes.config import ConfigError
+
+    endpoints = args.connect
+    try:
+        if not endpoints:
+            from aatc.nodes.devnode import DevNode
+
+            node = stack.enter_context(DevNode.local(config_file=args.config))
+            endpoints = node.endpoints
+            print(f"service: embedded dev node over Zenoh at {', '.join(endpoints)}")
+        else:
+            print(f"service: over Zenoh at {', '.join(endpoints)}")
+    except ConfigError as exc:
+        raise InputError(str(exc)) from None
+
+    def fly(sc):
+        try:
+            return fly_zenoh(sc, endpoints, constants, config_file=args.config)
+        except (ConnectError, ConfigError, ServiceUnavailableError) as exc:
+            raise InputError(f"{exc} (is `aatc serve` running there?)") from None
+        except ServiceError as exc:
+            raise InputError(
+                f"scenario {sc.name!r}: the service refused it: {exc.message}"
+            ) from None
+
+    return fly
+
+
+def _cmd_serve(args: argparse.Namespace) -> int:
+    import logging
+
+    from aatc.nodes.config import ConfigError, zenoh_config
+    from aatc.nodes.router import DEFAULT_LISTEN, open_router, wait_for_signal
+    from aatc.nodes.service import ServiceNode
+    from aatc.wire.messages import EnvRequest, WireError
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    if not 1 <= len(args.node_id) <= 64 or not args.node_id.isprintable():
+        raise InputError("--node-id: 1..64 printable characters")
+    if args.term < 0:
+        raise InputError("--term: a whole number >= 0")
+    initial = None
+    if args.scenario:
+        from aatc.scenario.io import scenario_to_json
+
+        sc = _load_all([args.scenario])[0]
+        consts = _load_constants(args.constants) if args.constants else None
+        initial = EnvRequest(
+            scenario_to_json(sc), args.clock, consts.to_dict() if consts is not None else None
+        )
+    listen = args.listen or [DEFAULT_LISTEN]
+    try:
+        if args.no_router:
+            if not args.connect:
+                raise InputError("--no-router needs --connect ENDPOINT (the routers to use)")
+            import zenoh
+
+            session = zenoh.open(
+                zenoh_config("client", connect=args.connect, config_file=args.config)
+            )
+            where = f"client of {', '.join(args.connect)}"
+        else:
+            session = open_router(listen, args.connect, args.config)
+            where = f"router listening on {', '.join(listen)}"
+        node = ServiceNode(session, args.node_id, args.term, initial_env=initial)
+    except (ConfigError, WireError) as exc:
+        raise InputError(str(exc)) from None
+    except InputError:
+        raise
+    except Exception as exc:  # zenoh's ZError when no router answers --connect
+        raise InputError(f"cannot start: {exc}") from None
+    print(f"aatc serve: {where}; service node {args.node_id!r} term {args.term} ready", flush=True)
+    try:
+        wait_for_signal()
+    finally:
+        node.close()
+        session.close()
+    return EXIT_OK
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:
@@ -197,4 +343,9 @@ def _cmd_bench_suite(args: argparse.Namespace) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # Run as ``python -m aatc.cli`` this file is ``__main__``, a second copy of
+    # the module; use the importable one so that ``aatc.cli.InputError`` raised
+    # by command modules is the class ``main`` catches.
+    from aatc.cli import main as _main
+
+    sys.exit(_main())

@@ -7,9 +7,11 @@ import math
 import numpy as np
 import pytest
 import shapely
+from scipy import ndimage
 
 from aatc.constants import CELL_SIZE_M
 from aatc.planning import Grid, GridError, build_grid
+from aatc.planning.grid import _edt
 
 CS = 10.0
 
@@ -151,15 +153,32 @@ def test_distance_to_nfz_random_points() -> None:
     assert out[0] == pytest.approx(out[1])
 
 
-def test_distance_to_nfz_is_vectorised_and_fast() -> None:
-    import time
-
+def test_distance_to_nfz_batch_matches_numpy_bilinear() -> None:
+    # Speed is measured by `aatc plan-bench` (docs/benchmarks.md), not asserted here.
     g = _square_grid()
-    pts = np.random.default_rng(0).uniform(-10, 310, (1_000_000, 2))
-    t = time.perf_counter()
+    pts = np.random.default_rng(0).uniform(-10, 310, (100_000, 2))
     d = g.distance_to_nfz(pts)
-    assert time.perf_counter() - t < 1.0
-    assert d.shape == (1_000_000,) and np.isfinite(d).all()
+    rows, cols = g.shape
+    v = np.clip(pts[:, 1] / CS - 0.5, 0, rows - 1)
+    u = np.clip(pts[:, 0] / CS - 0.5, 0, cols - 1)
+    r0, c0 = np.floor(v).astype(int), np.floor(u).astype(int)
+    r1, c1 = np.minimum(r0 + 1, rows - 1), np.minimum(c0 + 1, cols - 1)
+    fv, fu = v - r0, u - c0
+    f = g.distance_m.astype(np.float64)
+    ref = (f[r0, c0] * (1 - fu) + f[r0, c1] * fu) * (1 - fv) + (
+        f[r1, c0] * (1 - fu) + f[r1, c1] * fu
+    ) * fv
+    assert d.shape == (100_000,) and np.allclose(d, ref, rtol=1e-6, atol=1e-4)
+    assert np.isnan(g.distance_to_nfz([np.nan, 5.0])[0])
+
+
+def test_distance_field_matches_scipy_edt() -> None:
+    rng = np.random.default_rng(5)
+    for shape, p in (((1, 1), 1.0), ((7, 9), 0.1), ((60, 50), 0.02), ((200, 300), 0.001)):
+        blocked = rng.random(shape) < p
+        blocked.flat[0] = True
+        ref = ndimage.distance_transform_edt(~blocked, sampling=CS)
+        assert np.abs(_edt(blocked, CS) - ref).max() <= 1e-5 * max(1.0, ref.max())
 
 
 def test_segments_clear() -> None:

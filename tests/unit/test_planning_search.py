@@ -74,7 +74,8 @@ def _check_path(trav: np.ndarray, res, start, goal, any_angle: bool) -> None:
 
 
 def test_searches_table_matches_scenario_names() -> None:
-    assert tuple(SEARCHES) == PLANNER_ALGORITHMS
+    # Every grid search has a scenario name; "exact" is the polygon planner.
+    assert set(SEARCHES) | {"exact"} == set(PLANNER_ALGORITHMS)
     assert SEARCHES["astar"] is astar
     assert SEARCHES["theta"] is theta_star
     assert SEARCHES["lazy-theta"] is lazy_theta_star
@@ -254,7 +255,7 @@ def _sample_cells(grid, path: np.ndarray, step_m: float = 0.25) -> list[np.ndarr
     return out
 
 
-@pytest.mark.parametrize("algorithm", PLANNER_ALGORITHMS)
+@pytest.mark.parametrize("algorithm", tuple(SEARCHES))
 def test_route_around_square_stays_clear(algorithm: str) -> None:
     planner = _square_planner(algorithm)
     grid = planner.grid
@@ -289,7 +290,7 @@ def test_direct_route_when_visible() -> None:
     assert res.expanded == 0 and res.length_m == pytest.approx(math.hypot(800, 100))
 
 
-@pytest.mark.parametrize("algorithm", PLANNER_ALGORITHMS)
+@pytest.mark.parametrize("algorithm", tuple(SEARCHES))
 def test_danger_band_start_and_goal_escape(algorithm: str) -> None:
     planner = _square_planner(algorithm)
     grid = planner.grid
@@ -361,3 +362,25 @@ def test_plan_through() -> None:
     assert res.path_xy.shape == (0, 2)
     with pytest.raises(ValueError):
         planner.plan_through(np.array([[1.0, 2.0]]))
+
+
+def test_workspace_reuse_gives_the_same_answers_and_is_left_reset() -> None:
+    from aatc.planning.search import SearchWorkspace, clearance_map
+
+    rng = np.random.default_rng(21)
+    for _ in range(10):
+        trav = rng.random((40, 50)) > rng.uniform(0.1, 0.45)
+        ws = SearchWorkspace(trav.shape)
+        clear = clearance_map(trav)
+        free = np.argwhere(trav)
+        for _ in range(6):
+            a, b = free[rng.integers(len(free))], free[rng.integers(len(free))]
+            for search in ALL:
+                fresh = search(trav, a, b)
+                reused = search(trav, a, b, clear, ws)
+                assert fresh.found == reused.found and fresh.expanded == reused.expanded
+                assert np.array_equal(fresh.cells, reused.cells)
+        # Found or not, a search undoes every cell it touched.
+        assert np.isinf(ws.g).all() and (ws.parent == -1).all() and not ws.closed.any()
+    with pytest.raises(ValueError, match="workspace"):
+        astar(np.ones((3, 3), bool), (0, 0), (2, 2), workspace=SearchWorkspace((3, 4)))

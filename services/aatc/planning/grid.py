@@ -22,9 +22,16 @@ cells is more than ``margin_m`` from every NFZ.
 
 The exact segment/grid traversal (``search._walk_one``) is shared with the
 searches, so that the planner's clearance checks and the searches' line of sight
-agree cell for cell; it lives in ``search`` with all the other numba code
-because numba's on-disk cache does not notice edits to jitted functions in
-other modules.
+agree cell for cell; it lives in ``search`` with the searches because numba's
+on-disk cache does not notice edits to jitted functions in other modules.  The
+kernels here (distance transform, distance queries) call nothing outside this
+module.
+
+The distance field is an exact Euclidean distance transform (Felzenszwalb and
+Huttenlocher's separable lower envelope of parabolas) compiled with numba and
+written straight into float32: scipy's ``distance_transform_edt`` is as exact
+but keeps int32 feature indices and a float64 result, about 550 MB at its peak
+for a 4000 x 4000 grid against 100 MB here, and is slower.
 """
 
 from __future__ import annotations
@@ -36,6 +43,7 @@ from functools import cached_property
 
 import numpy as np
 import shapely
+from numba import njit
 from scipy import ndimage
 
 from aatc.constants import CELL_SIZE_M, MAX_AREA_SIDE_M
@@ -71,6 +79,8 @@ class Grid:
     danger: np.ndarray
     distance_m: np.ndarray
     margin_m: float
+    #: The NFZ polygons rasterised (local metres), for planners that work on the polygons.
+    nfz_polygons: tuple[shapely.Geometry, ...] = ()
 
     def __post_init__(self) -> None:
         shape = self.blocked.shape
@@ -135,24 +145,19 @@ class Grid:
     def distance_to_nfz(self, xy: np.ndarray) -> np.ndarray:
         """(N,) metres: bilinear interpolation of distance_m between cell centres.
 
-        Points outside the grid are clamped to its edge (the value there, not a true distance).
+        Points outside the grid are clamped to its edge (the value there, not a true distance);
+        a non-finite point gets NaN.  One compiled pass over the points: 1,000,000 points take
+        a few milliseconds (docs/benchmarks.md).
         """
-        rc = self._to_cell_units(xy) - 0.5  # 0 at the first cell centre
-        rows, cols = self.shape
+        xy = np.ascontiguousarray(np.asarray(xy, dtype=np.float64).reshape(-1, 2))
         if not self.blocked.any():
-            return np.full(rc.shape[0], np.inf)
-        v = np.clip(rc[:, 0], 0.0, rows - 1.0)
-        u = np.clip(rc[:, 1], 0.0, cols - 1.0)
-        r0 = np.minimum(v.astype(np.int64), rows - 1)  # v >= 0, so truncation is floor
-        c0 = np.minimum(u.astype(np.int64), cols - 1)
-        r1 = np.minimum(r0 + 1, rows - 1)
-        c1 = np.minimum(c0 + 1, cols - 1)
-        fv = v - r0
-        fu = u - c0
+            return np.where(np.isfinite(xy).all(axis=1), np.inf, np.nan)
+        out = np.empty(xy.shape[0])
         d = self.distance_m
-        top = d[r1, c0] * (1.0 - fu) + d[r1, c1] * fu
-        bottom = d[r0, c0] * (1.0 - fu) + d[r0, c1] * fu
-        return bottom * (1.0 - fv) + top * fv
+        if d.dtype != np.float32 or not d.flags.c_contiguous:
+            d = np.ascontiguousarray(d, dtype=np.float32)
+        _bilinear(d, self.origin_xy_m[0], self.origin_xy_m[1], self.cell_size_m, xy, out)
+        return out
 
     def segments_clear(
         self, a_xy: np.ndarray, b_xy: np.ndarray, mask: np.ndarray | None = None
@@ -178,6 +183,100 @@ class Grid:
             _walk_segments(_bool_c(m), True, False, np.ascontiguousarray(seg[finite]), part)
             out[finite] = part
         return out
+
+
+# --------------------------------------------------------------------------------------------
+# Distance field (numba)
+# --------------------------------------------------------------------------------------------
+
+
+@njit(cache=True)
+def _edt(blocked: np.ndarray, cell_size_m: float) -> np.ndarray:
+    """float32 Euclidean distance (metres) from each cell centre to the nearest blocked centre.
+
+    Pass 1, per column: squared vertical distance (cells) to the nearest blocked cell.  Pass 2,
+    per row: the lower envelope of the parabolas (c - q)^2 + f(q) gives the exact squared 2-D
+    distance (Felzenszwalb & Huttenlocher 2012).  Requires at least one blocked cell.
+    """
+    rows, cols = blocked.shape
+    out = np.empty((rows, cols), dtype=np.float32)
+    big = float(rows + cols) ** 2  # larger than any real squared distance
+    # Pass 1 (vertical), columns swept as whole rows for memory order.
+    last = np.full(cols, -1, dtype=np.int64)
+    for r in range(rows):
+        for c in range(cols):
+            if blocked[r, c]:
+                last[c] = r
+            out[r, c] = big if last[c] < 0 else float((r - last[c]) ** 2)
+    last[:] = -1
+    for r in range(rows - 1, -1, -1):
+        for c in range(cols):
+            if blocked[r, c]:
+                last[c] = r
+            if last[c] >= 0:
+                d = float((last[c] - r) ** 2)
+                if d < out[r, c]:
+                    out[r, c] = d
+    # Pass 2 (horizontal), one row at a time.
+    f = np.empty(cols)
+    v = np.empty(cols, dtype=np.int64)
+    z = np.empty(cols + 1)
+    for r in range(rows):
+        for c in range(cols):
+            f[c] = out[r, c]
+        k = 0
+        v[0] = 0
+        z[0] = -np.inf
+        z[1] = np.inf
+        for q in range(1, cols):
+            while True:
+                p = v[k]
+                s = ((f[q] + q * q) - (f[p] + p * p)) / (2.0 * (q - p))
+                if s <= z[k] and k > 0:
+                    k -= 1
+                    continue
+                if s <= z[k]:
+                    # k == 0: q's parabola is lower everywhere
+                    v[0] = q
+                    z[1] = np.inf
+                else:
+                    k += 1
+                    v[k] = q
+                    z[k] = s
+                    z[k + 1] = np.inf
+                break
+        k = 0
+        for c in range(cols):
+            while z[k + 1] < c:
+                k += 1
+            p = v[k]
+            out[r, c] = math.sqrt((c - p) * (c - p) + f[p]) * cell_size_m
+    return out
+
+
+@njit(cache=True)
+def _bilinear(
+    d: np.ndarray, x0: float, y0: float, cell: float, xy: np.ndarray, out: np.ndarray
+) -> None:
+    """out[i] = bilinear interpolation of d between cell centres at xy[i] (clamped)."""
+    rows, cols = d.shape
+    for i in range(xy.shape[0]):
+        x = xy[i, 0]
+        y = xy[i, 1]
+        if not (math.isfinite(x) and math.isfinite(y)):
+            out[i] = np.nan
+            continue
+        v = min(max((y - y0) / cell - 0.5, 0.0), rows - 1.0)
+        u = min(max((x - x0) / cell - 0.5, 0.0), cols - 1.0)
+        r0 = min(int(v), rows - 1)
+        c0 = min(int(u), cols - 1)
+        r1 = min(r0 + 1, rows - 1)
+        c1 = min(c0 + 1, cols - 1)
+        fv = v - r0
+        fu = u - c0
+        bottom = d[r0, c0] * (1.0 - fu) + d[r0, c1] * fu
+        top = d[r1, c0] * (1.0 - fu) + d[r1, c1] * fu
+        out[i] = bottom * (1.0 - fv) + top * fv
 
 
 # --------------------------------------------------------------------------------------------
@@ -294,7 +393,8 @@ def build_grid(
 
     blocked = np.zeros((rows, cols), dtype=np.bool_)
     all_edges = []
-    for poly in _iter_polygons(polygons):
+    zones = list(_iter_polygons(polygons))
+    for poly in zones:
         e = _polygon_edges(poly)
         if len(e) == 0:
             continue
@@ -312,7 +412,7 @@ def build_grid(
 
     if blocked.any():
         # Distance from each free cell centre to the nearest blocked cell centre, in metres.
-        distance = ndimage.distance_transform_edt(~blocked, sampling=cell_size_m).astype(np.float32)
+        distance = _edt(blocked, cell_size_m)
     else:
         distance = np.full((rows, cols), np.inf, dtype=np.float32)
     danger = ~blocked & (distance <= margin_m + math.sqrt(2.0) * cell_size_m)
@@ -323,4 +423,5 @@ def build_grid(
         danger=danger,
         distance_m=distance,
         margin_m=float(margin_m),
+        nfz_polygons=tuple(zones),
     )

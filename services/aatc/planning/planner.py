@@ -1,12 +1,14 @@
 """Route planning on a Grid: metres in, waypoints (metres) out.
 
-``RoutePlanner`` wraps one of the grid searches (``SEARCHES``) with what a caller needs
+``RoutePlanner`` is the one entry point the service uses.  With ``algorithm="exact"`` (the
+production default) it hands over to ``aatc.planning.exact.ExactPlanner`` on the grid's own
+polygons; otherwise it wraps one of the grid searches (``SEARCHES``) with what a caller needs
 around it: status codes instead of exceptions for the expected failures (an endpoint outside
 the grid, inside an NFZ, or cut off), a straight segment when the endpoints see each other,
 and an escape from the danger band when a drone starts (or its goal lies) too close to an NFZ
 but not inside one.
 
-A path is: the exact start, the corner points (cell centres), the exact goal.  Every segment of
+A grid path is: the exact start, the corner points (cell centres), the exact goal.  Every segment of
 it touches only traversable cells, except the escape segments between an endpoint in the
 danger band and its nearest traversable cell, which touch no blocked cell.
 """
@@ -14,75 +16,66 @@ danger band and its nearest traversable cell, which touch no blocked cell.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from enum import StrEnum
 
 import numpy as np
 
+from aatc.planning.exact import ExactPlanner
 from aatc.planning.grid import Grid
-from aatc.planning.search import SEARCHES, SearchResult, drop_collinear
-from aatc.scenario.model import PLANNER_ALGORITHMS
+from aatc.planning.result import (
+    PlanResult,
+    PlanStatus,
+    as_point,
+    failure,
+    fmt_xy,
+    plan_through,
+    polyline_length,
+)
+from aatc.planning.search import (
+    SEARCHES,
+    SearchResult,
+    SearchWorkspace,
+    clearance_map,
+    drop_collinear,
+)
+from aatc.scenario.model import PLANNER_ALGORITHMS, ScenarioSettings
 
 __all__ = ["PlanResult", "PlanStatus", "RoutePlanner"]
 
 
-class PlanStatus(StrEnum):
-    OK = "ok"
-    UNREACHABLE = "unreachable"
-    START_BLOCKED = "start_blocked"
-    GOAL_BLOCKED = "goal_blocked"
-    OUTSIDE_GRID = "outside_grid"
-
-
-@dataclass(frozen=True, eq=False)
-class PlanResult:
-    status: PlanStatus
-    #: (K,2) metres: exact start, corner points, exact goal; empty unless OK.
-    path_xy: np.ndarray
-    length_m: float
-    expanded: int
-    los_checks: int
-    message: str
-
-    @property
-    def ok(self) -> bool:
-        return self.status is PlanStatus.OK
-
-
-def _fmt(xy: np.ndarray) -> str:
-    return f"({xy[0]:.1f}, {xy[1]:.1f})"
-
-
-def _point(xy: object, what: str) -> np.ndarray:
-    p = np.asarray(xy, dtype=np.float64).reshape(-1)
-    if p.shape != (2,) or not np.isfinite(p).all():
-        raise ValueError(f"{what} must be a finite (x, y) pair in metres, got {xy!r}")
-    return p
-
-
-def _polyline_length(xy: np.ndarray) -> float:
-    if len(xy) < 2:
-        return 0.0
-    return float(np.hypot(*np.diff(xy, axis=0).T).sum())
-
-
-def _failure(status: PlanStatus, message: str, expanded: int = 0, los: int = 0) -> PlanResult:
-    return PlanResult(status, np.empty((0, 2)), 0.0, expanded, los, message)
+#: The production choice (``settings.planner`` default): see docs/architecture.md.
+DEFAULT_ALGORITHM = ScenarioSettings().planner
 
 
 class RoutePlanner:
-    """Plans routes on one Grid with one search algorithm (see PLANNER_ALGORITHMS)."""
+    """Plans routes on one Grid with one algorithm (see PLANNER_ALGORITHMS).
 
-    def __init__(self, grid: Grid, algorithm: str = "lazy-theta") -> None:
-        if algorithm not in PLANNER_ALGORITHMS or algorithm not in SEARCHES:
+    ``exact`` plans on the grid's NFZ polygons (``aatc.planning.exact``) inside the grid's
+    extent, with the grid's margin; the others search the grid's traversable cells.
+    """
+
+    def __init__(self, grid: Grid, algorithm: str = DEFAULT_ALGORITHM) -> None:
+        if algorithm not in PLANNER_ALGORITHMS or not (
+            algorithm in SEARCHES or algorithm == "exact"
+        ):
             raise ValueError(
                 f"unknown planner algorithm {algorithm!r}; choose one of "
                 + ", ".join(repr(a) for a in PLANNER_ALGORITHMS)
             )
         self.grid = grid
         self.algorithm = algorithm
+        self._exact: ExactPlanner | None = None
+        if algorithm == "exact":
+            self._exact = ExactPlanner.build(grid.nfz_polygons, grid.margin_m, grid.extent_xy_m)
+            return
         self._search = SEARCHES[algorithm]
         self._trav = grid.traversable
+        # The any-angle searches' line-of-sight accelerator: one pass over the grid, so once
+        # per planner rather than once per search.
+        self._clearance = clearance_map(self._trav) if algorithm != "astar" else None
+        # Search arrays kept between plans (allocated on the first search): a short leg on a
+        # 40 km grid then costs its own expansions, not a 200 MB allocation.  This makes a
+        # RoutePlanner single-threaded, as the service core is.
+        self._workspace: SearchWorkspace | None = None
         # segments_clear takes a "bad cells" mask; computed once, not per plan.
         self._not_trav = ~self._trav
         # Escape candidates: traversable cells within a few margins of the endpoint.  Anything
@@ -117,58 +110,64 @@ class RoutePlanner:
 
     def plan(self, start_xy: object, goal_xy: object) -> PlanResult:
         """One route from start to goal (metres); see the module docstring for its shape."""
+        if self._exact is not None:
+            return self._exact.plan(start_xy, goal_xy)
         grid = self.grid
-        s = _point(start_xy, "start")
-        g = _point(goal_xy, "goal")
+        s = as_point(start_xy, "start")
+        g = as_point(goal_xy, "goal")
         ends = np.stack([s, g])
         inside = grid.contains(ends)
         x0, y0, x1, y1 = grid.extent_xy_m
         extent = f"x {x0:.1f}..{x1:.1f}, y {y0:.1f}..{y1:.1f}"
         if not inside[0]:
-            return _failure(
-                PlanStatus.OUTSIDE_GRID, f"start {_fmt(s)} is outside the grid ({extent})"
+            return failure(
+                PlanStatus.OUTSIDE_GRID, f"start {fmt_xy(s)} is outside the grid ({extent})"
             )
         if not inside[1]:
-            return _failure(
-                PlanStatus.OUTSIDE_GRID, f"goal {_fmt(g)} is outside the grid ({extent})"
+            return failure(
+                PlanStatus.OUTSIDE_GRID, f"goal {fmt_xy(g)} is outside the grid ({extent})"
             )
         (sr, sc), (gr, gc) = grid.cell_of(ends)
         if grid.blocked[sr, sc]:
-            return _failure(PlanStatus.START_BLOCKED, f"start {_fmt(s)} is inside a no-fly zone")
+            return failure(PlanStatus.START_BLOCKED, f"start {fmt_xy(s)} is inside a no-fly zone")
         if grid.blocked[gr, gc]:
-            return _failure(PlanStatus.GOAL_BLOCKED, f"goal {_fmt(g)} is inside a no-fly zone")
+            return failure(PlanStatus.GOAL_BLOCKED, f"goal {fmt_xy(g)} is inside a no-fly zone")
 
         if grid.segments_clear(s, g, mask=self._not_trav)[0]:
             path = np.stack([s, g])
-            return PlanResult(PlanStatus.OK, path, _polyline_length(path), 0, 0, "direct")
+            return PlanResult(PlanStatus.OK, path, polyline_length(path), 0, 0, "direct")
 
         s_escape = not self._trav[sr, sc]
         g_escape = not self._trav[gr, gc]
         s_rc = self._escape_cell(s) if s_escape else np.array([sr, sc])
         if s_rc is None:
-            return _failure(
+            return failure(
                 PlanStatus.UNREACHABLE,
-                f"start {_fmt(s)} is too close to a no-fly zone and no straight escape to open "
+                f"start {fmt_xy(s)} is too close to a no-fly zone and no straight escape to open "
                 "airspace exists",
             )
         g_rc = self._escape_cell(g) if g_escape else np.array([gr, gc])
         if g_rc is None:
-            return _failure(
+            return failure(
                 PlanStatus.UNREACHABLE,
-                f"goal {_fmt(g)} is too close to a no-fly zone and no straight approach from "
+                f"goal {fmt_xy(g)} is too close to a no-fly zone and no straight approach from "
                 "open airspace exists",
             )
 
         unreachable = (
-            f"goal {_fmt(g)} is not reachable from start {_fmt(s)}: separated by no-fly zones"
+            f"goal {fmt_xy(g)} is not reachable from start {fmt_xy(s)}: separated by no-fly zones"
         )
         labels = grid.components
         if labels[s_rc[0], s_rc[1]] != labels[g_rc[0], g_rc[1]]:
             # Known without searching: a failing search would expand the whole region.
-            return _failure(PlanStatus.UNREACHABLE, unreachable)
-        res: SearchResult = self._search(self._trav, s_rc, g_rc)
+            return failure(PlanStatus.UNREACHABLE, unreachable)
+        if self._workspace is None:
+            self._workspace = SearchWorkspace(grid.shape)
+        res: SearchResult = self._search(
+            self._trav, s_rc, g_rc, self._clearance, workspace=self._workspace
+        )
         if not res.found:  # cannot happen within one component; kept as a safety net
-            return _failure(PlanStatus.UNREACHABLE, unreachable, res.expanded, res.los_checks)
+            return failure(PlanStatus.UNREACHABLE, unreachable, res.expanded, res.los_checks)
         corners = grid.centre_of(drop_collinear(res.cells))
         # The exact endpoint replaces its own cell's centre when it sees the next corner
         # directly (it always lies in that cell, so this only removes a tiny dog-leg).  Not for
@@ -197,7 +196,7 @@ class RoutePlanner:
         return PlanResult(
             PlanStatus.OK,
             path,
-            _polyline_length(path),
+            polyline_length(path),
             res.expanded,
             res.los_checks,
             f"{self.algorithm}: {len(path) - 2} corner(s)",
@@ -208,30 +207,4 @@ class RoutePlanner:
 
         The first failing leg decides the status; its message names the leg (0-based).
         """
-        pts = np.asarray(points_xy, dtype=np.float64)
-        if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < 2:
-            raise ValueError(f"points_xy must be (N>=2, 2) metres, got shape {pts.shape}")
-        parts = []
-        expanded = los = 0
-        for i in range(len(pts) - 1):
-            leg = self.plan(pts[i], pts[i + 1])
-            expanded += leg.expanded
-            los += leg.los_checks
-            if leg.status is not PlanStatus.OK:
-                return _failure(
-                    leg.status,
-                    f"leg {i} ({_fmt(pts[i])} -> {_fmt(pts[i + 1])}): {leg.message}",
-                    expanded,
-                    los,
-                )
-            # Each leg starts at the previous leg's exact end point: keep it once.
-            parts.append(leg.path_xy if i == 0 else leg.path_xy[1:])
-        path = np.concatenate(parts)
-        return PlanResult(
-            PlanStatus.OK,
-            path,
-            _polyline_length(path),
-            expanded,
-            los,
-            f"{self.algorithm}: {len(pts) - 1} leg(s)",
-        )
+        return plan_through(self.plan, self.algorithm, points_xy)

@@ -13,9 +13,11 @@ has line of sight.
 
 All three share one compiled kernel (``_search``, selected by ``mode``) and the segment
 traversal below, to keep numba's compile time and signature count small.
-Per search the kernel allocates g (float64), parent (int32 flat index) and closed (uint8) per
-cell, for the any-angle searches a uint8 clearance map (see ``_clearance``), plus a binary
-heap with lazy deletion (stale entries are skipped when popped).  Heap ties on f are broken
+A search needs g (float64), parent (int32 flat index) and closed (uint8) per cell
+(``SearchWorkspace``: kept by a planner between searches and reset cell by cell, since
+allocating them sweeps the whole grid), for the any-angle searches a uint8 clearance map (see
+``_clearance``; also made once per grid), plus a binary heap with lazy deletion (stale entries
+are skipped when popped).  Heap ties on f are broken
 toward larger g, which keeps A* from flooding the many equal-f nodes of open terrain.
 
 The exact segment/grid traversal (``_walk_one``) also lives here, though ``aatc.planning.grid``
@@ -32,12 +34,12 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from aatc.scenario.model import PLANNER_ALGORITHMS
-
 __all__ = [
     "SEARCHES",
     "SearchResult",
+    "SearchWorkspace",
     "astar",
+    "clearance_map",
     "drop_collinear",
     "lazy_theta_star",
     "line_of_sight",
@@ -340,23 +342,41 @@ def _clearance(trav: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
-def _search(trav: np.ndarray, sr: int, sc: int, gr: int, gc: int, mode: int):
-    """Returns (found, cells (K,2) int64, length, expanded, los_checks)."""
+def _search(
+    trav: np.ndarray,
+    clear: np.ndarray,
+    g: np.ndarray,
+    parent: np.ndarray,
+    closed: np.ndarray,
+    sr: int,
+    sc: int,
+    gr: int,
+    gc: int,
+    mode: int,
+):
+    """Returns (found, cells (K,2) int64, length, expanded, los_checks).
+
+    ``clear`` is the clearance map of trav (``_clearance``) for the any-angle modes; a (0, 0)
+    array makes them compute it.  g, parent, closed are a SearchWorkspace's arrays, in their
+    reset state (inf, -1, 0); the search resets every cell it touched before returning.
+    """
     rows, cols = trav.shape
-    n_cells = rows * cols
-    g = np.full(n_cells, np.inf)
-    parent = np.full(n_cells, -1, dtype=np.int32)
-    closed = np.zeros(n_cells, dtype=np.uint8)
     cap = 1024
+    # Every cell whose g this search sets, to undo them at the end.
+    touched = np.empty(cap, dtype=np.int32)
+    n_touched = 0
     hf = np.empty(cap)
     hg = np.empty(cap)
     hn = np.empty(cap, dtype=np.int32)
-    clear = np.zeros((0, 0), dtype=np.uint8) if mode == _ASTAR else _clearance(trav)
+    if mode != _ASTAR and clear.shape != trav.shape:
+        clear = _clearance(trav)
 
     start = sr * cols + sc
     goal = gr * cols + gc
     g[start] = 0.0
     parent[start] = start
+    touched[0] = start
+    n_touched = 1
     dr0 = abs(gr - sr)
     dc0 = abs(gc - sc)
     if mode == _ASTAR:
@@ -459,6 +479,13 @@ def _search(trav: np.ndarray, sr: int, sc: int, gr: int, gc: int, mode: int):
                         ng = via_parent
                         np_ = p
                 if ng < g[nb]:
+                    if g[nb] == np.inf:
+                        if n_touched == touched.shape[0]:
+                            grown = np.empty(2 * n_touched, dtype=np.int32)
+                            grown[:n_touched] = touched[:n_touched]
+                            touched = grown
+                        touched[n_touched] = nb
+                        n_touched += 1
                     g[nb] = ng
                     parent[nb] = np_
                     hr = abs(gr - nr)
@@ -480,26 +507,31 @@ def _search(trav: np.ndarray, sr: int, sc: int, gr: int, gc: int, mode: int):
                     _sift_up(hf, hg, hn, size)
                     size += 1
 
-    if not found:
-        return False, np.empty((0, 2), dtype=np.int64), 0.0, expanded, los_checks
-    k = 1
-    v = goal
-    while v != start:
-        v = parent[v]
-        k += 1
-    cells = np.empty((k, 2), dtype=np.int64)
-    v = goal
-    for i in range(k - 1, -1, -1):
-        vr = v // cols
-        cells[i, 0] = vr
-        cells[i, 1] = v - vr * cols
-        v = parent[v]
+    cells = np.empty((0, 2), dtype=np.int64)
     length = 0.0
-    for i in range(1, k):
-        er = cells[i, 0] - cells[i - 1, 0]
-        ec = cells[i, 1] - cells[i - 1, 1]
-        length += math.sqrt(er * er + ec * ec)
-    return True, cells, length, expanded, los_checks
+    if found:
+        k = 1
+        v = goal
+        while v != start:
+            v = parent[v]
+            k += 1
+        cells = np.empty((k, 2), dtype=np.int64)
+        v = goal
+        for i in range(k - 1, -1, -1):
+            vr = v // cols
+            cells[i, 0] = vr
+            cells[i, 1] = v - vr * cols
+            v = parent[v]
+        for i in range(1, k):
+            er = cells[i, 0] - cells[i - 1, 0]
+            ec = cells[i, 1] - cells[i - 1, 1]
+            length += math.sqrt(er * er + ec * ec)
+    for i in range(n_touched):
+        t = touched[i]
+        g[t] = np.inf
+        parent[t] = -1
+        closed[t] = 0
+    return found, cells, length, expanded, los_checks
 
 
 # --------------------------------------------------------------------------------------------
@@ -514,7 +546,41 @@ def _rc(rc: object, shape: tuple[int, int], what: str) -> tuple[int, int]:
     return r, c
 
 
-def _run(traversable: np.ndarray, start_rc: object, goal_rc: object, mode: int) -> SearchResult:
+def clearance_map(traversable: np.ndarray) -> np.ndarray:
+    """The uint8 clearance map the any-angle searches use (see ``_clearance``).
+
+    Computing it costs a pass over the grid; a caller searching one grid many times computes
+    it once and passes it to ``theta_star`` / ``lazy_theta_star``.
+    """
+    return _clearance(_bool_c(traversable))
+
+
+class SearchWorkspace:
+    """The per-cell arrays of a search (g, parent, closed), kept between searches of one grid.
+
+    Allocating and filling them costs a sweep of the whole grid (about 200 MB at 4000 x 4000);
+    a search leaves them reset by undoing only the cells it touched, so a planner that keeps
+    one pays for its searches' expansions, not for the grid's size.  Not thread-safe: one per
+    planner (or thread).
+    """
+
+    def __init__(self, shape: tuple[int, int]) -> None:
+        rows, cols = (int(v) for v in shape)
+        self.shape = (rows, cols)
+        n = rows * cols
+        self.g = np.full(n, np.inf)
+        self.parent = np.full(n, -1, dtype=np.int32)
+        self.closed = np.zeros(n, dtype=np.uint8)
+
+
+def _run(
+    traversable: np.ndarray,
+    start_rc: object,
+    goal_rc: object,
+    mode: int,
+    clearance: np.ndarray | None = None,
+    workspace: SearchWorkspace | None = None,
+) -> SearchResult:
     trav = _bool_c(traversable)
     if trav.ndim != 2:
         raise ValueError(f"traversable must be 2-D, got shape {trav.shape}")
@@ -524,23 +590,57 @@ def _run(traversable: np.ndarray, start_rc: object, goal_rc: object, mode: int) 
     gr, gc = _rc(goal_rc, trav.shape, "goal")
     if not (trav[sr, sc] and trav[gr, gc]):
         return SearchResult(False, np.empty((0, 2), dtype=np.int64), 0.0, 0, 0)
-    found, cells, length, expanded, los_checks = _search(trav, sr, sc, gr, gc, mode)
+    clear = _NO_CLEARANCE
+    if clearance is not None and mode != _ASTAR:
+        if clearance.shape != trav.shape or clearance.dtype != np.uint8:
+            raise ValueError(
+                f"clearance must be a uint8 array of the grid's shape {trav.shape}, "
+                f"got {clearance.dtype} {clearance.shape}"
+            )
+        clear = np.ascontiguousarray(clearance)
+    ws = workspace or SearchWorkspace(trav.shape)
+    if ws.shape != trav.shape:
+        raise ValueError(f"workspace is for shape {ws.shape}, the grid is {trav.shape}")
+    found, cells, length, expanded, los_checks = _search(
+        trav, clear, ws.g, ws.parent, ws.closed, sr, sc, gr, gc, mode
+    )
     return SearchResult(bool(found), cells, float(length), int(expanded), int(los_checks))
 
 
-def astar(traversable: np.ndarray, start_rc: object, goal_rc: object) -> SearchResult:
-    """Optimal 8-connected path (octile heuristic, no corner cutting)."""
-    return _run(traversable, start_rc, goal_rc, _ASTAR)
+_NO_CLEARANCE = np.zeros((0, 0), dtype=np.uint8)
 
 
-def theta_star(traversable: np.ndarray, start_rc: object, goal_rc: object) -> SearchResult:
-    """Basic Theta* any-angle path (Euclidean heuristic)."""
-    return _run(traversable, start_rc, goal_rc, _THETA)
+def astar(
+    traversable: np.ndarray,
+    start_rc: object,
+    goal_rc: object,
+    clearance: np.ndarray | None = None,
+    workspace: SearchWorkspace | None = None,
+) -> SearchResult:
+    """Optimal 8-connected path (octile heuristic, no corner cutting); clearance is unused."""
+    return _run(traversable, start_rc, goal_rc, _ASTAR, None, workspace)
 
 
-def lazy_theta_star(traversable: np.ndarray, start_rc: object, goal_rc: object) -> SearchResult:
+def theta_star(
+    traversable: np.ndarray,
+    start_rc: object,
+    goal_rc: object,
+    clearance: np.ndarray | None = None,
+    workspace: SearchWorkspace | None = None,
+) -> SearchResult:
+    """Basic Theta* any-angle path (Euclidean heuristic); clearance: see clearance_map."""
+    return _run(traversable, start_rc, goal_rc, _THETA, clearance, workspace)
+
+
+def lazy_theta_star(
+    traversable: np.ndarray,
+    start_rc: object,
+    goal_rc: object,
+    clearance: np.ndarray | None = None,
+    workspace: SearchWorkspace | None = None,
+) -> SearchResult:
     """Lazy Theta* any-angle path (one line-of-sight check per expansion)."""
-    return _run(traversable, start_rc, goal_rc, _LAZY)
+    return _run(traversable, start_rc, goal_rc, _LAZY, clearance, workspace)
 
 
 def line_of_sight(traversable: np.ndarray, a_rc: object, b_rc: object) -> bool:
@@ -584,8 +684,10 @@ def path_length(cells: np.ndarray) -> float:
     return float(np.hypot(*np.diff(cells, axis=0).T).sum())
 
 
-#: The searches by the names ``aatc.scenario.model.PLANNER_ALGORITHMS`` uses.
-#: PLANNER_ALGORITHMS lists them in this order: A*, Theta*, Lazy Theta*.
-SEARCHES: dict[str, Callable[[np.ndarray, object, object], SearchResult]] = dict(
-    zip(PLANNER_ALGORITHMS, (astar, theta_star, lazy_theta_star), strict=True)
-)
+#: The grid searches by their ``aatc.scenario.model.PLANNER_ALGORITHMS`` names (the other name
+#: there, ``exact``, is the polygon planner of ``aatc.planning.exact``).
+SEARCHES: dict[str, Callable[..., SearchResult]] = {
+    "astar": astar,
+    "theta": theta_star,
+    "lazy-theta": lazy_theta_star,
+}

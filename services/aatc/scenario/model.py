@@ -28,8 +28,9 @@ __all__ = [
 
 ActionKind = Literal["move", "silence"]
 
-#: Global-layer search algorithms a scenario's ``settings.planner`` may name.
-PLANNER_ALGORITHMS = ("astar", "theta", "lazy-theta")
+#: Global-layer algorithms a scenario's ``settings.planner`` may name: the exact polygon planner
+#: (visibility graph over the margin-inflated NFZs) and the three grid searches.
+PLANNER_ALGORITHMS = ("exact", "astar", "theta", "lazy-theta")
 
 
 @dataclass(frozen=True)
@@ -113,8 +114,9 @@ class ScenarioSettings:
     waypoint_radius_m: float = 2.0
     #: A drone that makes no progress along its route for this long is stuck.
     stuck_timeout_s: float = 60.0
-    #: Global-layer algorithm: "astar", "theta", "lazy-theta".
-    planner: str = "lazy-theta"
+    #: Global-layer algorithm (PLANNER_ALGORITHMS).  "exact" is the production choice: the true
+    #: shortest route at the margin, and faster than any grid search (docs/benchmarks.md).
+    planner: str = "exact"
 
 
 @dataclass(frozen=True)

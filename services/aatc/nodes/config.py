@@ -1,0 +1,89 @@
+"""Zenoh configuration of AATC processes: json5 files, ``ZENOH_CONFIG``, flags.
+
+Layers, each overriding the one before:
+
+1. AATC's defaults: multicast scouting **off** (peers are found only through
+   the endpoints given), and for clients ``connect/exit_on_failure`` so that a
+   wrong endpoint is a clear error instead of a silent wait;
+2. a json5 file in Zenoh's own config format: ``--config FILE``, else the
+   file named by the ``ZENOH_CONFIG`` environment variable, if any;
+3. the command-line flags: the mode, ``--listen`` and ``--connect`` endpoints.
+
+The layers are merged as plain maps (the file is read with ``json5``) and the
+result handed to ``zenoh.Config.from_json5``, so every Zenoh option a file
+sets (TLS, access control, lease times...) is honoured.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import json5
+import zenoh
+
+__all__ = ["ConfigError", "free_port", "load_config_file", "zenoh_config"]
+
+#: The mode-independent defaults (layer 1).
+DEFAULTS: dict[str, Any] = {"scouting": {"multicast": {"enabled": False}}}
+
+
+class ConfigError(ValueError):
+    """A configuration file or flag is wrong; the message says which and why."""
+
+
+def load_config_file(path: str | os.PathLike[str]) -> dict[str, Any]:
+    try:
+        with open(path, encoding="utf-8") as fh:
+            data = json5.load(fh)
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read: {exc.strerror}") from None
+    except ValueError as exc:
+        raise ConfigError(f"{path}: invalid json5: {exc}") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: a Zenoh config file must hold an object")
+    return data
+
+
+def _merge(base: dict[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merge(out[k], v) if isinstance(v, Mapping) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def zenoh_config(
+    mode: str,
+    listen: Sequence[str] = (),
+    connect: Sequence[str] = (),
+    config_file: str | None = None,
+) -> zenoh.Config:
+    """The merged configuration (see the module docstring)."""
+    if mode not in ("router", "peer", "client"):
+        raise ConfigError(f"mode must be router, peer or client, got {mode!r}")
+    layers: dict[str, Any] = _merge({}, DEFAULTS)
+    if mode == "client":
+        layers = _merge(layers, {"connect": {"exit_on_failure": True}})
+    path = config_file or os.environ.get("ZENOH_CONFIG") or None
+    if path:
+        layers = _merge(layers, load_config_file(path))
+    flags: dict[str, Any] = {"mode": mode}
+    if listen:
+        flags["listen"] = {"endpoints": list(listen)}
+    if connect:
+        flags["connect"] = {"endpoints": list(connect)}
+    layers = _merge(layers, flags)
+    try:
+        return zenoh.Config.from_json5(json.dumps(layers))
+    except Exception as exc:  # zenoh reports config errors as a generic ZError
+        raise ConfigError(f"invalid Zenoh configuration: {exc}") from None
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that was free a moment ago (for tests and dev nodes)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])

@@ -1,0 +1,525 @@
+"""The service node: the ``Area`` core behind the AATC wire protocol.
+
+A thin adapter.  Zenoh callbacks only hand what arrives to one worker thread
+through a queue (they never block and never call back into Zenoh); the worker
+owns the ``Area`` (so it needs no locks), validates every message with
+``aatc.wire.messages``, and answers:
+
+* ``aatc/svc/env`` (query): load an environment (a scenario document) with a
+  clock, ``lockstep`` or ``realtime``; this replaces the area and forgets
+  every drone, and names a new *session*;
+* ``aatc/drone/<uid>/register`` (query): plan the drone's route;
+* ``aatc/drone/<uid>/telemetry`` (put): kept as the drone's latest report
+  until the next tick takes all of them as one batch;
+* lockstep clock: ``aatc/svc/lockstep/ingest`` waits until the telemetry the
+  bench lists has arrived and ingests it as one batch; ``.../tick`` runs one
+  tick and publishes every command;
+* real-time clock: the node ticks itself every ``TICK_S`` seconds of wall
+  time, on the telemetry that has arrived, and announces each tick;
+* ``aatc/svc/status`` (query): status and counters.
+
+Bad input never stops the node and never touches the ``Area``: a query gets an
+error reply naming the problem; a publication is dropped, counted by reason
+(``StatusReply.drops``) and logged.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from collections import Counter
+from typing import Any
+
+import numpy as np
+import zenoh
+
+from aatc.constants import MAX_ACCEL_MPS2, MAX_SPEED_MPS, TICK_S
+from aatc.reactive.constants import APFConstants, ConstantsError
+from aatc.scenario.io import ScenarioError, parse_scenario
+from aatc.service.area import Area, DroneStatus
+from aatc.service.environment import Environment
+from aatc.service.types import CommandBatch, Registration, TelemetryBatch
+from aatc.wire import keys
+from aatc.wire.messages import (
+    ClockTick,
+    Command,
+    EnvReply,
+    EnvRequest,
+    ErrorReply,
+    IngestReply,
+    LockstepIngest,
+    LockstepTick,
+    RegisterReply,
+    RegisterRequest,
+    StatusReply,
+    Telemetry,
+    TickReply,
+    WireError,
+)
+from aatc.wire.seq import SeqFilter
+
+__all__ = ["ServiceNode"]
+
+log = logging.getLogger("aatc.nodes.service")
+
+#: How long a lockstep ingest waits for the telemetry it was told to expect.
+INGEST_DEADLINE_S = 2.0
+#: Drops of one reason logged in full before the log thins out to every 100th.
+_LOG_FIRST = 10
+#: Telemetry waiting for the worker beyond this is dropped (``overload``): a
+#: flood must not grow the node's memory without bound.  Queries are never
+#: dropped here (each one is bounded by its querier's timeout).
+MAX_BACKLOG = 200_000
+
+
+class ServiceNode:
+    """Declare the service's queryables and subscribers on ``session``; serve until ``close``."""
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        node_id: str = "svc-1",
+        term: int = 1,
+        ingest_deadline_s: float = INGEST_DEADLINE_S,
+        initial_env: EnvRequest | None = None,
+    ) -> None:
+        self.session = session
+        self.node_id = node_id
+        self.term = term
+        self.ingest_deadline_s = ingest_deadline_s
+        self._inbox: queue.SimpleQueue[tuple[Any, ...] | None] = queue.SimpleQueue()
+        self._stop = threading.Event()
+        self.drops: Counter[str] = Counter()
+        self.errors: Counter[str] = Counter()
+        self.served: Counter[str] = Counter()
+        # State owned by the worker thread only.
+        self._area: Area | None = None
+        self._env_name: str | None = None
+        self._clock: str | None = None
+        self._session_no = 0
+        self._t0 = time.monotonic()
+        self._known: dict[str, None] = {}
+        self._seq = SeqFilter()
+        self._pending: dict[str, tuple[Telemetry, float]] = {}
+        self._barrier: tuple[Any, LockstepIngest, float] | None = None
+        self._last_tick = -np.inf
+        self._next_rt_tick = 0.0
+        # Command seqs run on across environments and, starting from the node's start
+        # time in ms, across restarts too: a drone never sees one go back.
+        self._cmd_seq: dict[str, int] = {}
+        self._cmd_seq_base = int(time.time() * 1000)
+        self._events: list[dict[str, Any]] = []
+        self._publishers: dict[str, zenoh.Publisher] = {}
+        if initial_env is not None:
+            self._load_env(initial_env)
+
+        put = self._inbox.put
+        block = zenoh.CongestionControl.BLOCK
+        self._overload = 0
+        self._overload_lock = threading.Lock()
+        self._clock_pub = session.declare_publisher(keys.CLOCK_TICK, congestion_control=block)
+        self._entities = [
+            session.declare_subscriber(keys.DRONE_TELEMETRY_ALL, self._on_telemetry_sample),
+            *(
+                session.declare_queryable(key, lambda q, k=kind: put(("q", k, q)), complete=True)
+                for key, kind in (
+                    (keys.DRONE_REGISTER_ALL, "register"),
+                    (keys.ENV, "env"),
+                    (keys.LOCKSTEP_INGEST, "ingest"),
+                    (keys.LOCKSTEP_TICK, "tick"),
+                    (keys.STATUS, "status"),
+                )
+            ),
+        ]
+        self._token = session.liveliness().declare_token(keys.alive_svc(node_id))
+        self._thread = threading.Thread(target=self._run, name=f"aatc-{node_id}", daemon=True)
+        self._thread.start()
+
+    def _on_telemetry_sample(self, sample: zenoh.Sample) -> None:
+        # On a Zenoh thread: copy out and queue; never block, never call Zenoh.
+        if self._inbox.qsize() >= MAX_BACKLOG:
+            with self._overload_lock:
+                self._overload += 1
+            return
+        self._inbox.put(("tel", str(sample.key_expr), sample.payload.to_bytes(), time.monotonic()))
+
+    def close(self, timeout_s: float = 5.0) -> None:
+        self._stop.set()
+        self._inbox.put(None)
+        self._thread.join(timeout_s)
+        for ent in self._entities:
+            ent.undeclare()
+        self._token.undeclare()
+        for pub in [self._clock_pub, *self._publishers.values()]:
+            pub.undeclare()
+
+    def __enter__(self) -> ServiceNode:
+        return self
+
+    def __exit__(self, *_: object) -> None:
+        self.close()
+
+    # --- the worker --------------------------------------------------------------
+
+    def _now(self) -> float:
+        """Seconds on the real-time service clock: since the environment was loaded."""
+        return time.monotonic() - self._t0
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            wait = 0.5
+            if self._barrier is not None:
+                wait = min(wait, self._barrier[2] - time.monotonic())
+            if self._clock == "realtime":
+                wait = min(wait, self._next_rt_tick - self._now())
+            try:
+                item = self._inbox.get(timeout=max(wait, 0.0))
+            except queue.Empty:
+                item = None
+            try:
+                if item is not None:
+                    self._handle(item)
+                self._check_barrier()
+                if self._clock == "realtime" and self._now() >= self._next_rt_tick:
+                    self._realtime_tick()
+            except Exception:  # never let one bad moment stop the service
+                self.errors["internal"] += 1
+                log.exception("service node %s: internal error (still serving)", self.node_id)
+
+    def _handle(self, item: tuple[Any, ...]) -> None:
+        if item[0] == "tel":
+            self._on_telemetry(item[1], item[2], item[3])
+            return
+        _, kind, query = item
+        # A reply is final only once the query is dropped: ``with query`` drops it
+        # right after the answer, instead of whenever the last reference goes.
+        if kind == "ingest":  # answered when its telemetry is in (``_check_barrier``)
+            try:
+                self._on_ingest(query, self._payload(query))
+            except Exception as exc:
+                with query:
+                    self._reply_error(query, kind, exc)
+            return
+        with query:
+            try:
+                payload = self._payload(query)
+                if kind == "register":
+                    out = self._on_register(str(query.key_expr), payload)
+                elif kind == "env":
+                    out = self._on_env(payload)
+                elif kind == "tick":
+                    out = self._on_tick(payload)
+                else:
+                    out = self._status().encode()
+                query.reply(query.key_expr, out)
+            except Exception as exc:
+                self._reply_error(query, kind, exc)
+
+    @staticmethod
+    def _payload(query: Any) -> bytes:
+        return query.payload.to_bytes() if query.payload is not None else b""
+
+    def _reply_error(self, query: Any, kind: str, exc: Exception) -> None:
+        if isinstance(exc, WireError):
+            self.errors[exc.code] += 1
+            self._log_bad(f"error reply to a {kind} query", exc, self.errors[exc.code])
+            query.reply_err(ErrorReply.of(exc).encode())
+        else:
+            self.errors["internal"] += 1
+            log.exception("service node %s: internal error on a %s query", self.node_id, kind)
+            query.reply_err(ErrorReply("internal", f"internal error: {exc}").encode())
+
+    def _log_bad(self, what: str, exc: WireError, count: int) -> None:
+        if count <= _LOG_FIRST or count % 100 == 0:
+            log.warning("%s (%s #%d): %s", what, exc.code, count, exc.message)
+
+    def _need_area(self, clock: str | None = None) -> Area:
+        if self._area is None:
+            raise WireError(
+                "not_ready", f"no environment loaded: send one as a query on {keys.ENV} first"
+            )
+        if clock is not None and self._clock != clock:
+            raise WireError(
+                "wrong_clock", f"this service runs the {self._clock} clock, not the {clock} one"
+            )
+        return self._area
+
+    # --- environment ----------------------------------------------------------------
+
+    def _on_env(self, payload: bytes) -> bytes:
+        req = EnvRequest.decode(payload)
+        self._load_env(req)
+        self.served["environments"] += 1
+        return EnvReply(
+            self._session_no, self._env_name or "", req.clock, self.node_id, self.term
+        ).encode()
+
+    def _load_env(self, req: EnvRequest) -> None:
+        try:
+            scenario = parse_scenario(req.scenario, source="env.scn")
+        except ScenarioError as exc:
+            raise WireError("invalid", str(exc)) from None
+        try:
+            constants = (
+                APFConstants.from_dict(req.constants, "env.apf")
+                if req.constants is not None
+                else APFConstants()
+            )
+        except ConstantsError as exc:
+            raise WireError("invalid", str(exc)) from None
+        try:
+            env = Environment.from_scenario(scenario)
+        except ValueError as exc:  # GridError: an area too large for the grid
+            raise WireError("invalid", f"env.scn: {exc}") from None
+        if self._barrier is not None:
+            query = self._barrier[0]
+            self._barrier = None
+            with query:
+                query.reply_err(
+                    ErrorReply(
+                        "session", "the environment was replaced during this ingest"
+                    ).encode()
+                )
+        self._area = Area(env, constants=constants)
+        self._env_name = scenario.name
+        self._clock = req.clock
+        self._session_no += 1
+        self._t0 = time.monotonic()
+        self._next_rt_tick = TICK_S
+        self._known.clear()
+        self._seq.clear()
+        self._pending.clear()
+        self._events.clear()
+        self._last_tick = -np.inf
+        log.info(
+            "service node %s: environment %r loaded, %s clock, session %d",
+            self.node_id,
+            scenario.name,
+            req.clock,
+            self._session_no,
+        )
+
+    # --- registration -----------------------------------------------------------------
+
+    def _on_register(self, key: str, payload: bytes) -> bytes:
+        area = self._need_area()
+        req = RegisterRequest.decode(payload)
+        key_uid = keys.uid_from_key(key)
+        if key_uid != req.uid:
+            raise WireError(
+                "uid_mismatch", f"register.uid {req.uid!r} does not match the key's uid {key_uid!r}"
+            )
+        if req.max_speed_mps is not None and req.max_speed_mps < MAX_SPEED_MPS:
+            raise WireError(
+                "invalid",
+                f"register.lim.vmax: the service commands up to {MAX_SPEED_MPS:g} m/s; "
+                f"a drone limited to {req.max_speed_mps:g} m/s cannot be served",
+            )
+        if req.max_accel_mps2 is not None and req.max_accel_mps2 < MAX_ACCEL_MPS2:
+            raise WireError(
+                "invalid",
+                f"register.lim.amax: the service assumes {MAX_ACCEL_MPS2:g} m/s^2; "
+                f"a drone limited to {req.max_accel_mps2:g} m/s^2 cannot be served",
+            )
+        t = req.t if self._clock == "lockstep" else self._now()
+        res = area.register(Registration(req.uid, req.waypoints, time_s=t))
+        self._events.extend(area.drain_events())
+        if not res.accepted:
+            # The core's message names the drone and the problem; pass it on as it is,
+            # so a bench over Zenoh reports exactly what one in process does.
+            raise WireError("refused", res.message)
+        self._known[req.uid] = None
+        self._seq.reset(req.uid)
+        self._pending.pop(req.uid, None)
+        self.served["registrations"] += 1
+        events, self._events = self._events, []
+        return RegisterReply(
+            req.uid, True, res.status, res.message, res.route, res.route_length_m, events
+        ).encode()
+
+    # --- telemetry -----------------------------------------------------------------------
+
+    def _drop(self, exc: WireError) -> None:
+        self.drops[exc.code] += 1
+        self._log_bad("telemetry dropped", exc, self.drops[exc.code])
+
+    def _on_telemetry(self, key: str, payload: bytes, arrived: float) -> None:
+        try:
+            msg = Telemetry.decode(payload)
+            key_uid = keys.uid_from_key(key)
+            if key_uid != msg.uid:
+                raise WireError(
+                    "uid_mismatch",
+                    f"telemetry.uid {msg.uid!r} does not match the key's uid {key_uid!r}",
+                )
+            if self._area is None:
+                raise WireError("not_ready", f"telemetry from {msg.uid!r}: no environment loaded")
+            if msg.uid not in self._known:
+                raise WireError("unknown_uid", f"telemetry from {msg.uid!r}: drone not registered")
+            why = self._seq.check(msg.uid, msg.seq)
+            if why is not None:
+                raise WireError(
+                    why,
+                    f"telemetry from {msg.uid!r}: seq {msg.seq} is not above the last accepted "
+                    f"{self._seq.last(msg.uid)}",
+                )
+        except WireError as exc:
+            self._drop(exc)
+            return
+        self._seq.accept(msg.uid, msg.seq)
+        self.served["telemetry"] += 1
+        # The latest report per drone is what the next tick uses.
+        self._pending[msg.uid] = (msg, arrived - self._t0)
+
+    def _take_pending(self, lockstep: bool) -> tuple[TelemetryBatch, list[tuple[str, str]]]:
+        """Ingest every pending report as one batch; (batch, refused rows)."""
+        area = self._need_area()
+        rows = list(self._pending.values())
+        self._pending.clear()
+        if not rows:
+            return TelemetryBatch((), np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3))), []
+        batch = TelemetryBatch(
+            tuple(m.uid for m, _ in rows),
+            # Lockstep: the bench's clock is the clock.  Real time: the service
+            # stamps arrival on its own clock, so drone clocks need not agree.
+            np.array([m.t if lockstep else arr for m, arr in rows], float),
+            np.array([m.pos for m, _ in rows], float),
+            np.array([m.vel for m, _ in rows], float),
+        )
+        rep = area.ingest(batch)
+        for uid, why in rep.rejected:
+            self._drop(WireError("refused", f"telemetry from {uid!r} refused: {why}"))
+        self._events.extend(area.drain_events())
+        return batch, list(rep.rejected)
+
+    # --- lockstep clock ---------------------------------------------------------------------
+
+    def _check_session(self, session: int) -> None:
+        if session != self._session_no:
+            raise WireError(
+                "session",
+                f"session {session} is not the current one ({self._session_no}): "
+                "the environment was replaced",
+            )
+
+    def _on_ingest(self, query: Any, payload: bytes) -> None:
+        self._need_area("lockstep")
+        req = LockstepIngest.decode(payload)
+        self._check_session(req.session)
+        if self._barrier is not None:
+            raise WireError("busy", "another lockstep ingest is still waiting for its telemetry")
+        unknown = [u for u, _ in req.expect if u not in self._known]
+        if unknown:
+            raise WireError("unknown_uid", f"lockstep_ingest.exp: not registered: {unknown[:5]}")
+        self._barrier = (query, req, time.monotonic() + self.ingest_deadline_s)
+        self._check_barrier()
+
+    def _check_barrier(self) -> None:
+        if self._barrier is None:
+            return
+        query, req, deadline = self._barrier
+        missing = [(u, s) for u, s in req.expect if self._seq.last(u) < s]
+        if missing and time.monotonic() < deadline:
+            return
+        self._barrier = None
+        _, refused = self._take_pending(lockstep=True)
+        expected = {u for u, _ in req.expect}
+        rejected = [(u, why) for u, why in refused if u in expected]
+        rejected += [(u, "telemetry did not arrive before the deadline") for u, _ in missing]
+        with query:
+            query.reply(
+                query.key_expr,
+                IngestReply(req.t, len(req.expect) - len(rejected), tuple(rejected)).encode(),
+            )
+
+    def _on_tick(self, payload: bytes) -> bytes:
+        area = self._need_area("lockstep")
+        req = LockstepTick.decode(payload)
+        self._check_session(req.session)
+        if req.t <= self._last_tick:
+            raise WireError(
+                "out_of_order",
+                f"lockstep_tick.t {req.t:g} is not after the last {self._last_tick:g}",
+            )
+        if self._barrier is not None:  # a tick ends any ingest still waiting
+            self._barrier = (self._barrier[0], self._barrier[1], -np.inf)
+            self._check_barrier()
+        commanded = self._tick(area, req.t)
+        events, self._events = self._events, []
+        return TickReply(req.t, tuple(commanded), events).encode()
+
+    # --- ticks ---------------------------------------------------------------------------
+
+    def _tick(self, area: Area, t: float) -> list[tuple[str, int]]:
+        self._last_tick = t
+        cmds = area.tick(t)
+        self._events.extend(area.drain_events())
+        self.served["ticks"] += 1
+        return self._publish(cmds)
+
+    def _publish(self, cmds: CommandBatch) -> list[tuple[str, int]]:
+        out = []
+        vel = cmds.vel_enu_mps.tolist()
+        wp = cmds.next_waypoint.tolist()
+        has_wp = np.isfinite(cmds.next_waypoint).all(axis=1).tolist()
+        kind = cmds.kind.tolist()
+        wi = cmds.waypoint_index.tolist()
+        for i, uid in enumerate(cmds.uids):  # one message per drone, by nature of the link
+            seq = self._cmd_seq.get(uid, self._cmd_seq_base) + 1
+            self._cmd_seq[uid] = seq
+            msg = Command(
+                uid, seq, float(cmds.tick_s), int(kind[i]), tuple(vel[i]),
+                tuple(wp[i]) if has_wp[i] else None, int(wi[i]), cmds.reason[i],
+                self.node_id, self.term,
+            )  # fmt: skip
+            pub = self._publishers.get(uid)
+            if pub is None:
+                pub = self.session.declare_publisher(
+                    keys.drone_command(uid), congestion_control=zenoh.CongestionControl.BLOCK
+                )
+                self._publishers[uid] = pub
+            pub.put(msg.encode())
+            out.append((uid, seq))
+        self.served["commands"] += len(out)
+        return out
+
+    def _realtime_tick(self) -> None:
+        area = self._need_area("realtime")
+        now = self._now()
+        # Tick on whole seconds of the service clock; skip ticks missed while busy.
+        t = float(np.floor(now / TICK_S) * TICK_S)
+        self._next_rt_tick = t + TICK_S
+        self._take_pending(lockstep=False)
+        self._tick(area, t)
+        for ev in self._events:  # nobody collects events in real time: log them
+            log.info("event: %s", ev)
+        self._events.clear()
+        self._clock_pub.put(ClockTick(t, self.node_id, self.term).encode())
+
+    # --- status ------------------------------------------------------------------------------
+
+    def _status(self) -> StatusReply:
+        with self._overload_lock:
+            if self._overload:
+                self.drops["overload"] += self._overload
+                self._overload = 0
+        drones: Counter[str] = Counter()
+        if self._area is not None:
+            for uid in self._known:
+                drones[DroneStatus(self._area.status_of(uid)).name.lower()] += 1
+        t = self._now() if self._clock == "realtime" else float(max(self._last_tick, 0.0))
+        self.served["status"] += 1
+        return StatusReply(
+            self.node_id,
+            self.term,
+            self._clock,
+            self._env_name,
+            self._session_no,
+            t,
+            dict(drones),
+            dict(self.drops),
+            dict(self.errors),
+            dict(self.served),
+        )

@@ -1,0 +1,172 @@
+"""``aatc tune``: tune the APF constants with the 2017 genetic algorithm.
+
+Thin: parses the options, draws a progress bar per generation on stderr and
+prints a line per generation; the run is ``aatc.tune.runner``, the algorithm
+``aatc.tune.ga``.  ``docs/tuning.md`` documents the options and outputs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from typing import Any, TextIO
+
+__all__ = ["TextProgress", "register"]
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "tune",
+        help="tune the APF constants with the genetic algorithm over training scenarios",
+        description="Tune attraction, repulsion, return gain and influence distance with the "
+        "2017 genetic algorithm (docs/tuning.md). Writes checkpoint.json after every "
+        "generation, and best_constants.json, history.json and history.png, to --out.",
+    )
+    p.add_argument(
+        "--train",
+        nargs="+",
+        required=True,
+        metavar="GLOB",
+        help="training scenario files or glob patterns (quote them to let aatc expand them)",
+    )
+    p.add_argument(
+        "--validate",
+        nargs="+",
+        required=True,
+        metavar="GLOB",
+        help="validation scenarios: the best entity of each generation is scored on them",
+    )
+    p.add_argument("--population", type=int, default=240, help="entities per generation")
+    p.add_argument(
+        "--generations",
+        type=int,
+        default=10,
+        help="generations to evaluate, the initial grid population being the first "
+        "(with --resume: the total to reach)",
+    )
+    p.add_argument("--elites", type=int, default=10, help="best entities kept unchanged")
+    p.add_argument(
+        "--mutation", type=float, default=0.05, help="mutation sd as a fraction of the value"
+    )
+    p.add_argument(
+        "--workers", type=int, default=None, help="worker processes (default: every usable core)"
+    )
+    p.add_argument("--seed", type=int, default=2017, help="seed of the random generator")
+    p.add_argument(
+        "--constants",
+        metavar="FILE",
+        help="APF constants JSON for everything not tuned (default: built-in)",
+    )
+    p.add_argument("--out", default="out/tune", help="output directory (default out/tune)")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the run whose checkpoint.json is in --out (same settings)",
+    )
+    p.set_defaults(func=_cmd_tune)
+
+
+class TextProgress:
+    """A plain-text progress bar for one generation's evaluations.
+
+    On a terminal it redraws one line; otherwise (a log file) it writes a line
+    at every tenth of the way, so that logs stay readable.
+    """
+
+    def __init__(self, label: str, stream: TextIO | None = None, width: int = 30) -> None:
+        self.label = label
+        self.stream = stream or sys.stderr
+        self.width = width
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.t0 = time.perf_counter()
+        self._last_tenth = -1
+
+    def __call__(self, done: int, total: int) -> None:
+        tenth = done * 10 // total if total else 10
+        if not self.tty and tenth == self._last_tenth and done != total:
+            return
+        self._last_tenth = tenth
+        filled = self.width * done // total if total else self.width
+        elapsed = time.perf_counter() - self.t0
+        eta = f", ~{elapsed / done * (total - done):.0f} s left" if 0 < done < total else ""
+        bar = "#" * filled + "." * (self.width - filled)
+        line = f"{self.label} [{bar}] {done}/{total} entities, {elapsed:.0f} s{eta}"
+        if self.tty:
+            end = "\n" if done == total else ""
+            self.stream.write("\r" + line + end)
+        else:
+            self.stream.write(line + "\n")
+        self.stream.flush()
+
+
+def _cmd_tune(args: argparse.Namespace) -> int:
+    from aatc.cli import InputError
+    from aatc.reactive.constants import APFConstants, ConstantsError
+    from aatc.tune.evaluate import default_workers
+    from aatc.tune.runner import TuneError, TuneSettings, load_suite, run_tuning
+
+    workers = args.workers if args.workers is not None else default_workers()
+    try:
+        base = APFConstants.load(args.constants) if args.constants else APFConstants()
+    except ConstantsError as exc:
+        raise InputError(str(exc)) from None
+    settings = TuneSettings(args.population, args.elites, args.mutation, args.seed)
+
+    def progress_for(g: int) -> TextProgress:
+        return TextProgress(f"generation {g}/{args.generations}")
+
+    def report(entry: dict[str, Any], wall_s: float) -> None:
+        n = entry["evaluated"]
+        per = f", {wall_s / n:.2f} s/entity" if n else ""
+        print(
+            f"generation {entry['generation']}/{args.generations}: "
+            f"best {entry['best_cost']:,.0f}, mean {entry['mean_cost']:,.0f}, validation of best "
+            f"{entry['validation_cost']:,.0f} ({n} evaluated in {wall_s:.1f} s{per})",
+            flush=True,
+        )
+        for err in entry["failed"]:
+            print(
+                f"aatc tune: warning: a run raised (counted as not reached): {err}", file=sys.stderr
+            )
+
+    try:
+        train = load_suite(args.train, "--train")
+        validate = load_suite(args.validate, "--validate")
+        print(
+            f"aatc tune: {len(train.scenarios)} training and {len(validate.scenarios)} "
+            f"validation scenario(s); population {settings.population}, elites "
+            f"{settings.elites}, mutation {settings.mutation}, seed {settings.seed}, "
+            f"{workers} worker(s)",
+            flush=True,
+        )
+        result = run_tuning(
+            train,
+            validate,
+            settings,
+            args.generations,
+            args.out,
+            base=base,
+            workers=workers,
+            resume=args.resume,
+            progress_for=progress_for,
+            report=report,
+        )
+    except TuneError as exc:
+        raise InputError(str(exc)) from None
+
+    def change(new: float, old: float) -> str:
+        return f"{100.0 * (new - old) / old:+.2f}%" if old else "n/a"
+
+    b = result.baseline
+    print(
+        f"best: train cost {result.best_cost:,.0f} ({change(result.best_cost, b['train_cost'])}"
+        f" vs untuned {b['train_cost']:,.0f}), validation cost {result.best_validation_cost:,.0f}"
+        f" ({change(result.best_validation_cost, b['validation_cost'])} vs untuned "
+        f"{b['validation_cost']:,.0f})"
+    )
+    print(
+        f"outputs in {result.out_dir}: best_constants.json, history.json, history.png, "
+        "checkpoint.json"
+    )
+    return 0

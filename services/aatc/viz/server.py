@@ -1,0 +1,303 @@
+"""The visualiser's web server: static front end, JavaScript libraries, event logs.
+
+Deliberately thin: it serves files and a list of logs, and parses nothing.
+The browser reads and checks every log itself (the same code handles a file
+picked from the user's disk), so a truncated or foreign log can only ever
+produce a message in that page, never a failure of the server.
+
+Routes:
+
+* ``/`` and ``/static/...``: the app (``aatc/viz/static``);
+* ``/lib/leaflet/...``, ``/lib/three/...``: Debian's ``libjs-leaflet`` and
+  ``libjs-three`` from ``/usr/share/javascript``;
+* ``/api/status``: which libraries are missing and what to ``apt-get install``;
+* ``/api/logs``: the logs given on the command line (files, or directories
+  searched for ``events.json`` / ``*.aatcviz``), rescanned on every request;
+* ``/api/logs/<id>``: a log's bytes: the compact companion when it is at
+  least as new as the JSON, else the JSON (``?format=json`` forces JSON).
+
+Live mode (later) adds a WebSocket endpoint beside these; the front end
+already treats "frames arriving" as its only input (``docs/visualiser.md``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import mimetypes
+import os
+import shutil
+import threading
+from collections.abc import Sequence
+from dataclasses import dataclass
+from http import HTTPStatus
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from pathlib import Path
+from typing import Any
+from urllib.parse import parse_qs, unquote, urlsplit
+
+from aatc.viz.compact import COMPACT_SUFFIX, companion_path
+
+__all__ = ["LIBRARIES", "LogEntry", "VizServer", "find_logs", "missing_libraries"]
+
+STATIC_DIR = Path(__file__).resolve().parent / "static"
+JS_ROOT = Path(os.environ.get("AATC_JS_ROOT", "/usr/share/javascript"))
+
+
+@dataclass(frozen=True)
+class Library:
+    name: str
+    package: str
+    #: Files the app imports, relative to the library's directory.
+    files: tuple[str, ...]
+
+
+LIBRARIES: dict[str, Library] = {
+    "leaflet": Library("leaflet", "libjs-leaflet", ("leaflet.esm.js", "leaflet.css")),
+    "three": Library(
+        "three",
+        "libjs-three",
+        ("build/three.module.js", "examples/jsm/controls/OrbitControls.js"),
+    ),
+}
+
+# Browsers refuse to run ES modules served with a non-JavaScript type.
+mimetypes.add_type("text/javascript", ".js")
+mimetypes.add_type("text/javascript", ".mjs")
+mimetypes.add_type("application/octet-stream", COMPACT_SUFFIX)
+
+
+def missing_libraries(root: Path | None = None) -> list[Library]:
+    root = root or JS_ROOT
+    return [
+        lib
+        for lib in LIBRARIES.values()
+        if not all((root / lib.name / f).is_file() for f in lib.files)
+    ]
+
+
+def install_hint(missing: Sequence[Library]) -> str:
+    return "apt-get install " + " ".join(lib.package for lib in missing)
+
+
+@dataclass(frozen=True)
+class LogEntry:
+    id: str
+    path: Path
+    #: The file served: the compact companion if it is fresh, else ``path``.
+    served: Path
+
+    def describe(self, base: Path | None) -> dict[str, Any]:
+        st = self.served.stat()
+        name = str(self.path)
+        if base is not None:
+            with contextlib.suppress(ValueError):
+                name = str(self.path.relative_to(base))
+        return {
+            "id": self.id,
+            "name": name,
+            "path": str(self.path),
+            "format": "compact" if self.served.suffix == COMPACT_SUFFIX else "json",
+            "bytes": st.st_size,
+            "mtime": st.st_mtime,
+        }
+
+
+def find_logs(sources: Sequence[Path]) -> list[LogEntry]:
+    """The logs named by ``sources`` (files, or directories searched to depth 3)."""
+    found: list[Path] = []
+    for src in sources:
+        if src.is_dir():
+            for depth in ("", "*/", "*/*/"):
+                found += sorted(src.glob(depth + "events.json"))
+                found += sorted(
+                    p
+                    for p in src.glob(depth + "*" + COMPACT_SUFFIX)
+                    if not p.with_suffix(".json").exists()
+                )
+        elif src.exists():
+            found.append(src)
+    out, seen = [], set()
+    for p in found:
+        p = p.resolve()
+        if p in seen:
+            continue
+        seen.add(p)
+        out.append(LogEntry(_log_id(p), p, _served_file(p)))
+    return out
+
+
+def _log_id(path: Path) -> str:
+    return hashlib.sha1(str(path).encode()).hexdigest()[:12]
+
+
+def _served_file(path: Path) -> Path:
+    if path.suffix == COMPACT_SUFFIX:
+        return path
+    comp = companion_path(path)
+    try:
+        if comp.stat().st_mtime >= path.stat().st_mtime:
+            return comp
+    except OSError:
+        pass
+    return path
+
+
+class VizServer:
+    """``aatc viz``'s HTTP server; ``serve_forever`` in the caller's thread or
+    ``start`` in a background one (tests)."""
+
+    def __init__(
+        self,
+        sources: Sequence[Path],
+        host: str = "127.0.0.1",
+        port: int = 8000,
+        js_root: Path | None = None,
+    ):
+        self.sources = [Path(s) for s in sources]
+        #: Where Debian puts JavaScript libraries (``$AATC_JS_ROOT`` overrides).
+        self.js_root = js_root or JS_ROOT
+        self.base = _common_base(self.sources)
+        handler = type("Handler", (_Handler,), {"viz": self})
+        self.httpd = ThreadingHTTPServer((host, port), handler)
+        self.httpd.daemon_threads = True
+        self._thread: threading.Thread | None = None
+
+    @property
+    def port(self) -> int:
+        return int(self.httpd.server_address[1])
+
+    @property
+    def url(self) -> str:
+        host = self.httpd.server_address[0]
+        return f"http://{host}:{self.port}/"
+
+    def logs(self) -> list[LogEntry]:
+        return find_logs(self.sources)
+
+    def serve_forever(self) -> None:
+        self.httpd.serve_forever(poll_interval=0.2)
+
+    def start(self) -> None:
+        self._thread = threading.Thread(target=self.serve_forever, daemon=True)
+        self._thread.start()
+
+    def close(self) -> None:
+        self.httpd.shutdown()
+        self.httpd.server_close()
+        if self._thread is not None:
+            self._thread.join(timeout=5)
+
+
+def _common_base(sources: Sequence[Path]) -> Path | None:
+    dirs = [s.resolve() if s.is_dir() else s.resolve().parent for s in sources if s.exists()]
+    if not dirs:
+        return None
+    try:
+        return Path(os.path.commonpath(dirs))
+    except ValueError:
+        return None
+
+
+class _Handler(BaseHTTPRequestHandler):
+    viz: VizServer
+    server_version = "aatc-viz/1"
+
+    def log_message(self, format: str, *args: Any) -> None:
+        # Quiet by default: a page load is dozens of requests.
+        if os.environ.get("AATC_VIZ_ACCESS_LOG"):
+            super().log_message(format, *args)
+
+    def do_GET(self) -> None:
+        # The browser may go away mid-transfer (e.g. it switched logs).
+        with contextlib.suppress(BrokenPipeError, ConnectionResetError):
+            self._route()
+
+    def _route(self) -> None:
+        url = urlsplit(self.path)
+        path = unquote(url.path)
+        if path in ("/", "/index.html"):
+            return self._file(STATIC_DIR / "index.html")
+        if path.startswith("/static/"):
+            return self._file(_inside(STATIC_DIR, path[len("/static/") :]))
+        if path.startswith("/lib/"):
+            name, _, rest = path[len("/lib/") :].partition("/")
+            lib = LIBRARIES.get(name)
+            if lib is None:
+                return self._error(HTTPStatus.NOT_FOUND, f"no library {name!r}")
+            target = _inside(self.viz.js_root / lib.name, rest)
+            if target is None:
+                return self._error(HTTPStatus.NOT_FOUND, "no such file")
+            if not target.is_file():
+                return self._error(
+                    HTTPStatus.NOT_FOUND,
+                    f"{lib.name} is not installed here: run `{install_hint([lib])}`",
+                )
+            return self._file(target)
+        if path == "/api/status":
+            missing = missing_libraries(self.viz.js_root)
+            return self._json(
+                {
+                    "missing_libraries": [m.package for m in missing],
+                    "install": install_hint(missing) if missing else None,
+                    "live": False,
+                }
+            )
+        if path == "/api/logs":
+            return self._json({"logs": [e.describe(self.viz.base) for e in self.viz.logs()]})
+        if path.startswith("/api/logs/"):
+            ident = path[len("/api/logs/") :]
+            entry = next((e for e in self.viz.logs() if e.id == ident), None)
+            if entry is None:
+                return self._error(HTTPStatus.NOT_FOUND, f"no log {ident!r} (it may have moved)")
+            want_json = parse_qs(url.query).get("format") == ["json"]
+            return self._file(entry.path if want_json else entry.served, cache=False)
+        return self._error(HTTPStatus.NOT_FOUND, f"nothing at {path}")
+
+    def _file(self, target: Path | None, cache: bool = True) -> None:
+        if target is None or not target.is_file():
+            return self._error(HTTPStatus.NOT_FOUND, "no such file")
+        ctype = mimetypes.guess_type(target.name)[0] or "application/octet-stream"
+        try:
+            fh = open(target, "rb")  # noqa: SIM115 - closed below, after streaming
+        except OSError as exc:
+            return self._error(HTTPStatus.NOT_FOUND, f"cannot read {target.name}: {exc.strerror}")
+        with fh:
+            size = os.fstat(fh.fileno()).st_size
+            self.send_response(HTTPStatus.OK)
+            self.send_header("Content-Type", ctype)
+            self.send_header("Content-Length", str(size))
+            # Logs change when a run is repeated; libraries and the app do not.
+            self.send_header("Cache-Control", "max-age=300" if cache else "no-store")
+            self.end_headers()
+            shutil.copyfileobj(fh, self.wfile, 1 << 20)
+
+    def _json(self, doc: Any) -> None:
+        body = json.dumps(doc).encode()
+        self.send_response(HTTPStatus.OK)
+        self.send_header("Content-Type", "application/json")
+        self.send_header("Content-Length", str(len(body)))
+        self.send_header("Cache-Control", "no-store")
+        self.end_headers()
+        self.wfile.write(body)
+
+    def _error(self, status: HTTPStatus, message: str) -> None:
+        body = message.encode()
+        self.send_response(status)
+        self.send_header("Content-Type", "text/plain; charset=utf-8")
+        self.send_header("Content-Length", str(len(body)))
+        self.end_headers()
+        self.wfile.write(body)
+
+
+def _inside(root: Path, rel: str) -> Path | None:
+    """``root / rel`` if it stays inside ``root`` (no ``..`` escapes)."""
+    # Lexical, not resolve(): Debian's library directories hold symlinks
+    # (three/build/*.js) into other directories, which are fine to serve.
+    target = Path(os.path.normpath(root / rel.lstrip("/")))
+    try:
+        target.relative_to(root)
+    except ValueError:
+        return None
+    return target

@@ -1,0 +1,429 @@
+// The visualiser app: logs, simulations, the player (play/pause/speed/scrub/
+// step), the event list and the details panel; the 2D and 3D views only draw
+// the moment the player is at.  Everything the views draw comes from one
+// Simulation (model.js); live mode will feed the same model from a WebSocket.
+
+import { parseLog, LogError } from "./loader.js";
+import { STATUS, STATUS_COLOR, EVENT_COLOR, MAJOR_EVENTS } from "./model.js";
+
+const $ = (id) => document.getElementById(id);
+const fmt = (x, d = 1) => (x === null || x === undefined || Number.isNaN(x) ? "–" : Number(x).toFixed(d));
+const esc = (s) => String(s).replace(/[&<>"]/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;" })[c]);
+
+const app = {
+  sims: [],
+  sim: null,
+  simIndex: -1,
+  ft: 0, // current (fractional) frame index
+  playing: false,
+  speed: 1,
+  selected: null, // {kind: "drone"|"manned"|"event", index}
+  follow: null,
+  views: [],
+  logName: "",
+  loadTimes: null,
+  renderTimes: [],
+  frameIntervals: [],
+};
+window.aatcViz = app;
+
+function showMessage(text, kind = "error") {
+  // A standing notice (missing libraries) comes back when nothing else is said.
+  if (!text && app.notice) text = app.notice;
+  const m = $("message");
+  m.textContent = text;
+  m.className = kind === "info" ? "info" : "";
+  m.hidden = !text;
+  app.views.forEach((v) => v.resize && v.resize());
+}
+
+// --- logs --------------------------------------------------------------------
+
+async function listLogs() {
+  try {
+    const res = await fetch("/api/logs");
+    const { logs } = await res.json();
+    const sel = $("log-select");
+    for (const l of logs) {
+      const o = document.createElement("option");
+      o.value = l.id;
+      o.textContent = `${l.name} (${(l.bytes / 1e6).toFixed(1)} MB${l.format === "compact" ? ", compact" : ""})`;
+      o.dataset.name = l.name;
+      sel.appendChild(o);
+    }
+    return logs;
+  } catch (err) {
+    showMessage(`Cannot list the server's logs: ${err.message}`);
+    return [];
+  }
+}
+
+async function loadFromServer(id, label) {
+  await loadBytes(async () => {
+    // ?format=json in the page's address asks for the JSON log even when a
+    // compact companion exists (to check one against the other).
+    const fmt = new URLSearchParams(location.search).get("format") === "json" ? "?format=json" : "";
+    const res = await fetch(`/api/logs/${encodeURIComponent(id)}${fmt}`);
+    if (!res.ok) throw new LogError(`The server could not send ${label}: ${await res.text()}`);
+    return res.arrayBuffer();
+  }, label);
+}
+
+async function loadFromFile(file) {
+  await loadBytes(() => file.arrayBuffer(), file.name);
+}
+
+async function loadBytes(getBytes, label) {
+  pause();
+  showMessage(`Loading ${label}…`, "info");
+  app.loading = true;
+  const t0 = performance.now();
+  try {
+    const bytes = await getBytes();
+    const t1 = performance.now();
+    const sims = parseLog(bytes, label);
+    const t2 = performance.now();
+    if (!sims.length) throw new LogError(`${label} holds no simulations.`);
+    app.sims = sims;
+    app.logName = label;
+    $("log-name").textContent = label;
+    renderSimList();
+    selectSim(0);
+    app.loadTimes = { fetchMs: t1 - t0, parseMs: t2 - t1, totalMs: performance.now() - t0, bytes: bytes.byteLength };
+    showMessage("");
+  } catch (err) {
+    // A bad log never takes the page down: say what is wrong, keep what was open.
+    app.lastError = err.message;
+    showMessage(err instanceof LogError ? err.message : `Could not open ${label}: ${err.message}`);
+  } finally {
+    app.loading = false;
+  }
+}
+
+function renderSimList() {
+  const ul = $("sim-list");
+  ul.innerHTML = "";
+  app.sims.forEach((s, k) => {
+    const li = document.createElement("li");
+    const r = s.report || {};
+    const bad = (r.drones_dead || 0) + (r.nfz_intrusions || 0) + (r.losses_of_separation || 0);
+    li.innerHTML = `${esc(s.name)}<br><span class="muted">${s.N} drones${s.M ? `, ${s.M} manned` : ""}, ${fmt(s.times[s.T - 1], 0)} s${bad ? ` · <b style="color:#d62728">${bad} safety event(s)</b>` : ""}</span>`;
+    li.dataset.index = k;
+    li.addEventListener("click", () => selectSim(k));
+    ul.appendChild(li);
+  });
+}
+
+function selectSim(k) {
+  pause();
+  app.sim = app.sims[k];
+  app.simIndex = k;
+  app.selected = null;
+  app.follow = null;
+  app.ft = 0;
+  [...$("sim-list").children].forEach((li, i) => li.classList.toggle("active", i === k));
+  const scrub = $("scrub");
+  scrub.max = String(Math.max(0, app.sim.T - 1));
+  scrub.value = "0";
+  app.views.forEach((v) => v.setSim(app.sim));
+  renderEventList();
+  drawEventStrip();
+  render();
+}
+
+// --- player ------------------------------------------------------------------
+
+let lastStamp = null;
+
+function play() {
+  if (!app.sim || app.sim.T < 2) return;
+  if (app.ft >= app.sim.T - 1) app.ft = 0;
+  app.playing = true;
+  $("play").textContent = "❙❙";
+  lastStamp = null;
+  requestAnimationFrame(tick);
+}
+
+function pause() {
+  if (!app.playing) return;
+  app.playing = false;
+  $("play").textContent = "▶";
+  // Playback stops on a whole tick: what is shown is then exactly a logged frame.
+  app.ft = Math.round(app.ft);
+  render();
+}
+
+function tick(stamp) {
+  if (!app.playing) return;
+  const sim = app.sim;
+  if (lastStamp !== null) {
+    // Time between frames actually drawn: what "smooth" means (tests read it).
+    app.frameIntervals.push(stamp - lastStamp);
+    if (app.frameIntervals.length > 240) app.frameIntervals.shift();
+    const tickS = sim.T > 1 ? (sim.times[sim.T - 1] - sim.times[0]) / (sim.T - 1) : 1;
+    app.ft = Math.min(sim.T - 1, app.ft + ((stamp - lastStamp) / 1000) * (app.speed / tickS));
+  }
+  lastStamp = stamp;
+  render();
+  if (app.ft >= sim.T - 1) pause();
+  else requestAnimationFrame(tick);
+}
+
+function jump(frame) {
+  pause();
+  if (!app.sim) return;
+  app.ft = Math.max(0, Math.min(app.sim.T - 1, Math.round(frame)));
+  render();
+}
+
+function step(d) {
+  jump(Math.round(app.ft) + d);
+}
+
+// --- rendering ---------------------------------------------------------------
+
+function render() {
+  const sim = app.sim;
+  if (!sim) return;
+  const t0 = performance.now();
+  for (const v of app.views) v.render(app.ft);
+  const f = Math.round(app.ft);
+  $("scrub").value = String(f);
+  $("clock").textContent = `t = ${fmt(sim.times[Math.floor(app.ft)] + (app.ft % 1) * ((sim.times[1] - sim.times[0]) || 1), 1)} s / ${fmt(sim.times[sim.T - 1], 0)} s · tick ${f}`;
+  updateEventHighlight(f);
+  renderDetails(f);
+  app.renderTimes.push(performance.now() - t0);
+  if (app.renderTimes.length > 240) app.renderTimes.shift();
+}
+
+function filteredEvents() {
+  const all = $("event-filter").value === "all";
+  return app.sim.events.filter((e) => all || MAJOR_EVENTS.has(e.type));
+}
+
+const EVENT_LIST_CAP = 5000;
+
+function renderEventList() {
+  const ul = $("event-list");
+  ul.innerHTML = "";
+  const evs = filteredEvents();
+  $("event-count").textContent = `${evs.length}`;
+  const frag = document.createDocumentFragment();
+  for (const e of evs.slice(0, EVENT_LIST_CAP)) {
+    const li = document.createElement("li");
+    li.dataset.index = e.index;
+    li.dataset.frame = e.frame;
+    const extra = e.reason ? ` ${e.reason}` : e.other ? ` with ${e.other}` : e.status ? ` ${e.status}` : "";
+    li.innerHTML = `<span class="t">${fmt(e.t, 0)} s</span><span class="dot" style="background:${EVENT_COLOR[e.type] || "#9aa0a6"}"></span><span>${esc(e.type)} <b>${esc(e.uid ?? "")}</b>${esc(extra)}${e.other && e.reason ? ` with ${esc(e.other)}` : ""}</span>`;
+    li.title = JSON.stringify(Object.fromEntries(Object.entries(e).filter(([k]) => !["where", "index", "frame"].includes(k))));
+    li.addEventListener("click", () => {
+      app.selected = { kind: "event", index: e.index };
+      jump(e.frame);
+    });
+    frag.appendChild(li);
+  }
+  if (evs.length > EVENT_LIST_CAP) {
+    const li = document.createElement("li");
+    li.className = "muted";
+    li.textContent = `… ${evs.length - EVENT_LIST_CAP} more (scrub the timeline to see them on the map)`;
+    frag.appendChild(li);
+  }
+  if (!evs.length) {
+    const li = document.createElement("li");
+    li.className = "muted";
+    li.textContent = "No events of this kind.";
+    frag.appendChild(li);
+  }
+  ul.appendChild(frag);
+}
+
+let highlighted = -1;
+function updateEventHighlight(f) {
+  if (f === highlighted) return;
+  highlighted = f;
+  let first = null;
+  for (const li of $("event-list").children) {
+    const fr = Number(li.dataset.frame);
+    li.classList.toggle("current", fr === f);
+    li.classList.toggle("past", fr < f);
+    const sel = app.selected && app.selected.kind === "event" && Number(li.dataset.index) === app.selected.index;
+    li.classList.toggle("active", sel);
+    if (sel && !first) first = li;
+  }
+  if (first && !app.playing) first.scrollIntoView({ block: "nearest" });
+}
+
+function drawEventStrip() {
+  const c = $("event-strip");
+  const w = (c.width = c.clientWidth), h = (c.height = c.clientHeight);
+  const g = c.getContext("2d");
+  g.clearRect(0, 0, w, h);
+  const sim = app.sim;
+  if (!sim || sim.T < 2) return;
+  // The range input's thumb travels inset by about half its width.
+  const inset = 8;
+  for (const e of sim.events) {
+    if (!MAJOR_EVENTS.has(e.type)) continue;
+    const x = inset + (e.frame / (sim.T - 1)) * (w - 2 * inset);
+    g.fillStyle = EVENT_COLOR[e.type] || "#9aa0a6";
+    g.fillRect(Math.round(x) - 1, 0, 2, 6);
+  }
+}
+
+function renderDetails(f) {
+  const el = $("details");
+  const sim = app.sim;
+  const s = app.selected;
+  if (!s) {
+    el.innerHTML = `<span class="muted">Click a drone, aircraft or event. Double-click to follow it.</span>`;
+    return;
+  }
+  const rows = [];
+  const row = (k, v) => rows.push(`<tr><td>${k}</td><td>${v}</td></tr>`);
+  const follow = app.follow && app.follow.kind === s.kind && app.follow.index === s.index;
+  if (s.kind === "event") {
+    const e = sim.events[s.index];
+    row("event", `<b>${esc(e.type)}</b>`);
+    row("time", `${fmt(e.t, 1)} s (tick ${e.frame})`);
+    for (const [k, v] of Object.entries(e)) {
+      if (["type", "t", "where", "index", "frame"].includes(k)) continue;
+      row(esc(k), esc(typeof v === "object" ? JSON.stringify(v) : v));
+    }
+    if (e.where) row("where", `${fmt(e.where[0], 6)}, ${fmt(e.where[1], 6)}, ${fmt(e.where[2], 1)} m`);
+  } else if (s.kind === "drone") {
+    const i = s.index;
+    const p = sim.dronePos(i, f), v = sim.droneVel(i, f);
+    const d = sim.droneDetails(i, f);
+    const rep = sim.droneReport(i);
+    row("drone", `<b>${esc(sim.uids[i])}</b>${follow ? " (following)" : ""}`);
+    row("state", `<span style="color:${STATUS_COLOR[sim.statusOf(i, f)]}">${sim.statusOf(i, f)}</span>`);
+    row("position", `${fmt(p[0], 6)}, ${fmt(p[1], 6)}<br>alt ${fmt(p[2], 1)} m`);
+    row("speed", `${fmt(Math.hypot(v[0], v[1], v[2]), 2)} m/s (vertical ${fmt(v[2], 2)})`);
+    row("energy", `${fmt(d.energyJ / 1000, 1)} kJ so far${rep ? ` · ${fmt(rep.energy_j / 1000, 1)} kJ at the end` : ""}`);
+    row("next waypoint", d.nextGoal === null ? "none (last goal reached)" : `#${d.nextGoal}: ${fmt(d.goal[0], 6)}, ${fmt(d.goal[1], 6)}, ${fmt(d.goal[2], 0)} m`);
+    row("last service event", d.lastService ? `${esc(d.lastService.type)} at ${fmt(d.lastService.t, 0)} s` : "–");
+    row("route", `${esc(sim.routeStatus[i])}, ${sim.routes[i].length} points`);
+    if (rep) row("outcome", `${esc(rep.state)}${rep.reached ? ", reached" : ""}${rep.dead_reason ? `, ${esc(rep.dead_reason)} with ${esc(rep.dead_with)}` : ""}; min sep ${fmt(rep.min_separation_m, 1)} m`);
+  } else if (s.kind === "manned") {
+    const j = s.index;
+    const p = sim.mannedAt(j, f);
+    const spec = (sim.scenario.mannedAviation || [])[j] || {};
+    row("aircraft", `<b>${esc(sim.mannedUids[j])}</b>${follow ? " (following)" : ""}`);
+    row("position", p ? `${fmt(p[0], 6)}, ${fmt(p[1], 6)}<br>alt ${fmt(p[2], 0)} m` : "not airborne");
+    row("speed", `${fmt(spec.speed, 1)} m/s (track)`);
+  }
+  el.innerHTML = `<table>${rows.join("")}</table>`;
+}
+
+// --- selection (the views call these) -----------------------------------------
+
+app.select = (sel) => {
+  app.selected = sel;
+  highlighted = -1;
+  render();
+};
+app.followEntity = (sel) => {
+  app.follow = sel;
+  app.selected = sel || app.selected;
+  highlighted = -1;
+  render();
+};
+
+// What the 2D view drew at its last render: the tests compare it with the log.
+app.snapshot = () => {
+  const v = app.views.find((x) => x.kind === "2d");
+  return v ? v.snapshot() : null;
+};
+app.jump = jump;
+app.play = play;
+app.pause = pause;
+app.loadFromServer = loadFromServer;
+
+// --- wiring ------------------------------------------------------------------
+
+function legend() {
+  $("legend").innerHTML = STATUS.filter((s) => s !== "pending").map((s) => `<span><i style="background:${STATUS_COLOR[s]}"></i>${s}</span>`).join("") +
+    `<span><i style="background:#f2b600;border-radius:0"></i>manned</span><span><i style="background:rgba(214,39,40,.35);border-radius:0"></i>no-fly zone</span>`;
+}
+
+async function loadViews(status) {
+  const mode = $("view-mode").value;
+  $("views").className = mode === "2d" ? "v2d" : mode === "3d" ? "v3d" : "both";
+  const want = [
+    ["2d", "./view2d.js", "View2D", $("map2d"), "libjs-leaflet"],
+    ["3d", "./view3d.js", "View3D", $("view3d"), "libjs-three"],
+  ];
+  for (const [kind, path, cls, el, pkg] of want) {
+    if (status.missing_libraries && status.missing_libraries.includes(pkg)) {
+      el.insertAdjacentHTML("beforeend", `<div class="unavailable"><p>The ${kind.toUpperCase()} view needs ${pkg}: run <code>apt-get install ${pkg}</code> on the machine running aatc viz, then reload.</p></div>`);
+      continue;
+    }
+    try {
+      const mod = await import(path);
+      const view = new mod[cls](el, app);
+      view.kind = kind;
+      app.views.push(view);
+    } catch (err) {
+      el.insertAdjacentHTML("beforeend", `<div class="unavailable"><p>The ${kind.toUpperCase()} view could not start: ${esc(err.message)}</p></div>`);
+    }
+  }
+}
+
+async function main() {
+  legend();
+  let status = {};
+  try {
+    status = await (await fetch("/api/status")).json();
+  } catch (err) {
+    status = {};
+  }
+  if (status.install) {
+    app.notice = `Missing JavaScript libraries: ${status.missing_libraries.join(", ")}. On the machine running aatc viz: ${status.install}`;
+    showMessage("");
+  }
+  await loadViews(status);
+  $("play").addEventListener("click", () => (app.playing ? pause() : play()));
+  $("step-back").addEventListener("click", () => step(-1));
+  $("step-fwd").addEventListener("click", () => step(1));
+  $("speed").addEventListener("change", (e) => (app.speed = Number(e.target.value)));
+  $("scrub").addEventListener("input", (e) => jump(Number(e.target.value)));
+  $("event-filter").addEventListener("change", () => { renderEventList(); highlighted = -1; render(); });
+  $("tiles").addEventListener("change", (e) => app.views.forEach((v) => v.setTiles && v.setTiles(e.target.checked)));
+  $("view-mode").addEventListener("change", (e) => {
+    const m = e.target.value;
+    $("views").className = m === "2d" ? "v2d" : m === "3d" ? "v3d" : "both";
+    app.views.forEach((v) => v.resize());
+    render();
+  });
+  $("log-select").addEventListener("change", (e) => {
+    const o = e.target.selectedOptions[0];
+    if (o && o.value) loadFromServer(o.value, o.dataset.name);
+  });
+  $("file-input").addEventListener("change", (e) => {
+    const f = e.target.files[0];
+    if (f) loadFromFile(f);
+    e.target.value = "";
+  });
+  window.addEventListener("keydown", (e) => {
+    if (e.target.tagName === "INPUT" && e.target.type !== "range") return;
+    if (e.key === " ") { e.preventDefault(); app.playing ? pause() : play(); }
+    else if (e.key === "ArrowRight") { e.preventDefault(); step(1); }
+    else if (e.key === "ArrowLeft") { e.preventDefault(); step(-1); }
+    else if (e.key === "Escape") app.followEntity(null);
+  });
+  window.addEventListener("resize", () => { app.views.forEach((v) => v.resize()); drawEventStrip(); render(); });
+  const logs = await listLogs();
+  const params = new URLSearchParams(location.search);
+  const want = params.get("log");
+  const pick = want ? logs.find((l) => l.id === want || l.name === want || l.path === want || l.name.endsWith("/" + want)) : logs.length === 1 ? logs[0] : null;
+  if (want && !pick) showMessage(`This server has no log ${want}; choose one from the list.`);
+  if (pick) {
+    $("log-select").value = pick.id;
+    await loadFromServer(pick.id, pick.name);
+    const sim = Number(params.get("sim") || 0);
+    if (app.sims[sim]) selectSim(sim);
+  }
+  app.ready = true;
+}
+
+main();
