@@ -54,6 +54,11 @@ COMMAND_MODULES: tuple[str, ...] = (
     "aatc.viz.commands",
     "aatc.planning.commands",
     "aatc.tune.commands",
+    "aatc.planning.globalnav_commands",
+    "aatc.nodes.planner",
+    "aatc.nodes.cluster_commands",
+    "aatc.scenario.commands",
+    "aatc.loadgen.commands",
 )
 
 
@@ -148,12 +153,13 @@ def _load_all(paths: Sequence[str]):
 
 
 def _load_constants(path: str | None):
-    from aatc.reactive.constants import APFConstants, ConstantsError
+    from aatc.reactive.constants import ConstantsBook, ConstantsError
 
     if path is None:
-        return APFConstants()
+        return ConstantsBook()
     try:
-        return APFConstants.load(path)
+        # One set, or a default set plus sets per drone class (docs/tuning.md).
+        return ConstantsBook.load(path)
     except ConstantsError as exc:
         raise InputError(str(exc)) from None
 

@@ -42,19 +42,25 @@ CHROME_FLAGS = (
 )  # fmt: skip
 #: The whole suite: "aatc viz plays every log the suite produces".
 SCENARIOS = sorted(p.name for p in (ROOT / "scenarios").glob("*.json"))
-TEST_TIMEOUT_S = 60
+#: Per test, unless its module sets ``TEST_TIMEOUT_S`` (live mode runs a scenario).
+TEST_TIMEOUT_S = 120
+#: How long a wait on page state may take: generous, since the machine may be
+#: busy; waits poll the page's own state, never sleep a fixed time.
+WAIT_S = 45.0
 SHOTS = Path(os.environ.get("AATC_SCREENSHOTS", ROOT / "out" / "browser-screenshots"))
 DOCS_IMG = ROOT / "docs" / "img"
 
 
 @pytest.fixture(autouse=True)
-def _bounded() -> Iterator[None]:
+def _bounded(request: pytest.FixtureRequest) -> Iterator[None]:
+    limit = int(getattr(request.module, "TEST_TIMEOUT_S", TEST_TIMEOUT_S))
+
     # A hung browser must fail the test, not the whole CI job.
     def expire(signum: int, frame: Any) -> None:
-        raise TimeoutError(f"browser test exceeded {TEST_TIMEOUT_S} s")
+        raise TimeoutError(f"browser test exceeded {limit} s")
 
     old = signal.signal(signal.SIGALRM, expire)
-    signal.alarm(TEST_TIMEOUT_S)
+    signal.alarm(limit)
     try:
         yield
     finally:
@@ -119,8 +125,8 @@ def server(suite_dir: Path, bad_dir: Path, big_dir: Path) -> Iterator[VizServer]
     srv.close()
 
 
-@pytest.fixture(scope="session")
-def driver() -> Iterator[Any]:
+def new_driver() -> Any:
+    """A headless Chromium (skips, saying why, when this machine lacks one)."""
     if not CHROMIUM.exists() or not CHROMEDRIVER.exists():
         pytest.skip(
             f"needs Debian's chromium and chromium-driver ({CHROMIUM}, {CHROMEDRIVER}): "
@@ -143,8 +149,14 @@ def driver() -> Iterator[Any]:
         opts.add_argument(flag)
     opts.set_capability("goog:loggingPrefs", {"browser": "ALL"})
     drv = webdriver.Chrome(service=Service(str(CHROMEDRIVER)), options=opts)
-    drv.set_page_load_timeout(20)
-    drv.set_script_timeout(20)
+    drv.set_page_load_timeout(WAIT_S)
+    drv.set_script_timeout(WAIT_S)
+    return drv
+
+
+@pytest.fixture(scope="session")
+def driver() -> Iterator[Any]:
+    drv = new_driver()
     yield drv
     drv.quit()
 
@@ -152,19 +164,19 @@ def driver() -> Iterator[Any]:
 class Page:
     """The visualiser page under test, with the few waits the tests need."""
 
-    def __init__(self, driver: Any, server: VizServer) -> None:
+    def __init__(self, driver: Any, server: Any) -> None:
         self.d = driver
         self.server = server
 
     def open(self, query: str = "") -> Page:
-        self.d.get(self.server.url + query)
+        self.d.get(str(self.server.url) + query)
         self.wait("window.aatcViz && window.aatcViz.ready === true")
         return self
 
     def js(self, script: str, *args: Any) -> Any:
         return self.d.execute_script(script, *args)
 
-    def wait(self, condition: str, timeout: float = 15.0) -> Any:
+    def wait(self, condition: str, timeout: float = WAIT_S) -> Any:
         end = time.monotonic() + timeout
         while True:
             value = self.js(f"return ({condition});")

@@ -7,7 +7,7 @@ The fast path: the genetic algorithm and the unit tests use it; ``aatc run
 from __future__ import annotations
 
 from aatc.bench.sim import BenchConfig, ScenarioRun, run_scenario
-from aatc.reactive.constants import APFConstants
+from aatc.reactive.constants import APFConstants, ConstantsBook
 from aatc.scenario.model import Scenario
 from aatc.service.area import Area
 from aatc.service.environment import Environment
@@ -17,7 +17,7 @@ __all__ = ["fly_inproc"]
 
 def fly_inproc(
     scenario: Scenario,
-    constants: APFConstants | None = None,
+    constants: APFConstants | ConstantsBook | None = None,
     config: BenchConfig | None = None,
     env: Environment | None = None,
 ) -> ScenarioRun:

@@ -8,13 +8,22 @@ tracks.  Every sub-step the bench checks, on continuous motion:
 * separation: two drones, or a drone and a manned aircraft, closer than
   ``SEPARATION_M`` centre to centre at any moment -> both drones die (as in
   the 2017 system; a manned aircraft flies on);
-* no-fly zones: a drone's body touching an NFZ polygon -> an intrusion;
+* no-fly zones: a drone's body touching an NFZ polygon within the zone's
+  altitude band (if it has one) -> an intrusion;
 * stuck: a drone that stays within ``stuck_radius_m`` of one point for the
   scenario's ``stuck_timeout_s`` without a scripted action -> stuck, grounded.
 
 The run ends at ``timeLimit`` or when no drone is pending or flying.  The
 service is anything with ``register``/``ingest``/``tick``/``drain_events``
 (``ServiceLink``): the in-process ``Area`` or, over Zenoh, a client.
+
+``run_scenario`` flies a whole scenario at once.  ``open_bench`` returns the
+same bench to drive tick by tick (``start``, ``step`` until it returns False,
+``finish``), which is how live mode paces it by wall time; between ticks
+``set_external`` hands a drone to an outside controller (a person steering it
+in the visualiser): it then flies that direction at full speed within the
+drone model, keeps sending telemetry, and ignores the service's commands (a
+rogue drone, as far as the service can tell) until it is handed back.
 """
 
 from __future__ import annotations
@@ -37,6 +46,7 @@ from aatc.constants import (
     SEPARATION_M,
     TICK_S,
 )
+from aatc.geo.bands import zone_bands
 from aatc.scenario.local import LocalScenario, waypoints_array
 from aatc.scenario.model import Scenario
 from aatc.service.types import (
@@ -48,7 +58,15 @@ from aatc.service.types import (
     TelemetryBatch,
 )
 
-__all__ = ["BenchConfig", "DroneState", "ScenarioRun", "ServiceLink", "run_scenario"]
+__all__ = [
+    "COMMAND_KIND_NAMES",
+    "BenchConfig",
+    "DroneState",
+    "ScenarioRun",
+    "ServiceLink",
+    "open_bench",
+    "run_scenario",
+]
 
 
 class ServiceLink(Protocol):
@@ -69,6 +87,8 @@ class DroneState(IntEnum):
 
 
 STATE_NAMES = tuple(s.name.lower() for s in DroneState)
+#: Names of the command kinds logged per tick (``cmd_kind`` codes; -1 = none).
+COMMAND_KIND_NAMES = tuple(k.name.lower() for k in sorted(CommandKind))
 # Plain ints for the per-tick array comparisons (enum attribute access is slow).
 _PENDING, _FLYING, _LANDED, _DEAD, _STUCK, _UNROUTED = (int(s) for s in DroneState)
 
@@ -100,6 +120,16 @@ def run_scenario(
 ) -> ScenarioRun:
     """Fly ``scenario`` against ``service``; see the module docstring."""
     return _Bench(scenario, service, config or BenchConfig(), local).run()
+
+
+def open_bench(
+    scenario: Scenario,
+    service: ServiceLink,
+    config: BenchConfig | None = None,
+    local: LocalScenario | None = None,
+) -> _Bench:
+    """The bench for ``scenario``, to drive tick by tick (see the module docstring)."""
+    return _Bench(scenario, service, config or BenchConfig(), local)
 
 
 class _Bench:
@@ -156,44 +186,156 @@ class _Bench:
         )
         if self.nfz_union is not None:
             shapely.prepare(self.nfz_union)
+        # Zones with an altitude band count only where the band (plus the body) covers the
+        # drone (aatc.geo.bands); with none, the union above is the whole check.
+        self.nfz_lower, self.nfz_upper = zone_bands(
+            self.local.nfz_bands_m, len(self.local.nfz_polygons)
+        )
+        self.nfz_banded = bool(
+            np.isfinite(self.nfz_lower).any() or np.isfinite(self.nfz_upper).any()
+        )
+        self.nfz_tree = shapely.STRtree(list(self.local.nfz_polygons))
         self._build_actions()
+        self._init_control()
 
     # --- the run -------------------------------------------------------------
 
     def run(self) -> ScenarioRun:
-        wall = time.perf_counter()
-        t = 0.0
-        limit = self.s.time_limit_s
+        self.start()
+        while self.step():
+            pass
+        return self.finish()
+
+    def _init_control(self) -> None:
+        """Stepping state and the external-control hook (live mode)."""
+        n = len(self.uids)
+        #: Drones steered from outside, and the velocity each is told to fly.
+        self.external = np.zeros(n, bool)
+        self.external_vel = np.zeros((n, 3))
+        self.external_by: list[str | None] = [None] * n
+        #: The command each drone heard this tick (-1: none) and its velocity.
+        self.tick_cmd_kind = np.full(n, -1, np.int8)
+        self.tick_cmd_vel = np.zeros((n, 3))
+        self.t = 0.0
+        self.done = False
+        self.last_frame: dict[str, Any] | None = None
+        self._wall0 = 0.0
+
+    def start(self) -> None:
+        """Frame 0; then ``step`` once per tick."""
+        self._wall0 = time.perf_counter()
+        self.t = 0.0
+        self.done = False
         self._record_frame(0.0)
-        while t < limit:
-            t = round(t + TICK_S, 9)
-            self._spawn(t)
-            if not ((self.state == _FLYING) | (self.state == _PENDING)).any():
-                break
-            mode_move, move_target, silenced = self._active_actions(t)
-            self._exchange(t, silenced)
-            desired = self._desired_velocity(t, mode_move, move_target, silenced)
-            self._fly(t, desired)
-            self._check_progress(t, mode_move | silenced)
-            self._record_frame(t)
-            for ev in self.service.drain_events():
-                self.events.append({**ev, "source": "service"})
-            if not ((self.state == _FLYING) | (self.state == _PENDING)).any():
-                break
-        end_t = t
+
+    def _active(self) -> bool:
+        return bool(((self.state == _FLYING) | (self.state == _PENDING)).any())
+
+    def step(self) -> bool:
+        """One tick; False once the run is over (time limit, nobody left to fly)."""
+        if self.done or self.t >= self.s.time_limit_s:
+            self.done = True
+            return False
+        t = self.t = round(self.t + TICK_S, 9)
+        self._spawn(t)
+        if not self._active():
+            self.done = True
+            return False
+        mode_move, move_target, silenced = self._active_actions(t)
+        self._exchange(t, silenced)
+        desired = self._desired_velocity(t, mode_move, move_target, silenced)
+        self._fly(t, desired)
+        self._check_progress(t, mode_move | silenced | self.external)
+        self._record_frame(t)
+        for ev in self.service.drain_events():
+            self.events.append(self._with_route({**ev, "source": "service"}))
+        self._release_grounded(t)
+        self.done = not self._active() or t >= self.s.time_limit_s
+        return not self.done
+
+    def finish(self) -> ScenarioRun:
+        """The report and the log, once ``step`` has returned False (or to stop early)."""
+        end_t = self.t
+        for i in np.nonzero(self.external)[0]:
+            self.set_external(self.uids[i], None)
         flying = self.state == _FLYING
         for i in np.nonzero(flying)[0]:
             self._event(end_t, "timeout", self.uids[i])
         self.t_end[flying] = end_t
-        report = self._report(end_t, time.perf_counter() - wall)
+        report = self._report(end_t, time.perf_counter() - self._wall0)
         return ScenarioRun(report, self._log(report), self.events)
+
+    def is_flying(self, uid: str) -> bool:
+        return self.state[self.index[uid]] == _FLYING
+
+    def set_external(
+        self, uid: str, velocity_enu_mps: np.ndarray | None, by: str | None = None
+    ) -> None:
+        """Steer ``uid`` from outside at ``velocity_enu_mps`` (None hands it back).
+
+        The velocity is what the drone is told to fly; the drone model limits
+        it (speed, acceleration) as it does the service's commands.  Taking
+        and releasing are logged as ``hijack_start`` / ``hijack_end`` events.
+        """
+        i = self.index[uid]
+        if velocity_enu_mps is None:
+            if self.external[i]:
+                self.external[i] = False
+                self.external_vel[i] = 0.0
+                self._event(self.t, "hijack_end", uid, by=self.external_by[i])
+                self.external_by[i] = None
+            return
+        v = np.asarray(velocity_enu_mps, float).reshape(3)
+        if not np.isfinite(v).all():
+            raise ValueError(f"external velocity for {uid!r} must be finite, got {v.tolist()}")
+        speed = float(np.linalg.norm(v))
+        if speed > MAX_SPEED_MPS:
+            v = v * (MAX_SPEED_MPS / speed)
+        if self.external[i] and by != self.external_by[i]:
+            # Handed straight from one controller to another: log both ends.
+            self.set_external(uid, None)
+        if not self.external[i]:
+            self.external[i] = True
+            self.external_by[i] = by
+            self._event(self.t, "hijack_start", uid, by=by)
+        self.external_vel[i] = v
+
+    def _release_grounded(self, t: float) -> None:
+        """A steered drone that died, landed or got stuck is nobody's any more."""
+        gone = np.nonzero(self.external & (self.state != _FLYING))[0]
+        for i in gone:
+            self.set_external(self.uids[i], None)
+
+    def _with_route(self, ev: dict[str, Any]) -> dict[str, Any]:
+        """A ``replan`` event with the new route's points, when the service has them.
+
+        The in-process ``Area`` answers ``route_of``; a service that puts
+        ``route`` in the event itself needs nothing from here.
+        """
+        if ev.get("type") != "replan" or "route" in ev:
+            return ev
+        route_of = getattr(self.service, "route_of", None)
+        if route_of is None:
+            return ev
+        try:
+            route = route_of(ev["uid"])
+        except (KeyError, TypeError):
+            return ev
+        if route is None:
+            return ev
+        return {**ev, "route": np.round(route.points_lla, 7).tolist()}
 
     def _spawn(self, t: float) -> None:
         due = np.nonzero((self.state == _PENDING) & (self.start_time <= t))[0]
         for i in due:  # registration is one request per drone, by nature
             spec = self.s.drones[i]
             res = self.service.register(
-                Registration(spec.uid, waypoints_array(spec.waypoints), time_s=t)
+                Registration(
+                    spec.uid,
+                    waypoints_array(spec.waypoints),
+                    time_s=t,
+                    drone_class=spec.drone_class,
+                )
             )
             self.route_status[i] = res.status
             self.route_message[i] = res.message
@@ -221,6 +363,8 @@ class _Bench:
                 self._event(t, "telemetry_rejected", uid, reason=why)
         cmds = self.service.tick(t)
         got = np.zeros(len(self.uids), bool)
+        self.tick_cmd_kind[:] = -1
+        self.tick_cmd_vel[:] = 0.0
         if len(cmds):
             idx = np.array([self.index.get(u, -1) for u in cmds.uids], np.int64)
             ok = idx >= 0
@@ -229,10 +373,13 @@ class _Bench:
             hear = ~silenced[idx] & (self.state[idx] == _FLYING)
             idx, kind, vel = idx[hear], kind[hear], vel[hear]
             got[idx] = True
+            self.tick_cmd_kind[idx] = kind
+            self.tick_cmd_vel[idx] = np.where(np.isfinite(vel), vel, 0.0)
             self.cmd_kind[idx] = kind
             self.cmd_vel[idx] = np.where((kind == CommandKind.VELOCITY)[:, None], vel, 0.0)
             self.cmd_time[idx] = t
-            for i in idx[kind == CommandKind.LAND]:
+            # A drone steered from outside ignores the service, LAND included.
+            for i in idx[(kind == CommandKind.LAND) & ~self.external[idx]]:
                 self._land(t, int(i))
         missed = np.nonzero((self.state == _FLYING) & ~silenced & ~got)[0]
         self.missed[missed] += 1
@@ -250,7 +397,9 @@ class _Bench:
         to_target = move_target - self.pos
         dist = np.linalg.norm(to_target, axis=1, keepdims=True)
         rogue = to_target / np.maximum(dist, 1e-9) * np.minimum(MAX_SPEED_MPS, dist)
-        return np.where(mode_move[:, None], rogue, desired)
+        desired = np.where(mode_move[:, None], rogue, desired)
+        # Steered from outside (live mode): that velocity, whatever the service says.
+        return np.where(self.external[:, None], self.external_vel, desired)
 
     def _fly(self, t: float, desired: np.ndarray) -> None:
         """Fly every flying drone through one tick of sub-steps, then check it.
@@ -367,7 +516,18 @@ class _Bench:
             return
         n, sub = alive.shape
         pts = traj[:, 1:, :2].reshape(-1, 2)
-        inside = shapely.dwithin(self.nfz_union, shapely.points(pts), DRONE_RADIUS_M)
+        if self.nfz_banded:
+            alt = traj[:, 1:, 2].reshape(-1)
+            pi, zi = self.nfz_tree.query(
+                shapely.points(pts), predicate="dwithin", distance=DRONE_RADIUS_M
+            )
+            hit = (alt[pi] >= self.nfz_lower[zi] - DRONE_RADIUS_M) & (
+                alt[pi] <= self.nfz_upper[zi] + DRONE_RADIUS_M
+            )
+            inside = np.zeros(len(pts), dtype=bool)
+            inside[pi[hit]] = True
+        else:
+            inside = shapely.dwithin(self.nfz_union, shapely.points(pts), DRONE_RADIUS_M)
         inside = inside.reshape(n, sub) & alive
         before = np.concatenate([self.in_nfz[rows, None], inside[:, :-1]], axis=1)
         entered = inside & ~before & alive
@@ -456,10 +616,19 @@ class _Bench:
         if not self.cfg.record_frames:
             return
         lla = self.frame.to_lnglatalt(self.pos)
+        # The command each drone heard this tick: kind (-1 none) and velocity.
+        cmd_kind = self.tick_cmd_kind.tolist() if t > 0 else [-1] * len(self.uids)
+        cmd_vel = np.round(self.tick_cmd_vel, 2).tolist() if t > 0 else [[0.0] * 3] * len(self.uids)
         rows = np.column_stack(
             [np.round(lla[:, :2], 7), np.round(lla[:, 2:], 2), np.round(self.vel, 2)]
         )
-        frame: dict[str, Any] = {"t": t, "drones": rows.tolist(), "state": self.state.tolist()}
+        frame: dict[str, Any] = {
+            "t": t,
+            "drones": rows.tolist(),
+            "state": self.state.tolist(),
+            "cmd_kind": cmd_kind,
+            "cmd_vel": cmd_vel,
+        }
         tracks = self.local.manned
         if len(tracks):
             mp, _, air = tracks.state_at(t)
@@ -471,6 +640,7 @@ class _Bench:
                 for k in range(len(tracks))
             ]
         self.frames.append(frame)
+        self.last_frame = frame
 
     def _report(self, end_t: float, wall_s: float) -> dict[str, Any]:
         drones = []
@@ -529,6 +699,7 @@ class _Bench:
             "name": self.s.name,
             "scenario": scenario_to_json(self.s),
             "state_names": list(STATE_NAMES),
+            "command_kinds": list(COMMAND_KIND_NAMES),
             "drones": [
                 {"uid": u, "route": self.routes[i], "route_status": self.route_status[i]}
                 for i, u in enumerate(self.uids)

@@ -58,6 +58,8 @@ log = logging.getLogger("aatc.client")
 
 #: Default wait for a query's answer.
 QUERY_TIMEOUT_S = 10.0
+#: Wait before sending again a query that reached no service at all.
+NO_ROUTE_RETRY_S = 0.02
 #: Registration plans a route: on a 40 km grid, in a cold process, that can take a while.
 REGISTER_TIMEOUT_S = 120.0
 
@@ -118,8 +120,19 @@ class Client:
     # --- queries ---------------------------------------------------------------------
 
     def query(self, key: str, payload: bytes, timeout_s: float = QUERY_TIMEOUT_S) -> bytes:
-        """One request/answer; raises ``ServiceError`` or ``ServiceUnavailableError``."""
-        replies = self.session.get(key, payload=payload, timeout=timeout_s)
+        """One request/answer; raises ``ServiceError`` or ``ServiceUnavailableError``.
+
+        A query that reaches nobody (no reply at all, at once: e.g. while this
+        client moves to another router after its router died) is sent again,
+        until ``timeout_s``: nobody served it, so nothing was done twice.
+        """
+        deadline = time.monotonic() + timeout_s
+        while True:
+            left = deadline - time.monotonic()
+            replies = list(self.session.get(key, payload=payload, timeout=max(left, 0.001)))
+            if replies or deadline - time.monotonic() < NO_ROUTE_RETRY_S:
+                break
+            time.sleep(NO_ROUTE_RETRY_S)
         for reply in replies:
             if reply.ok is not None:
                 return reply.ok.payload.to_bytes()
@@ -238,8 +251,12 @@ class Drone:
         max_speed_mps: float | None = None,
         max_accel_mps2: float | None = None,
         timeout_s: float = REGISTER_TIMEOUT_S,
+        drone_class: str | None = None,
     ) -> RegisterReply:
         """Ask for service: start and goals as (lng, lat, alt) rows; returns the route.
+
+        ``drone_class`` names the drone's class: the service flies it with that
+        class's APF constants (its default set, saying so, for a class it lacks).
 
         Raises ``ServiceError`` when the service refuses the registration
         (e.g. ``refused``: already registered; ``invalid``: a bad waypoint).
@@ -247,7 +264,12 @@ class Drone:
         drone is told to HOLD.
         """
         req = RegisterRequest(
-            self.uid, np.asarray(waypoints, dtype=np.float64), t, max_speed_mps, max_accel_mps2
+            self.uid,
+            np.asarray(waypoints, dtype=np.float64),
+            t,
+            max_speed_mps,
+            max_accel_mps2,
+            drone_class,
         )
         payload = req.encode()
         return RegisterReply.decode(
@@ -320,8 +342,9 @@ class Drone:
         """On the client's dispatcher thread."""
         with self.client._cond:
             last = self._latest
-            if last is not None and (cmd.term, cmd.seq) <= (last.term, last.seq):
-                # From a stale active (lower term), or a duplicate/reordered command.
+            if last is not None and cmd.order() <= last.order():
+                # From a stale active (lower term for the same tick), or a
+                # duplicate/reordered command.
                 self.client.drops["stale_command"] += 1
                 return
             self._latest = cmd

@@ -22,7 +22,7 @@ import numpy as np
 from aatc.bench.sim import BenchConfig, ScenarioRun, run_scenario
 from aatc.client.core import QUERY_TIMEOUT_S, Client, ServiceError, ServiceUnavailableError
 from aatc.constants import TICK_S
-from aatc.reactive.constants import APFConstants
+from aatc.reactive.constants import APFConstants, ConstantsBook
 from aatc.scenario.io import scenario_to_json
 from aatc.scenario.model import Scenario
 from aatc.service.types import (
@@ -47,7 +47,7 @@ class LockstepLink:
         self,
         client: Client,
         scenario: Scenario,
-        constants: APFConstants | None = None,
+        constants: APFConstants | ConstantsBook | None = None,
         command_deadline_s: float = COMMAND_DEADLINE_S,
         ingest_timeout_s: float = QUERY_TIMEOUT_S,
     ) -> None:
@@ -66,7 +66,7 @@ class LockstepLink:
     def register(self, reg: Registration) -> RegistrationResult:
         drone = self.client.drone(reg.uid)
         try:
-            rep = drone.register(reg.waypoints, t=reg.time_s)
+            rep = drone.register(reg.waypoints, t=reg.time_s, drone_class=reg.drone_class)
         except ServiceError as exc:
             if exc.code not in ("refused", "invalid"):
                 raise  # not about this drone: the service is not ready, or another bench took it
@@ -126,7 +126,7 @@ def _batch(now_s: float, cmds: Sequence[Command]) -> CommandBatch:
 def fly_zenoh(
     scenario: Scenario,
     endpoints: Sequence[str],
-    constants: APFConstants | None = None,
+    constants: APFConstants | ConstantsBook | None = None,
     config: BenchConfig | None = None,
     command_deadline_s: float = COMMAND_DEADLINE_S,
     config_file: str | None = None,

@@ -60,8 +60,12 @@ def zenoh_config(
     listen: Sequence[str] = (),
     connect: Sequence[str] = (),
     config_file: str | None = None,
+    extra: Mapping[str, Any] | None = None,
 ) -> zenoh.Config:
-    """The merged configuration (see the module docstring)."""
+    """The merged configuration (see the module docstring).
+
+    ``extra`` is merged last, e.g. a short lease for a watched cluster member.
+    """
     if mode not in ("router", "peer", "client"):
         raise ConfigError(f"mode must be router, peer or client, got {mode!r}")
     layers: dict[str, Any] = _merge({}, DEFAULTS)
@@ -76,6 +80,8 @@ def zenoh_config(
     if connect:
         flags["connect"] = {"endpoints": list(connect)}
     layers = _merge(layers, flags)
+    if extra:
+        layers = _merge(layers, extra)
     try:
         return zenoh.Config.from_json5(json.dumps(layers))
     except Exception as exc:  # zenoh reports config errors as a generic ZError

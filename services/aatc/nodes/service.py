@@ -14,8 +14,11 @@ owns the ``Area`` (so it needs no locks), validates every message with
 * lockstep clock: ``aatc/svc/lockstep/ingest`` waits until the telemetry the
   bench lists has arrived and ingests it as one batch; ``.../tick`` runs one
   tick and publishes every command;
-* real-time clock: the node ticks itself every ``TICK_S`` seconds of wall
-  time, on the telemetry that has arrived, and announces each tick;
+* real-time clock: every ``RT_BATCH_S`` (50 ms) of wall time the node takes
+  the telemetry that has arrived and commands the drones whose reports are
+  new, each on its own phase of the second (at most one command per drone
+  per tick period, ``tick`` a whole second), from the latest state of all
+  the others; it announces each whole second;
 * ``aatc/svc/status`` (query): status and counters.
 
 Bad input never stops the node and never touches the ``Area``: a query gets an
@@ -36,9 +39,9 @@ import numpy as np
 import zenoh
 
 from aatc.constants import MAX_ACCEL_MPS2, MAX_SPEED_MPS, TICK_S
-from aatc.reactive.constants import APFConstants, ConstantsError
+from aatc.reactive.constants import ConstantsBook, ConstantsError
 from aatc.scenario.io import ScenarioError, parse_scenario
-from aatc.service.area import Area, DroneStatus
+from aatc.service.area import Area
 from aatc.service.environment import Environment
 from aatc.service.types import CommandBatch, Registration, TelemetryBatch
 from aatc.wire import keys
@@ -72,6 +75,16 @@ _LOG_FIRST = 10
 #: flood must not grow the node's memory without bound.  Queries are never
 #: dropped here (each one is bounded by its querier's timeout).
 MAX_BACKLOG = 200_000
+#: Real-time clock: how often the worker commands the drones whose telemetry has
+#: arrived.  Drones report spread over the second, so one tick for everyone would
+#: make a drone wait up to a whole second; this bounds the wait by about one batch.
+RT_BATCH_S = 0.1
+#: Real time: a report that waited this long means the worker is behind; it then
+#: takes its whole backlog at once and skips the reports that newer ones replace.
+RT_BEHIND_S = 0.5
+#: A drone whose reports drift off its phase of the second is re-anchored when
+#: its report comes this long after the one it was last answered for.
+_RT_REANCHOR_S = 0.9 * TICK_S
 
 
 class ServiceNode:
@@ -84,8 +97,12 @@ class ServiceNode:
         term: int = 1,
         ingest_deadline_s: float = INGEST_DEADLINE_S,
         initial_env: EnvRequest | None = None,
+        rt_batch_s: float = RT_BATCH_S,
     ) -> None:
+        if not 0.0 < rt_batch_s <= TICK_S:
+            raise ValueError(f"rt_batch_s must be in (0, {TICK_S:g}] s, got {rt_batch_s!r}")
         self.session = session
+        self.rt_batch_s = rt_batch_s
         self.node_id = node_id
         self.term = term
         self.ingest_deadline_s = ingest_deadline_s
@@ -106,12 +123,24 @@ class ServiceNode:
         self._barrier: tuple[Any, LockstepIngest, float] | None = None
         self._last_tick = -np.inf
         self._next_rt_tick = 0.0
+        # Real-time clock, per drone: the phase of the second its reports come at,
+        # the whole-second tick it was last answered for and when that report came;
+        # and the drones due a command in the next batch (uid -> its tick).
+        self._rt_phase: dict[str, float] = {}
+        self._rt_label: dict[str, int] = {}
+        self._rt_label_arr: dict[str, float] = {}
+        self._rt_due: dict[str, int] = {}
+        #: Real-time compute of the last whole second (worst batch), for status.
+        self._rt_max_us = 0
+        self._rt_max_us_prev = 0
         # Command seqs run on across environments and, starting from the node's start
         # time in ms, across restarts too: a drone never sees one go back.
         self._cmd_seq: dict[str, int] = {}
         self._cmd_seq_base = int(time.time() * 1000)
         self._events: list[dict[str, Any]] = []
+        self._epoch_ms = 0
         self._publishers: dict[str, zenoh.Publisher] = {}
+        self._cmd_keys: dict[str, str] = {}
         if initial_env is not None:
             self._load_env(initial_env)
 
@@ -179,7 +208,9 @@ class ServiceNode:
             except queue.Empty:
                 item = None
             try:
-                if item is not None:
+                if item is not None and self._rt_behind(item):
+                    self._rt_catch_up(item)
+                elif item is not None:
                     self._handle(item)
                 self._check_barrier()
                 if self._clock == "realtime" and self._now() >= self._next_rt_tick:
@@ -187,6 +218,47 @@ class ServiceNode:
             except Exception:  # never let one bad moment stop the service
                 self.errors["internal"] += 1
                 log.exception("service node %s: internal error (still serving)", self.node_id)
+
+    def _rt_behind(self, item: tuple[Any, ...]) -> bool:
+        """Real time: has this report waited so long that the worker is behind?"""
+        return (
+            self._clock == "realtime"
+            and item[0] == "tel"
+            and time.monotonic() - item[3] > RT_BEHIND_S
+        )
+
+    def _rt_catch_up(self, first: tuple[Any, ...]) -> None:
+        """Take the whole backlog at once; of a drone's several reports decode only the newest.
+
+        A worker that falls behind would otherwise spend its time on reports
+        that a newer one from the same drone has already replaced, fall further
+        behind, and soon have only stale reports (no commands at all).  The
+        others are counted in ``served["superseded"]``; queries keep their order.
+        """
+        items = [first]
+        while len(items) < MAX_BACKLOG:
+            try:
+                nxt = self._inbox.get_nowait()
+            except queue.Empty:
+                break
+            if nxt is None:  # closing
+                self._inbox.put(None)
+                break
+            items.append(nxt)
+        newest = {it[1]: j for j, it in enumerate(items) if it[0] == "tel"}
+        skipped = 0
+        for j, it in enumerate(items):
+            if it[0] == "tel" and newest[it[1]] != j:
+                skipped += 1
+                continue
+            try:
+                self._handle(it)
+                if self._now() >= self._next_rt_tick:
+                    self._realtime_tick()
+            except Exception:  # one bad item must not cost the rest of the backlog
+                self.errors["internal"] += 1
+                log.exception("service node %s: internal error (still serving)", self.node_id)
+        self.served["superseded"] += skipped
 
     def _handle(self, item: tuple[Any, ...]) -> None:
         if item[0] == "tel":
@@ -263,9 +335,9 @@ class ServiceNode:
             raise WireError("invalid", str(exc)) from None
         try:
             constants = (
-                APFConstants.from_dict(req.constants, "env.apf")
+                ConstantsBook.from_dict(req.constants, "env.apf")
                 if req.constants is not None
-                else APFConstants()
+                else ConstantsBook()
             )
         except ConstantsError as exc:
             raise WireError("invalid", str(exc)) from None
@@ -286,8 +358,14 @@ class ServiceNode:
         self._env_name = scenario.name
         self._clock = req.clock
         self._session_no += 1
+        # Wall time: a drone keeps ordering commands right across service restarts.
+        self._epoch_ms = int(time.time() * 1000)
         self._t0 = time.monotonic()
-        self._next_rt_tick = TICK_S
+        self._next_rt_tick = self.rt_batch_s
+        self._rt_phase.clear()
+        self._rt_label.clear()
+        self._rt_label_arr.clear()
+        self._rt_due.clear()
         self._known.clear()
         self._seq.clear()
         self._pending.clear()
@@ -324,7 +402,9 @@ class ServiceNode:
                 f"a drone limited to {req.max_accel_mps2:g} m/s^2 cannot be served",
             )
         t = req.t if self._clock == "lockstep" else self._now()
-        res = area.register(Registration(req.uid, req.waypoints, time_s=t))
+        res = area.register(
+            Registration(req.uid, req.waypoints, time_s=t, drone_class=req.drone_class)
+        )
         self._events.extend(area.drain_events())
         if not res.accepted:
             # The core's message names the drone and the problem; pass it on as it is,
@@ -372,6 +452,8 @@ class ServiceNode:
         self.served["telemetry"] += 1
         # The latest report per drone is what the next tick uses.
         self._pending[msg.uid] = (msg, arrived - self._t0)
+        if self._clock == "realtime":
+            self._rt_mark_due(msg.uid, arrived - self._t0)
 
     def _take_pending(self, lockstep: bool) -> tuple[TelemetryBatch, list[tuple[str, str]]]:
         """Ingest every pending report as one batch; (batch, refused rows)."""
@@ -459,8 +541,12 @@ class ServiceNode:
         self.served["ticks"] += 1
         return self._publish(cmds)
 
-    def _publish(self, cmds: CommandBatch) -> list[tuple[str, int]]:
+    def _publish(
+        self, cmds: CommandBatch, ticks: list[float] | None = None
+    ) -> list[tuple[str, int]]:
+        """One message per command; ``ticks`` (per command) overrides ``cmds.tick_s``."""
         out = []
+        tick = [float(cmds.tick_s)] * len(cmds) if ticks is None else ticks
         vel = cmds.vel_enu_mps.tolist()
         wp = cmds.next_waypoint.tolist()
         has_wp = np.isfinite(cmds.next_waypoint).all(axis=1).tolist()
@@ -470,33 +556,76 @@ class ServiceNode:
             seq = self._cmd_seq.get(uid, self._cmd_seq_base) + 1
             self._cmd_seq[uid] = seq
             msg = Command(
-                uid, seq, float(cmds.tick_s), int(kind[i]), tuple(vel[i]),
+                uid, seq, tick[i], int(kind[i]), tuple(vel[i]),
                 tuple(wp[i]) if has_wp[i] else None, int(wi[i]), cmds.reason[i],
-                self.node_id, self.term,
+                self.node_id, self.term, self._epoch_ms,
             )  # fmt: skip
-            pub = self._publishers.get(uid)
-            if pub is None:
-                pub = self.session.declare_publisher(
-                    keys.drone_command(uid), congestion_control=zenoh.CongestionControl.BLOCK
-                )
-                self._publishers[uid] = pub
-            pub.put(msg.encode())
+            # A plain put on a cached key: declaring a publisher per drone costs the
+            # worker about a millisecond each (10 s of stall for 10,000 new drones).
+            key = self._cmd_keys.get(uid)
+            if key is None:
+                key = self._cmd_keys[uid] = keys.drone_command(uid)
+            self.session.put(key, msg.encode(), congestion_control=zenoh.CongestionControl.BLOCK)
             out.append((uid, seq))
         self.served["commands"] += len(out)
         return out
 
+    def _rt_mark_due(self, uid: str, arr_s: float) -> None:
+        """Real time: is this report (arrived at ``arr_s``) due a command, and for which tick?
+
+        A drone reports at its own phase of the second; its reports are labelled
+        with whole-second ticks, ``round(arrival - phase)``, which keeps them apart
+        however much they jitter (up to half a second).  A drone is due a command
+        when its report carries a tick it was not answered for yet: one command
+        per tick period, however fast it reports.  A drone whose clock drifts
+        off its phase is re-anchored rather than skipped.
+        """
+        phase = self._rt_phase.get(uid)
+        if phase is None:
+            phase = self._rt_phase[uid] = arr_s - round(arr_s / TICK_S) * TICK_S
+        label = round((arr_s - phase) / TICK_S)
+        last = self._rt_label.get(uid)
+        if last is not None and label <= last:
+            if arr_s - self._rt_label_arr[uid] < _RT_REANCHOR_S:
+                return  # already answered for this tick; the report still updates its state
+            label = last + 1
+            self._rt_phase[uid] = arr_s - label * TICK_S
+        self._rt_label[uid] = label
+        self._rt_label_arr[uid] = arr_s
+        self._rt_due[uid] = label
+
     def _realtime_tick(self) -> None:
+        """Command the drones due one, from what has arrived; announce each whole second."""
         area = self._need_area("realtime")
         now = self._now()
-        # Tick on whole seconds of the service clock; skip ticks missed while busy.
-        t = float(np.floor(now / TICK_S) * TICK_S)
-        self._next_rt_tick = t + TICK_S
+        # The next batch one period on; batches missed while busy are not made up.
+        self._next_rt_tick = max(self._next_rt_tick + self.rt_batch_s, now)
+        t0 = time.perf_counter()
+        c0 = time.thread_time()
         self._take_pending(lockstep=False)
-        self._tick(area, t)
+        due, self._rt_due = self._rt_due, {}
+        cmds = area.tick(now, uids=tuple(due)) if due else CommandBatch.empty(now)
+        t1 = time.perf_counter()
+        self._events.extend(area.drain_events())
+        if len(cmds):
+            self._publish(cmds, [float(due[u] * TICK_S) for u in cmds.uids])
+        t2 = time.perf_counter()
+        self.served["rt_batches"] += 1
+        # The worker's own CPU time: on a shared machine wall time also counts waiting.
+        self.served["batch_cpu_us"] += int((time.thread_time() - c0) * 1e6)
+        # Cumulative microseconds: a poller takes differences over its own period.
+        self.served["area_us"] += int((t1 - t0) * 1e6)
+        self.served["batch_us"] += int((t2 - t0) * 1e6)
+        self._rt_max_us = max(self._rt_max_us, int((t2 - t0) * 1e6))
+        whole = float(np.floor(now / TICK_S) * TICK_S)
+        if whole > self._last_tick:
+            self._last_tick = whole
+            self.served["ticks"] += 1
+            self._rt_max_us_prev, self._rt_max_us = self._rt_max_us, 0
+            self._clock_pub.put(ClockTick(whole, self.node_id, self.term).encode())
         for ev in self._events:  # nobody collects events in real time: log them
             log.info("event: %s", ev)
         self._events.clear()
-        self._clock_pub.put(ClockTick(t, self.node_id, self.term).encode())
 
     # --- status ------------------------------------------------------------------------------
 
@@ -505,12 +634,15 @@ class ServiceNode:
             if self._overload:
                 self.drops["overload"] += self._overload
                 self._overload = 0
-        drones: Counter[str] = Counter()
-        if self._area is not None:
-            for uid in self._known:
-                drones[DroneStatus(self._area.status_of(uid)).name.lower()] += 1
+        drones: dict[str, int] = {}
+        if self._area is not None and self._known:
+            # One array pass: a status query must not stall the real-time worker.
+            drones = self._area.status_counts(tuple(self._known))
         t = self._now() if self._clock == "realtime" else float(max(self._last_tick, 0.0))
         self.served["status"] += 1
+        if self._clock == "realtime":
+            # The worst real-time batch (ingest, tick and publish) of the last whole second.
+            self.served["batch_max_us"] = self._rt_max_us_prev
         return StatusReply(
             self.node_id,
             self.term,

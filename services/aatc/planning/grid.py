@@ -81,6 +81,10 @@ class Grid:
     margin_m: float
     #: The NFZ polygons rasterised (local metres), for planners that work on the polygons.
     nfz_polygons: tuple[shapely.Geometry, ...] = ()
+    #: Per polygon its altitude band (lower_m, upper_m), None = unlimited; empty = every zone
+    #: floor to sky.  The raster holds every zone (any altitude); ``RoutePlanner`` builds the
+    #: grid of the zones that apply to a leg's altitudes (``aatc.geo.bands``).
+    nfz_bands_m: tuple[tuple[float | None, float | None], ...] = ()
 
     def __post_init__(self) -> None:
         shape = self.blocked.shape
@@ -285,13 +289,14 @@ def _bilinear(
 
 
 def _iter_polygons(polygons: Sequence[shapely.geometry.base.BaseGeometry]) -> Iterator:
-    for geom in polygons:
+    """(polygon, index of the input geometry it came from), MultiPolygons exploded."""
+    for i, geom in enumerate(polygons):
         if geom is None or geom.is_empty:
             continue
         if isinstance(geom, shapely.Polygon):
-            yield geom
+            yield geom, i
         elif isinstance(geom, shapely.MultiPolygon):
-            yield from (p for p in geom.geoms if not p.is_empty)
+            yield from ((p, i) for p in geom.geoms if not p.is_empty)
         else:
             raise GridError(f"no-fly zones must be polygons, got {geom.geom_type}")
 
@@ -354,10 +359,13 @@ def build_grid(
     bounds_xy_m: tuple[float, float, float, float],
     cell_size_m: float = CELL_SIZE_M,
     margin_m: float = 30.0,
+    bands_m: Sequence[tuple[float | None, float | None]] | None = None,
 ) -> Grid:
     """Rasterise NFZ polygons (local metres) over bounds (xmin, ymin, xmax, ymax).
 
     The grid starts at (xmin, ymin) and has ceil(side / cell_size_m) cells per axis.
+    ``bands_m`` (one (lower_m, upper_m) per polygon, None = unlimited) is kept for the
+    altitude-aware planner; the raster itself holds every zone.
     """
     try:
         cell_size_m = float(cell_size_m)
@@ -393,7 +401,11 @@ def build_grid(
 
     blocked = np.zeros((rows, cols), dtype=np.bool_)
     all_edges = []
-    zones = list(_iter_polygons(polygons))
+    if bands_m is not None and len(bands_m) != len(polygons):
+        raise GridError(f"{len(bands_m)} altitude bands for {len(polygons)} no-fly zones")
+    pairs = list(_iter_polygons(polygons))
+    zones = [p for p, _ in pairs]
+    bands = tuple(bands_m[i] for _, i in pairs) if bands_m is not None else ()
     for poly in zones:
         e = _polygon_edges(poly)
         if len(e) == 0:
@@ -424,4 +436,5 @@ def build_grid(
         distance_m=distance,
         margin_m=float(margin_m),
         nfz_polygons=tuple(zones),
+        nfz_bands_m=bands,
     )

@@ -8,6 +8,13 @@ the grid, inside an NFZ, or cut off), a straight segment when the endpoints see 
 and an escape from the danger band when a drone starts (or its goal lies) too close to an NFZ
 but not inside one.
 
+Altitude: a no-fly zone may have an altitude band (``Grid.nfz_bands_m``).  ``plan`` and
+``plan_through`` take the leg's altitudes; a leg from altitude ``a`` to ``b`` avoids every zone
+whose band (widened by ``aatc.geo.bands.VERTICAL_MARGIN_M``) meets ``[min(a, b), max(a, b)]``,
+and ignores the others.  Without altitudes every zone counts (the 2017 floor-to-sky rule).  The
+planner of each distinct set of applicable zones (an exact planner, or a grid of only those
+zones) is built on first use and cached.
+
 A grid path is: the exact start, the corner points (cell centres), the exact goal.  Every segment of
 it touches only traversable cells, except the escape segments between an endpoint in the
 danger band and its nearest traversable cell, which touch no blocked cell.
@@ -16,11 +23,13 @@ danger band and its nearest traversable cell, which touch no blocked cell.
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 
 import numpy as np
 
+from aatc.geo.bands import bands_meet, zone_bands
 from aatc.planning.exact import ExactPlanner
-from aatc.planning.grid import Grid
+from aatc.planning.grid import Grid, build_grid
 from aatc.planning.result import (
     PlanResult,
     PlanStatus,
@@ -53,6 +62,9 @@ class RoutePlanner:
     extent, with the grid's margin; the others search the grid's traversable cells.
     """
 
+    #: Planners kept for distinct sets of applicable zones (least recently used dropped).
+    MAX_ZONE_SETS = 8
+
     def __init__(self, grid: Grid, algorithm: str = DEFAULT_ALGORITHM) -> None:
         if algorithm not in PLANNER_ALGORITHMS or not (
             algorithm in SEARCHES or algorithm == "exact"
@@ -64,6 +76,9 @@ class RoutePlanner:
         self.grid = grid
         self.algorithm = algorithm
         self._exact: ExactPlanner | None = None
+        bands = grid.nfz_bands_m if grid.nfz_bands_m else None
+        self._lower_m, self._upper_m = zone_bands(bands, len(grid.nfz_polygons))
+        self._zone_sets: OrderedDict[tuple[int, ...], RoutePlanner | ExactPlanner] = OrderedDict()
         if algorithm == "exact":
             self._exact = ExactPlanner.build(grid.nfz_polygons, grid.margin_m, grid.extent_xy_m)
             return
@@ -108,8 +123,54 @@ class RoutePlanner:
             return None
         return cand[order[hit[0]]]
 
-    def plan(self, start_xy: object, goal_xy: object) -> PlanResult:
-        """One route from start to goal (metres); see the module docstring for its shape."""
+    def for_altitudes(
+        self, alt_lo_m: float, alt_hi_m: float | None = None
+    ) -> RoutePlanner | ExactPlanner:
+        """The planner of the zones that apply between the two altitudes (cached per zone set).
+
+        Its ``plan(start, goal)`` avoids exactly those zones.
+        """
+        applies = bands_meet(self._lower_m, self._upper_m, float(alt_lo_m), alt_hi_m)
+        if applies.all():
+            return self._base()
+        key = tuple(int(i) for i in np.flatnonzero(applies))
+        sub = self._zone_sets.get(key)
+        if sub is not None:
+            self._zone_sets.move_to_end(key)
+            return sub
+        grid = self.grid
+        polys = [grid.nfz_polygons[i] for i in key]
+        if self.algorithm == "exact":
+            sub = ExactPlanner.build(polys, grid.margin_m, grid.extent_xy_m)
+        else:
+            bands = [grid.nfz_bands_m[i] for i in key] if grid.nfz_bands_m else None
+            sub = RoutePlanner(
+                build_grid(polys, grid.extent_xy_m, grid.cell_size_m, grid.margin_m, bands),
+                self.algorithm,
+            )
+        self._zone_sets[key] = sub
+        if len(self._zone_sets) > self.MAX_ZONE_SETS:
+            self._zone_sets.popitem(last=False)
+        return sub
+
+    def _base(self) -> RoutePlanner | ExactPlanner:
+        return self._exact if self._exact is not None else self
+
+    def plan(
+        self,
+        start_xy: object,
+        goal_xy: object,
+        alt_m: tuple[float, float] | float | None = None,
+    ) -> PlanResult:
+        """One route from start to goal (metres); see the module docstring for its shape.
+
+        ``alt_m``: the leg's altitude, or its (start, goal) altitudes; None = every zone counts.
+        """
+        if alt_m is not None:
+            lo, hi = (alt_m, alt_m) if np.isscalar(alt_m) else alt_m  # type: ignore[misc]
+            sub = self.for_altitudes(float(lo), float(hi))
+            if sub is not self:
+                return sub.plan(start_xy, goal_xy)
         if self._exact is not None:
             return self._exact.plan(start_xy, goal_xy)
         grid = self.grid
@@ -205,6 +266,17 @@ class RoutePlanner:
     def plan_through(self, points_xy: np.ndarray) -> PlanResult:
         """Start, then each goal in order: the legs' paths concatenated.
 
-        The first failing leg decides the status; its message names the leg (0-based).
+        ``points_xy`` is (N, 2) metres, or (N, 3) with altitudes: then each leg avoids the
+        zones its altitudes meet.  The first failing leg decides the status; its message names
+        the leg (0-based).
         """
+        pts = np.asarray(points_xy, dtype=np.float64)
+        if pts.ndim == 2 and pts.shape[1] == 3:
+            legs = iter(zip(pts[:-1, 2], pts[1:, 2], strict=True))
+
+            def leg(a: object, b: object) -> PlanResult:
+                za, zb = next(legs)
+                return self.plan(a, b, (float(za), float(zb)))
+
+            return plan_through(leg, self.algorithm, pts[:, :2])
         return plan_through(self.plan, self.algorithm, points_xy)

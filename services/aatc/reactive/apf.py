@@ -5,7 +5,8 @@ Each tick, for every commanded drone of an area at once:
 1. ``find_obstacles`` gathers what repels each drone: its nearest drones (a
    k-d tree, never an O(N^2) pair loop), the nearest point of every manned
    aircraft's predicted track, and the nearest point of the no-fly zones
-   (an STR-tree over the polygons).
+   (an STR-tree over the polygons) among the zones whose altitude band
+   covers the drone's altitude.
 2. ``potential`` / ``potential_gradient`` evaluate the 2017 potential (see
    ``aatc.reactive.constants``) exactly; the unit tests check the gradient
    against central finite differences of the potential.
@@ -27,6 +28,7 @@ import shapely
 from scipy.spatial import cKDTree
 
 from aatc.constants import DRONE_RADIUS_M, MAX_SPEED_MPS, SEPARATION_M
+from aatc.geo.bands import VERTICAL_MARGIN_M, zone_bands
 from aatc.reactive.constants import APFConstants
 
 __all__ = [
@@ -93,16 +95,63 @@ class MannedObstacles:
 
 @dataclass(frozen=True)
 class NFZObstacles:
-    """No-fly zone polygons in local metres with their spatial index."""
+    """No-fly zone polygons in local metres with their spatial index and altitude bands.
+
+    A zone repels a drone only where its band (widened by
+    ``aatc.geo.bands.VERTICAL_MARGIN_M``) covers the drone's altitude, as the
+    route planner and the bench's intrusion check count it.
+    """
 
     polygons: np.ndarray  # (Z,) shapely Polygons
     boundaries: np.ndarray  # (Z,) their boundary line strings
     tree: shapely.STRtree
+    lower_m: np.ndarray | None = None  # (Z,) floors, -inf = none; None = all floor to sky
+    upper_m: np.ndarray | None = None  # (Z,) ceilings, +inf = none
 
     @classmethod
-    def build(cls, polygons: list[shapely.Polygon]) -> NFZObstacles:
+    def build(
+        cls,
+        polygons: list[shapely.Polygon],
+        bands_m: list[tuple[float | None, float | None]] | None = None,
+    ) -> NFZObstacles:
         polys = np.array(polygons, dtype=object)
-        return cls(polys, shapely.boundary(polys) if len(polys) else polys, shapely.STRtree(polys))
+        lo, hi = zone_bands(bands_m, len(polys))
+        limited = bool(np.isfinite(lo).any() or np.isfinite(hi).any())
+        return cls(
+            polys,
+            shapely.boundary(polys) if len(polys) else polys,
+            shapely.STRtree(polys),
+            lo if limited else None,
+            hi if limited else None,
+        )
+
+    def applies(self, zone: np.ndarray, alt_m: np.ndarray) -> np.ndarray:
+        """(P,) bool: zone ``zone[p]`` applies at altitude ``alt_m[p]`` (pairs, not a matrix)."""
+        if self.lower_m is None or self.upper_m is None:
+            return np.ones(len(zone), dtype=bool)
+        lo = self.lower_m[zone] - VERTICAL_MARGIN_M
+        hi = self.upper_m[zone] + VERTICAL_MARGIN_M
+        return (alt_m >= lo) & (alt_m <= hi)
+
+    def segments_clear(self, a_m: np.ndarray, b_m: np.ndarray) -> np.ndarray:
+        """(N,) bool: the segment a -> b ((N, 3) metres) crosses no zone its altitudes meet."""
+        a = np.asarray(a_m, dtype=np.float64).reshape(-1, 3)
+        b = np.asarray(b_m, dtype=np.float64).reshape(-1, 3)
+        clear = np.ones(len(a), dtype=bool)
+        if not len(a) or not len(self.polygons):
+            return clear
+        lines = shapely.linestrings(np.stack([a[:, :2], b[:, :2]], axis=1))
+        si, zi = self.tree.query(lines, predicate="intersects")
+        if len(si):
+            if self.lower_m is not None and self.upper_m is not None:
+                lo = np.minimum(a[si, 2], b[si, 2])
+                hi = np.maximum(a[si, 2], b[si, 2])
+                hit = (lo <= self.upper_m[zi] + VERTICAL_MARGIN_M) & (
+                    hi >= self.lower_m[zi] - VERTICAL_MARGIN_M
+                )
+                si = si[hit]
+            clear[si] = False
+        return clear
 
 
 @dataclass(frozen=True)
@@ -180,9 +229,11 @@ def find_obstacles(
     nfz_valid = np.zeros(n, dtype=bool)
     if n and nfz is not None and len(nfz.polygons):
         pts = shapely.points(pos_m[:, 0], pos_m[:, 1])
-        pairs = nfz.tree.query(pts, predicate="dwithin", distance=c.nfz_influence_m)
-        if pairs.shape[1]:
-            di, zi = pairs
+        di, zi = nfz.tree.query(pts, predicate="dwithin", distance=c.nfz_influence_m)
+        # Only zones whose altitude band covers the drone's altitude repel it.
+        keep = nfz.applies(zi, pos_m[di, 2])
+        di, zi = di[keep], zi[keep]
+        if len(di):
             lines = shapely.shortest_line(nfz.boundaries[zi], pts[di])
             near = shapely.get_coordinates(lines).reshape(-1, 2, 2)[:, 0, :]
             inside = shapely.contains_xy(nfz.polygons[zi], pos_m[di, 0], pos_m[di, 1])

@@ -17,6 +17,11 @@ waypoint, i.e. onward along the route.
 The 2017 ranges: attraction 0.8-1.1, repulsion 100-500, return 0.1-0.7,
 influence 300-600 m.  The genetic algorithm (``aatc.tune``) searches them and
 the additions below; ``APFConstants.load`` reads a tuned set from JSON.
+
+A service may fly drone classes with different sets: ``ConstantsBook`` holds
+a default set and named class sets, and reads both file forms (one set, or a
+default plus classes); the ``Area`` picks a drone's set by the class it gave
+at registration.
 """
 
 from __future__ import annotations
@@ -24,10 +29,18 @@ from __future__ import annotations
 import json
 import math
 import os
-from dataclasses import asdict, dataclass, fields, replace
+import re
+from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
-__all__ = ["APFConstants", "ConstantsError"]
+__all__ = [
+    "DRONE_CLASS_MAX_CHARS",
+    "DRONE_CLASS_RULE",
+    "APFConstants",
+    "ConstantsBook",
+    "ConstantsError",
+    "drone_class_problem",
+]
 
 
 class ConstantsError(ValueError):
@@ -115,16 +128,168 @@ class APFConstants:
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> APFConstants:
-        try:
-            with open(path, encoding="utf-8") as fh:
-                data = json.load(fh)
-        except OSError as exc:
-            raise ConstantsError(f"{path}: cannot read: {exc.strerror}") from None
-        except json.JSONDecodeError as exc:
-            raise ConstantsError(f"{path}: invalid JSON at line {exc.lineno}: {exc.msg}") from None
+        """One set from a file; a file with drone classes is ``ConstantsBook.load``'s."""
+        data = _read_json(path)
+        if isinstance(data, dict) and set(data) & set(_BOOK_KEYS):
+            raise ConstantsError(
+                f"{path}: holds constants per drone class: load it as a ConstantsBook"
+            )
         return cls.from_dict(data, source=str(path))
 
     def save(self, path: str | os.PathLike[str]) -> None:
         with open(path, "w", encoding="utf-8") as fh:
             json.dump(self.to_dict(), fh, indent=2)
             fh.write("\n")
+
+
+# --- drone classes ---------------------------------------------------------------
+
+#: A drone class name: 1..32 characters, a letter or digit then letters,
+#: digits, ``_``, ``-`` or ``.`` (short: it travels in every registration).
+DRONE_CLASS_MAX_CHARS = 32
+_CLASS_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.\-]{0,31}")
+DRONE_CLASS_RULE = (
+    f"1..{DRONE_CLASS_MAX_CHARS} characters: a letter or digit, then letters, digits, _ - ."
+)
+
+
+def drone_class_problem(name: object) -> str | None:
+    """Why ``name`` is not a valid drone class name, or None if it is."""
+    if not isinstance(name, str):
+        return f"must be a string ({DRONE_CLASS_RULE})"
+    if not _CLASS_RE.fullmatch(name):
+        return f"must be {DRONE_CLASS_RULE}, got {name!r}"
+    return None
+
+
+#: The keys of a constants file in book form.
+_BOOK_KEYS = ("default", "classes")
+
+
+@dataclass(frozen=True)
+class ConstantsBook:
+    """The constants of a service: a default set and optional sets per drone class.
+
+    A drone registers with an optional class name (``Registration.drone_class``);
+    the service flies it with that class's set, or the default set when it
+    names none or one the book does not hold.  A book without classes is the
+    single set of before, and is written as one (``to_dict``).
+
+    The file format (``docs/tuning.md``): either one set (an object of
+    ``APFConstants`` fields, as always), or ``{"default": {...}, "classes":
+    {"heavy": {...}}}``, where ``default`` (optional: the built-in set) is a
+    set over the built-in values, and each class's set is over the default
+    set: a class lists only the constants in which it differs.
+    """
+
+    default: APFConstants = APFConstants()
+    #: Class name -> its complete set, in file order.
+    classes: dict[str, APFConstants] = field(default_factory=dict, hash=False)
+
+    def __post_init__(self) -> None:
+        for name in self.classes:
+            problem = drone_class_problem(name)
+            if problem:
+                raise ConstantsError(f"classes: class name {problem}")
+
+    @classmethod
+    def of(cls, constants: APFConstants | ConstantsBook | None) -> ConstantsBook:
+        """A book from either a single set (no classes) or a book; None: the built-in set."""
+        if isinstance(constants, ConstantsBook):
+            return constants
+        return cls(constants if constants is not None else APFConstants())
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(self.classes)
+
+    def knows(self, name: str | None) -> bool:
+        return name is not None and name in self.classes
+
+    def for_class(self, name: str | None) -> APFConstants:
+        """The set of class ``name``; the default set for None or a class not in the book."""
+        if name is None:
+            return self.default
+        return self.classes.get(name, self.default)
+
+    def with_set(self, name: str | None, constants: APFConstants) -> ConstantsBook:
+        """This book with the set of class ``name`` (None: the default set) replaced."""
+        if name is None:
+            return replace(self, default=constants)
+        return replace(self, classes={**self.classes, name: constants})
+
+    def validate(self) -> ConstantsBook:
+        self.default.validate()
+        for name, c in self.classes.items():
+            try:
+                c.validate()
+            except ConstantsError as exc:
+                raise ConstantsError(f"classes.{name}: {exc}") from None
+        return self
+
+    def to_dict(self) -> dict[str, Any]:
+        """The single-set form when there are no classes, else the book form (complete sets)."""
+        if not self.classes:
+            return self.default.to_dict()
+        return {
+            "default": self.default.to_dict(),
+            "classes": {name: c.to_dict() for name, c in self.classes.items()},
+        }
+
+    @classmethod
+    def from_dict(cls, data: Any, source: str = "constants") -> ConstantsBook:
+        """Read either form; every error names ``source`` and the field."""
+        if not isinstance(data, dict):
+            raise ConstantsError(f"{source}: expected an object of constants")
+        if not set(data) & set(_BOOK_KEYS):
+            return cls(APFConstants.from_dict(data, source))
+        unknown = sorted(str(k) for k in set(data) - set(_BOOK_KEYS))
+        if unknown:
+            raise ConstantsError(
+                f"{source}: unknown key(s) {', '.join(unknown)} in a constants file with "
+                f"classes (allowed: {', '.join(_BOOK_KEYS)}; a single set lists constants only)"
+            )
+        default = (
+            APFConstants.from_dict(data["default"], f"{source}: default")
+            if "default" in data
+            else APFConstants()
+        )
+        raw = data.get("classes", {})
+        if not isinstance(raw, dict):
+            raise ConstantsError(
+                f"{source}: classes: expected an object of class name -> constants"
+            )
+        classes: dict[str, APFConstants] = {}
+        for name, values in raw.items():
+            problem = drone_class_problem(name)
+            if problem:
+                raise ConstantsError(f"{source}: classes: class name {problem}")
+            where = f"{source}: classes.{name}"
+            if not isinstance(values, dict):
+                raise ConstantsError(f"{where}: expected an object of constants")
+            # A class's set is over the default set: the class lists its differences.
+            merged = {**default.to_dict(), **values}
+            classes[name] = APFConstants.from_dict(merged, where)
+        return cls(default, classes)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> ConstantsBook:
+        """A constants file in either form (``APFConstants`` files load unchanged)."""
+        return cls.from_dict(_read_json(path), source=str(path))
+
+    def save(self, path: str | os.PathLike[str]) -> None:
+        with open(path, "w", encoding="utf-8") as fh:
+            json.dump(self.to_dict(), fh, indent=2)
+            fh.write("\n")
+
+
+def _read_json(path: str | os.PathLike[str]) -> Any:
+    try:
+        with open(path, encoding="utf-8") as fh:
+            return json.load(fh)
+    except OSError as exc:
+        raise ConstantsError(f"{path}: cannot read: {exc.strerror}") from None
+    except json.JSONDecodeError as exc:
+        raise ConstantsError(f"{path}: invalid JSON at line {exc.lineno}: {exc.msg}") from None
+    except UnicodeDecodeError:
+        raise ConstantsError(f"{path}: not UTF-8 text") from None

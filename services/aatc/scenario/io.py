@@ -30,7 +30,9 @@ from shapely.geometry import Polygon
 from shapely.validation import explain_validity
 
 from aatc.constants import MAX_AREA_SIDE_M
+from aatc.geo.bands import bands_meet, zone_bands
 from aatc.geo.frame import LocalFrame
+from aatc.reactive.constants import drone_class_problem
 from aatc.scenario.model import (
     PLANNER_ALGORITHMS,
     Action,
@@ -67,7 +69,10 @@ _TOP_OPTIONAL = ("noFlyZones", "mannedAviation", "description", "settings")
 _SETTINGS_KEYS = ("cellSizeM", "nfzMarginM", "waypointRadiusM", "stuckTimeoutS", "planner")
 _DRONE_KEYS = ("uid", "startTime", "waypoints")
 _WAYPOINT_KEYS = ("lng", "lat", "alt")
-_MANNED_KEYS = ("startTime", "waypoints", "speed")
+_MANNED_KEYS = ("startTime", "waypoints")
+_MANNED_OPTIONAL = ("uid", "speed", "times")
+#: NFZ altitude limits (``properties``), metres: the range accepted.
+NFZ_LIMIT_RANGE_M = (-1000.0, 100000.0)
 _FEATURE_OPTIONAL = ("properties", "id", "bbox")
 _GEOMETRY_KEYS = ("type", "coordinates")
 _IDENT = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
@@ -373,7 +378,7 @@ class _Parser:
         obj = self.obj(value, path, "a drone")
         if obj is None:
             return None
-        self.keys(obj, path, _DRONE_KEYS, ("actions", "expectUnreachable"))
+        self.keys(obj, path, _DRONE_KEYS, ("actions", "expectUnreachable", "droneClass"))
         uid = self.field_string(obj, "uid", path)
         start = self.field_number(obj, "startTime", path, lo=0.0, unit="s")
         wps = self.waypoints(obj, path, DRONE_ALT_RANGE_M)
@@ -387,25 +392,82 @@ class _Parser:
             self.add(
                 _key(path, "expectUnreachable"), f"must be true or false, got {_describe(expect)}"
             )
+        drone_class = obj.get("droneClass")
+        if drone_class is not None:
+            problem = drone_class_problem(drone_class)
+            if problem:
+                self.add(_key(path, "droneClass"), problem)
+        elif "droneClass" in obj:
+            self.add(_key(path, "droneClass"), "must be a class name, got null (omit the key)")
         if len(self.issues) > n0 or uid is None or start is None or wps is None:
             return None
-        return DroneSpec(uid, start, wps, tuple(a for a in actions if a is not None), expect)
+        acts = tuple(a for a in actions if a is not None)
+        return DroneSpec(uid, start, wps, acts, expect, drone_class)
 
     def manned(self, value: object, path: str, index: int) -> MannedAircraft | None:
         n0 = len(self.issues)
         obj = self.obj(value, path, "a manned aircraft")
         if obj is None:
             return None
-        self.keys(obj, path, _MANNED_KEYS, ("uid",))
+        self.keys(obj, path, _MANNED_KEYS, _MANNED_OPTIONAL)
+        if "speed" not in obj and "times" not in obj:
+            self.add(_key(path, "speed"), "missing required key 'speed' (or 'times')")
         uid = self.field_string(obj, "uid", path) if "uid" in obj else f"m{index}"
         start = self.field_number(obj, "startTime", path, lo=0.0, unit="s")
         wps = self.waypoints(obj, path, MANNED_ALT_RANGE_M)
         speed = self.field_number(
             obj, "speed", path, lo=0.0, lo_open=True, hi=MAX_MANNED_SPEED_MPS, unit="m/s"
         )
-        if len(self.issues) > n0 or uid is None or start is None or wps is None or speed is None:
+        times = None
+        if "times" in obj:
+            times = self.manned_times(obj["times"], _key(path, "times"), wps)
+        if len(self.issues) > n0 or uid is None or start is None or wps is None:
+            return None
+        if times is not None:
+            if speed is None:
+                speed = _mean_speed(wps, times)
+            return MannedAircraft(uid, start, wps, speed, times)
+        if speed is None:
             return None
         return MannedAircraft(uid, start, wps, speed)
+
+    def manned_times(
+        self, value: object, path: str, wps: tuple[Waypoint, ...] | None
+    ) -> tuple[float, ...] | None:
+        """``times``: seconds after ``startTime`` at each waypoint, 0 first, increasing."""
+        if not _is_array(value):
+            self.add(path, f"must be an array of numbers, got {_describe(value)}")
+            return None
+        n0 = len(self.issues)
+        ts = [self.number(v, _index(path, i), lo=0.0, unit="s") for i, v in enumerate(value)]
+        if len(self.issues) > n0:
+            return None
+        times = tuple(float(t) for t in ts if t is not None)
+        if wps is not None and len(times) != len(wps):
+            self.add(path, f"must have one time per waypoint ({len(wps)}), got {len(times)}")
+            return None
+        if times and times[0] != 0.0:
+            self.add(_index(path, 0), f"must be 0 (the time at startTime), got {_fmt(times[0])}")
+            return None
+        for i in range(1, len(times)):
+            if times[i] <= times[i - 1]:
+                self.add(
+                    _index(path, i),
+                    f"times must increase strictly: {_fmt(times[i])} after {_fmt(times[i - 1])}",
+                )
+                return None
+        if wps is not None:
+            speeds = _segment_speeds(wps, times)
+            bad = np.flatnonzero(speeds > MAX_MANNED_SPEED_MPS)
+            if len(bad):
+                i = int(bad[0])
+                self.add(
+                    _index(path, i + 1),
+                    f"waypoints {i} -> {i + 1} imply {speeds[i]:.0f} m/s, faster than "
+                    f"{_fmt(MAX_MANNED_SPEED_MPS)} m/s",
+                )
+                return None
+        return times
 
     def settings(self, value: object, path: str) -> ScenarioSettings | None:
         n0 = len(self.issues)
@@ -508,6 +570,25 @@ class _Parser:
         self.add(path, f"must be a string or a number, got {_describe(value)}")
         return None
 
+    def zone_limits(self, props: Mapping[str, Any], path: str) -> None:
+        """``lowerM``/``upperM`` (optional): the zone's altitude band in metres."""
+        lo = hi = None
+        for key in ("lowerM", "upperM"):
+            if key in props:
+                x = self.number(
+                    props[key], _key(path, key), lo=NFZ_LIMIT_RANGE_M[0], hi=NFZ_LIMIT_RANGE_M[1],
+                    unit="m",
+                )  # fmt: skip
+                if key == "lowerM":
+                    lo = x
+                else:
+                    hi = x
+        if lo is not None and hi is not None and not lo < hi:
+            self.add(
+                _key(path, "upperM"),
+                f"must be above lowerM ({_fmt(lo)} m), got {_fmt(hi)} m",
+            )
+
     def no_fly_zone(self, value: object, path: str) -> list[NoFlyZone] | None:
         n0 = len(self.issues)
         obj = self.obj(value, path, "a no-fly zone (a GeoJSON Feature)")
@@ -526,6 +607,7 @@ class _Parser:
             self.bbox(obj["bbox"], _key(path, "bbox"))
         name = props.get("name")
         zone = f"zone {name!r}" if isinstance(name, str) and name else "zone"
+        self.zone_limits(props, _key(path, "properties"))
         polys: list[tuple[_Ring, tuple[_Ring, ...]] | None] = []
         if "geometry" in obj:
             polys = self.geometry(obj["geometry"], _key(path, "geometry"), zone)
@@ -662,7 +744,7 @@ class _Parser:
         drones: list[tuple[int, DroneSpec | None]],
         zones: list[tuple[int, list[NoFlyZone] | None]],
     ) -> None:
-        polys: list[tuple[str, Polygon]] = []
+        polys: list[tuple[str, Polygon, NoFlyZone]] = []
         for i, zs in zones:
             for z in zs or ():
                 label = _index(_key(prefix, "noFlyZones"), i)
@@ -670,7 +752,7 @@ class _Parser:
                     label += f" ({z.name!r})"
                 poly = Polygon(z.exterior, z.holes)
                 shapely.prepare(poly)
-                polys.append((label, poly))
+                polys.append((label, poly, z))
         if not polys:
             return
         for i, d in drones:
@@ -678,8 +760,12 @@ class _Parser:
                 continue
             wp_path = _key(_index(_key(prefix, "drones"), i), "waypoints")
             pts = shapely.points([(w.lng, w.lat) for w in d.waypoints])
-            for label, poly in polys:
-                inside = shapely.intersects(poly, pts)
+            alts = np.array([w.alt for w in d.waypoints])
+            for label, poly, z in polys:
+                # Only where the zone's band (with the service's vertical margin) covers the
+                # waypoint's altitude: a drone may start or land above a zone capped below it.
+                lo, hi = zone_bands([(z.lower_m, z.upper_m)], 1)
+                inside = shapely.intersects(poly, pts) & bands_meet(lo, hi, alts)[:, 0]
                 for j in np.flatnonzero(inside):
                     what = "start position" if j == 0 else "goal waypoint"
                     self.add(
@@ -873,6 +959,8 @@ def scenario_to_json(s: Scenario) -> dict[str, Any]:
             dj["actions"] = acts
         if d.expect_unreachable:
             dj["expectUnreachable"] = True
+        if d.drone_class is not None:
+            dj["droneClass"] = d.drone_class
         drones.append(dj)
     out["drones"] = drones
     zones = []
@@ -887,16 +975,32 @@ def scenario_to_json(s: Scenario) -> dict[str, Any]:
         }
         zones.append(fj)
     out["noFlyZones"] = zones
-    out["mannedAviation"] = [
-        {
+    manned = []
+    for m in s.manned:
+        mj: dict[str, Any] = {
             "uid": m.uid,
             "startTime": _num(m.start_time_s),
             "speed": _num(m.speed_mps),
             "waypoints": [_waypoint_json(w) for w in m.waypoints],
         }
-        for m in s.manned
-    ]
+        if m.times_s is not None:
+            mj["times"] = [_num(t) for t in m.times_s]
+        manned.append(mj)
+    out["mannedAviation"] = manned
     return out
+
+
+def _segment_speeds(wps: tuple[Waypoint, ...], times: tuple[float, ...]) -> np.ndarray:
+    """Ground speed (m/s) on each segment of a time-stamped track (3-D distance / time)."""
+    a = np.array([[w.lng, w.lat, w.alt] for w in wps])
+    frame = LocalFrame.around(float(a[0, 0]), float(a[0, 1]))
+    xyz = frame.to_local(a[:, 0], a[:, 1], a[:, 2])
+    return np.linalg.norm(np.diff(xyz, axis=0), axis=1) / np.diff(np.asarray(times))
+
+
+def _mean_speed(wps: tuple[Waypoint, ...], times: tuple[float, ...]) -> float:
+    dist = _segment_speeds(wps, times) * np.diff(np.asarray(times))
+    return round(min(max(float(dist.sum()) / times[-1], 0.1), MAX_MANNED_SPEED_MPS), 3)
 
 
 def save_scenario(s: Scenario | list[Scenario], path: str | os.PathLike[str]) -> None:

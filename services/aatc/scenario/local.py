@@ -25,6 +25,8 @@ class LocalScenario:
     frame: LocalFrame
     nfz_polygons: tuple[shapely.Polygon, ...]
     nfz_names: tuple[str, ...]
+    #: Per zone its altitude band (lower_m, upper_m); None = unlimited (``aatc.geo.bands``).
+    nfz_bands_m: tuple[tuple[float | None, float | None], ...]
     manned: PolylineTracks
     #: Per drone, its waypoints in local metres (K, 3).
     drone_waypoints_m: tuple[np.ndarray, ...]
@@ -34,14 +36,16 @@ class LocalScenario:
         frame = frame or LocalFrame.around(*scenario.reference_lnglat())
         polys = tuple(nfz_to_local(frame, z) for z in scenario.no_fly_zones)
         names = tuple(z.name or f"noFlyZones[{i}]" for i, z in enumerate(scenario.no_fly_zones))
+        bands = tuple((z.lower_m, z.upper_m) for z in scenario.no_fly_zones)
         tracks = PolylineTracks.build(
             [m.uid for m in scenario.manned],
             [_to_local(frame, m.waypoints) for m in scenario.manned],
             [m.start_time_s for m in scenario.manned],
             [m.speed_mps for m in scenario.manned],
+            [m.times_s for m in scenario.manned],
         )
         drones = tuple(_to_local(frame, d.waypoints) for d in scenario.drones)
-        return cls(scenario, frame, polys, names, tracks, drones)
+        return cls(scenario, frame, polys, names, bands, tracks, drones)
 
     def drone_bounds_m(self, padding_m: float) -> tuple[float, float, float, float]:
         """Box around every drone waypoint and action target, padded."""

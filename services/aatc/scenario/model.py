@@ -66,11 +66,17 @@ class DroneSpec:
     #: The scenario means this drone's goal to be unreachable (a test of the
     #: planner's report): ``aatc run`` then does not count it as a failure.
     expect_unreachable: bool = False
+    #: The drone's class (``droneClass``): it registers with it, and the service
+    #: flies it with that class's APF constants (``aatc.reactive.constants``).
+    drone_class: str | None = None
 
 
 @dataclass(frozen=True)
 class NoFlyZone:
-    """A polygon forbidden at every altitude.  Rings are (lng, lat) pairs.
+    """A polygon forbidden within its altitude band.  Rings are (lng, lat) pairs.
+
+    The band is ``properties.lowerM`` .. ``properties.upperM`` (metres); a
+    zone without them is forbidden at every altitude (``aatc.geo.bands``).
 
     Rings are closed as in GeoJSON (first pair == last pair); the loader
     guarantees at least 4 pairs per ring and a valid polygon of non-zero area.
@@ -87,19 +93,39 @@ class NoFlyZone:
     def name(self) -> str:
         return str(self.properties.get("name", ""))
 
+    @property
+    def lower_m(self) -> float | None:
+        """The zone's floor (``properties.lowerM``), or None: from the ground (and below)."""
+        return _limit(self.properties.get("lowerM"))
+
+    @property
+    def upper_m(self) -> float | None:
+        """The zone's ceiling (``properties.upperM``), or None: up to the sky."""
+        return _limit(self.properties.get("upperM"))
+
+
+def _limit(value: Any) -> float | None:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return None
+    return float(value)
+
 
 @dataclass(frozen=True)
 class MannedAircraft:
     """A manned aircraft: flies its waypoints at ``speed_mps`` from its start time.
 
     It cannot be commanded.  Its track is known to the service (it is part of
-    the environment), and it leaves the airspace at its last waypoint.
+    the environment), and it leaves the airspace at its last waypoint.  With
+    ``times_s`` (an ADS-B track) it is at waypoint ``k`` at ``start_time_s +
+    times_s[k]`` instead (``times_s[0] == 0``), and ``speed_mps`` is its mean
+    ground speed, for information.
     """
 
     uid: str
     start_time_s: float
     waypoints: tuple[Waypoint, ...]
     speed_mps: float
+    times_s: tuple[float, ...] | None = None
 
 
 @dataclass(frozen=True)

@@ -20,6 +20,7 @@ over every drone of the area.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import IntEnum
 from typing import Any
@@ -35,7 +36,7 @@ from aatc.reactive.apf import (
     command_velocities,
     find_obstacles,
 )
-from aatc.reactive.constants import APFConstants
+from aatc.reactive.constants import APFConstants, ConstantsBook, drone_class_problem
 from aatc.service.environment import Environment
 from aatc.service.types import (
     CommandBatch,
@@ -60,6 +61,11 @@ class DroneStatus(IntEnum):
     LANDED = 3
     #: Silent for longer than ``lost_after_s``: forgotten.
     LOST = 4
+    #: Owned by a neighbouring area and seen in this one's halo (cluster
+    #: mode): an obstacle to this area's drones, never commanded here.  Its
+    #: route, when the owner has sent a hand-over record, is kept so that the
+    #: drone can be taken over the moment it crosses the border.
+    HALO = 5
 
 
 _TERMINAL = (DroneStatus.LANDED, DroneStatus.LOST)
@@ -117,12 +123,17 @@ class Area:
         self,
         env: Environment,
         config: AreaConfig | None = None,
-        constants: APFConstants | None = None,
+        constants: APFConstants | ConstantsBook | None = None,
         planner: RoutePlanner | None = None,
     ) -> None:
         self.env = env
         self.config = config or AreaConfig.from_settings(env)
-        self.constants = (constants or APFConstants()).validate()
+        #: The APF constants per drone class; ``constants`` is the default set.
+        self.book = ConstantsBook.of(constants).validate()
+        self.constants = self.book.default
+        #: A row's class index (``_cls``) -> its set: 0 is the default set.
+        self._class_sets = (self.book.default, *self.book.classes.values())
+        self._class_index = {name: i + 1 for i, name in enumerate(self.book.classes)}
         self.planner = planner or env.planner()
         self._events: list[dict[str, Any]] = []
         self._uids: list[str] = []
@@ -141,7 +152,10 @@ class Area:
         self._rogue_count = np.zeros(cap, np.int64)
         self._rogue = np.zeros(cap, bool)
         self._last_replan = np.full(cap, -np.inf)
+        self._cls = np.zeros(cap, np.int32)
         self._reason: list[str] = []
+        #: Bumped whenever a drone's route changes: hand-over records carry it.
+        self._route_ver: list[int] = []
 
     # --- public interface ------------------------------------------------
 
@@ -150,7 +164,7 @@ class Area:
         problem = _registration_problem(reg)
         if problem is None and reg.uid in self._row:
             row = self._row[reg.uid]
-            if self._status[row] not in _TERMINAL:
+            if self._status[row] not in (*_TERMINAL, DroneStatus.HALO):
                 problem = f"drone {reg.uid!r} is already registered and flying"
         if problem is not None:
             return RegistrationResult(reg.uid, False, "invalid", problem)
@@ -166,8 +180,15 @@ class Area:
         self._rogue_count[row] = 0
         self._last_replan[row] = reg.time_s
         self._routes[row] = route
+        self._route_ver[row] += 1
         self._wp[row] = 1
         self._flat_dirty = True
+        self._cls[row] = self._class_index.get(reg.drone_class, 0)
+        if reg.drone_class is not None and not self._cls[row]:
+            # Flown anyway, with the default set: say so in the reply and the log.
+            note = f"drone class {reg.drone_class!r} has no constants here: flying the default set"
+            message = f"{message}; {note}" if message else note
+            self._emit(reg.time_s, "class_unknown", reg.uid, drone_class=reg.drone_class)
         if route is None:
             self._status[row] = DroneStatus.NO_ROUTE
             self._reason[row] = f"no route: {message}"
@@ -178,12 +199,31 @@ class Area:
         self._emit(reg.time_s, "route", reg.uid, length_m=round(route.length_m, 2))
         return RegistrationResult(reg.uid, True, "ok", message, route.points_lla, route.length_m)
 
-    def ingest(self, batch: TelemetryBatch) -> IngestReport:
-        """Take the latest position/velocity of each drone in the batch."""
+    def ingest(self, batch: TelemetryBatch, owned: np.ndarray | None = None) -> IngestReport:
+        """Take the latest position/velocity of each drone in the batch.
+
+        ``owned`` (cluster mode) flags the rows of drones this area owns; the
+        others are its halo: drones of neighbouring areas near the border,
+        tracked as obstacles (a first sight creates a ``HALO`` row) and never
+        commanded here.  A drone of this area reported as halo has crossed
+        out: it becomes ``HALO``.  A ``HALO`` drone reported as owned has
+        crossed in: it flies on with the route and progress of its hand-over
+        record, or, with none yet, holds (``NO_ROUTE``) until the record comes.
+        """
         n = len(batch)
         if n == 0:
             return IngestReport(0)
         rows = np.array([self._row.get(u, -1) for u in batch.uids], dtype=np.int64)
+        if owned is not None:
+            owned = np.asarray(owned, dtype=bool).reshape(n)
+            first_sight = np.nonzero(~owned & (rows < 0))[0]
+            for i in first_sight:  # drones seen here for the first time only
+                rows[i] = self._new_halo_row(batch.uids[i])
+            # A neighbour's drone forgotten here (out of sight too long) is back
+            # in the halo: it is alive and near, so it is an obstacle again.
+            back = rows[~owned & (rows >= 0)]
+            back = back[self._status[back] == DroneStatus.LOST]
+            self._status[back] = DroneStatus.HALO
         t = np.asarray(batch.time_s, dtype=np.float64).reshape(n)
         pos = np.asarray(batch.pos, dtype=np.float64).reshape(n, 3)
         vel = np.asarray(batch.vel_enu_mps, dtype=np.float64).reshape(n, 3)
@@ -226,12 +266,22 @@ class Area:
             self._t_seen[r] = t[ok]
             started = self._status[r] == DroneStatus.REGISTERED
             self._status[r[started]] = DroneStatus.ACTIVE
+            if owned is not None:
+                self._apply_ownership(r, owned[ok], float(t[ok].max()))
         return IngestReport(int(ok.sum()), tuple(rejected))
 
-    def tick(self, now_s: float) -> CommandBatch:
-        """One command for every drone that reported within ``stale_after_s``."""
+    def tick(self, now_s: float, uids: Sequence[str] | None = None) -> CommandBatch:
+        """One command for every drone that reported within ``stale_after_s``.
+
+        With ``uids``, only those of them get a command (the rest of the area
+        still counts as obstacles, every drone at its position extrapolated to
+        ``now_s``): a real-time service answers each drone soon after its own
+        report instead of everyone at one whole-second tick.  Rogue detection
+        and waypoint progress then run for the commanded drones only, so a
+        drone's state advances once per command, as it does on a full tick.
+        """
         n = len(self._uids)
-        if n == 0:
+        if n == 0 or (uids is not None and not len(uids)):
             return CommandBatch.empty(now_s)
         cfg = self.config
         status = self._status[:n]
@@ -241,10 +291,12 @@ class Area:
         silent = heard & ~fresh
         lost = silent & (age > cfg.lost_after_s)
         for row in np.nonzero(lost)[0]:
+            if self._status[row] != DroneStatus.HALO:  # a neighbour's drone out of sight
+                self._emit(now_s, "lost", self._uids[row], silent_s=round(float(age[row]), 1))
             self._status[row] = DroneStatus.LOST
-            self._emit(now_s, "lost", self._uids[row], silent_s=round(float(age[row]), 1))
         silent &= ~lost
-        self._detect_rogues(fresh, now_s)
+        due = fresh if uids is None else fresh & self._rows_mask(uids, n)
+        self._detect_rogues(due, now_s)
 
         # Every drone heard from is an obstacle, at its best-known position.
         obstacle_rows = np.nonzero(fresh | silent)[0]
@@ -254,7 +306,7 @@ class Area:
         obstacle_of_row = np.full(n, -1, np.int64)
         obstacle_of_row[obstacle_rows] = np.arange(len(obstacle_rows))
 
-        flying = fresh & (status == DroneStatus.ACTIVE)
+        flying = due & (status == DroneStatus.ACTIVE)
         rows = np.nonzero(flying)[0]
         self._ensure_flat()
         land = self._advance_waypoints(rows)
@@ -264,22 +316,26 @@ class Area:
 
         vel_cmd = np.zeros((len(steer), 3))
         if len(steer):
-            g = self._guidance(steer, obstacle_of_row)
-            manned = self.env.manned_prediction(now_s, self.constants.manned_horizon_s)
-            terms = find_obstacles(
-                g.pos_m,
-                g.obstacle_row,
-                drones,
-                manned,
-                self.env.nfz,
-                self.constants,
-                drone_tree=cKDTree(obs_pos) if len(obs_pos) else None,
-            )
-            vel_cmd = command_velocities(g, terms, self.constants, cfg.max_speed_mps)
+            # Each drone where it is now (its report may be a fraction of a tick
+            # old), in the same frame of time as the obstacles around it.
+            lead = np.clip(age[steer], 0.0, cfg.stale_after_s)
+            tree = cKDTree(obs_pos) if len(obs_pos) else None
+            cls = self._cls[steer]
+            # One APF pass per drone class, with that class's constants: a loop
+            # over the (few) classes present, never over drones.
+            for ci in np.unique(cls):
+                c = self._class_sets[ci]
+                sel = cls == ci
+                g = self._guidance(steer[sel], obstacle_of_row, lead[sel])
+                manned = self.env.manned_prediction(now_s, c.manned_horizon_s)
+                terms = find_obstacles(
+                    g.pos_m, g.obstacle_row, drones, manned, self.env.nfz, c, drone_tree=tree
+                )
+                vel_cmd[sel] = command_velocities(g, terms, c, cfg.max_speed_mps)
 
         # Assemble: steered drones, drones landing now, drones with no route.
         landing = rows[land]
-        holding = np.nonzero(fresh & (status == DroneStatus.NO_ROUTE))[0]
+        holding = np.nonzero(due & (status == DroneStatus.NO_ROUTE))[0]
         out_rows = np.concatenate([steer, landing, holding])
         kinds = np.concatenate(
             [
@@ -308,10 +364,130 @@ class Area:
             now_s, tuple(self._uids[r] for r in out_rows), kinds, vel, nxt, wp, reasons
         )
 
+    # --- cluster mode: hand-over records and snapshots ----------------------------
+
+    def handover_record(self, uid: str) -> dict[str, Any]:
+        """What a neighbouring area needs to take ``uid`` over: route, progress, status.
+
+        Plain numbers and lists (the wire layer packs them).  ``ver`` orders
+        records of one drone: (route version, waypoint index).
+        """
+        row = self._row[uid]
+        route = self._routes[row]
+        return {
+            "uid": uid,
+            "status": int(self._status[row]),
+            "route": None if route is None else route.points_lla.tolist(),
+            "goal": None if route is None else route.is_goal.tolist(),
+            "wp": int(self._wp[row]),
+            "ver": [self._route_ver[row], int(self._wp[row])],
+            "last_replan": float(self._last_replan[row]),
+            "reason": self._reason[row],
+            # The class's name, not its index: the areas' books may list classes
+            # in any order (a class this area does not know flies its default set).
+            "cls": self._class_name(row),
+        }
+
+    def _class_name(self, row: int) -> str | None:
+        idx = int(self._cls[row])
+        return None if idx == 0 else list(self._class_index)[idx - 1]
+
+    def record_version(self, uid: str) -> tuple[int, int]:
+        row = self._row[uid]
+        return self._route_ver[row], int(self._wp[row])
+
+    def import_record(self, rec: dict[str, Any]) -> bool:
+        """Take a neighbour's hand-over record; False (and no change) if it is stale.
+
+        A drone this area flies itself keeps its own state: the record is for
+        drones that are, or are about to be, handed over.
+        """
+        uid = rec["uid"]
+        row = self._row.get(uid)
+        if row is None:
+            row = self._new_halo_row(uid)
+        status = DroneStatus(self._status[row])
+        if status in (DroneStatus.ACTIVE, DroneStatus.REGISTERED):
+            return False
+        if status == DroneStatus.NO_ROUTE and not self._reason[row].startswith("hand-over"):
+            return False
+        rec_status = DroneStatus(int(rec["status"]))
+        if rec_status in _TERMINAL:
+            self._status[row] = rec_status
+            return True
+        if status == DroneStatus.LOST:
+            # A drone that left this area and its halo long ago, coming back.
+            self._status[row] = DroneStatus.HALO
+        if rec["route"] is not None:
+            lla = np.asarray(rec["route"], dtype=np.float64).reshape(-1, 3)
+            is_goal = np.asarray(rec["goal"], dtype=bool).reshape(len(lla))
+            pts = self.env.frame.to_local(lla[:, 0], lla[:, 1], lla[:, 2])
+            self._routes[row] = Route(pts, is_goal, _goal_remaining(pts, is_goal), lla)
+            self._wp[row] = min(max(int(rec["wp"]), 1), len(lla) - 1)
+            self._route_ver[row] = int(rec["ver"][0])
+            self._flat_dirty = True
+        self._last_replan[row] = float(rec["last_replan"])
+        self._cls[row] = self._class_index.get(rec.get("cls"), 0)
+        if status == DroneStatus.NO_ROUTE and self._routes[row] is not None:
+            # Held for want of this record: it flies on now.
+            self._status[row] = DroneStatus.ACTIVE
+            self._reason[row] = ""
+            self._emit(float(self._t_seen[row]), "handover_in", uid)
+        return True
+
+    def export_state(self) -> dict[str, Any]:
+        """The whole per-drone state, for a backup catching up (``import_state``)."""
+        n = len(self._uids)
+        arrays = {name: getattr(self, name)[:n].copy() for name in _STATE_ARRAYS}
+        routes = [
+            None if r is None else (r.points_lla.tolist(), r.is_goal.tolist()) for r in self._routes
+        ]
+        return {
+            "uids": list(self._uids),
+            "arrays": arrays,
+            "routes": routes,
+            "reason": list(self._reason),
+            "route_ver": list(self._route_ver),
+        }
+
+    def import_state(self, state: dict[str, Any]) -> None:
+        """Replace every drone's state by ``state`` (from ``export_state``)."""
+        uids = list(state["uids"])
+        n = len(uids)
+        self._uids, self._row = [], {}
+        self._routes, self._reason, self._route_ver = [], [], []
+        cap = max(64, 1 << max(n - 1, 1).bit_length())
+        for name in _STATE_ARRAYS:
+            old = getattr(self, name)
+            fill = -np.inf if name in ("_t_seen", "_last_replan") else 0
+            setattr(self, name, np.full((cap, *old.shape[1:]), fill, dtype=old.dtype))
+        for name in _STATE_ARRAYS:
+            getattr(self, name)[:n] = np.asarray(state["arrays"][name])
+        for i, uid in enumerate(uids):
+            self._uids.append(uid)
+            self._row[uid] = i
+            rt = state["routes"][i]
+            if rt is None:
+                self._routes.append(None)
+            else:
+                lla = np.asarray(rt[0], dtype=np.float64).reshape(-1, 3)
+                is_goal = np.asarray(rt[1], dtype=bool).reshape(len(lla))
+                pts = self.env.frame.to_local(lla[:, 0], lla[:, 1], lla[:, 2])
+                self._routes.append(Route(pts, is_goal, _goal_remaining(pts, is_goal), lla))
+            self._reason.append(str(state["reason"][i]))
+            self._route_ver.append(int(state["route_ver"][i]))
+        self._flat_dirty = True
+
     # --- read-only views -----------------------------------------------------
 
     def status_of(self, uid: str) -> DroneStatus:
         return DroneStatus(self._status[self._row[uid]])
+
+    def status_counts(self, uids: Sequence[str]) -> dict[str, int]:
+        """How many of ``uids`` (registered drones) are in each status, by status name."""
+        rows = np.fromiter((self._row[u] for u in uids), np.int64, len(uids))
+        counts = np.bincount(self._status[rows], minlength=len(DroneStatus))
+        return {DroneStatus(k).name.lower(): int(c) for k, c in enumerate(counts) if c}
 
     def route_of(self, uid: str) -> Route | None:
         return self._routes[self._row[uid]]
@@ -329,6 +505,35 @@ class Area:
     def _emit(self, t: float, kind: str, uid: str, **fields: Any) -> None:
         self._events.append({"t": t, "type": kind, "uid": uid, **fields})
 
+    def _new_halo_row(self, uid: str) -> int:
+        row = self._allocate(uid)
+        self._status[row] = DroneStatus.HALO
+        self._t_seen[row] = -np.inf
+        self._wp[row] = 1
+        self._cmd_valid[row] = False
+        self._rogue[row] = False
+        self._rogue_count[row] = 0
+        self._cls[row] = 0
+        self._reason[row] = ""
+        return row
+
+    def _apply_ownership(self, rows: np.ndarray, owned: np.ndarray, now_s: float) -> None:
+        """Hand drones out of (and into) this area as the frontend's owner flags say."""
+        status = self._status[rows]
+        mine = np.isin(status, (DroneStatus.ACTIVE, DroneStatus.REGISTERED, DroneStatus.NO_ROUTE))
+        for row in rows[mine & ~owned]:
+            self._status[row] = DroneStatus.HALO
+            self._emit(now_s, "handover_out", self._uids[row])
+        for row in rows[(status == DroneStatus.HALO) & owned]:
+            if self._routes[row] is not None:
+                self._status[row] = DroneStatus.ACTIVE
+                self._reason[row] = ""
+                self._emit(now_s, "handover_in", self._uids[row])
+            else:
+                self._status[row] = DroneStatus.NO_ROUTE
+                self._reason[row] = "hand-over pending: no route record from the previous area yet"
+                self._emit(now_s, "handover_pending", self._uids[row])
+
     def _allocate(self, uid: str) -> int:
         if uid in self._row:
             return self._row[uid]
@@ -339,13 +544,11 @@ class Area:
         self._row[uid] = row
         self._routes.append(None)
         self._reason.append("")
+        self._route_ver.append(0)
         return row
 
     def _grow(self, cap: int) -> None:
-        for name in (
-            "_pos", "_vel", "_t_seen", "_status", "_wp", "_cmd_vel", "_cmd_basis_vel",
-            "_cmd_valid", "_rogue_count", "_rogue", "_last_replan",
-        ):  # fmt: skip
+        for name in _STATE_ARRAYS:
             old = getattr(self, name)
             fill = -np.inf if name in ("_t_seen", "_last_replan") else 0
             new = np.full((cap, *old.shape[1:]), fill, dtype=old.dtype)
@@ -358,7 +561,8 @@ class Area:
         goal: list[np.ndarray] = [np.zeros(1, bool)]
         for leg in range(len(local) - 1):
             a, b = local[leg], local[leg + 1]
-            res = self.planner.plan(a[:2], b[:2])
+            # Only the zones whose altitude band meets this leg's altitudes are avoided.
+            res = self.planner.plan(a[:2], b[:2], (float(a[2]), float(b[2])))
             if res.status != PlanStatus.OK:
                 where = f"leg {leg} (waypoint {leg} -> {leg + 1})"
                 return None, str(res.status.value), f"{where}: {res.message}"
@@ -441,7 +645,7 @@ class Area:
         need = cool & (off > cfg.stray_m)
         check = cool & ~need
         if check.any():
-            clear = self.env.grid.segments_clear(p[check, :2], tgt[check, :2])
+            clear = self.env.segments_clear(p[check], tgt[check])
             need[np.nonzero(check)[0][~clear]] = True
         for row in rows[need]:
             self._replan(int(row), now_s)
@@ -457,14 +661,28 @@ class Area:
             self._emit(now_s, "replan_failed", uid, status=status, message=message)
             return
         self._routes[row] = new
+        self._route_ver[row] += 1
         self._wp[row] = 1
         self._flat_dirty = True
-        self._emit(now_s, "replan", uid, length_m=round(new.length_m, 2))
+        # The new route's shape goes with the event: a log shows what the drone flies.
+        route = np.round(new.points_lla, 7).tolist()
+        self._emit(now_s, "replan", uid, length_m=round(new.length_m, 2), route=route)
 
-    def _guidance(self, rows: np.ndarray, obstacle_of_row: np.ndarray) -> Guidance:
+    def _rows_mask(self, uids: Sequence[str], n: int) -> np.ndarray:
+        """Rows of the registered drones among ``uids`` (unknown uids are ignored)."""
+        rows = np.fromiter((self._row.get(u, -1) for u in uids), np.int64, len(uids))
+        mask = np.zeros(n, bool)
+        mask[rows[rows >= 0]] = True
+        return mask
+
+    def _guidance(
+        self, rows: np.ndarray, obstacle_of_row: np.ndarray, lead_s: np.ndarray | None = None
+    ) -> Guidance:
         idx = self._flat_start[rows] + self._wp[rows]
         tgt = self._flat_pts[idx]
         p = self._pos[rows]
+        if lead_s is not None:
+            p = p + self._vel[rows] * lead_s[:, None]
         goal_dist = np.linalg.norm(p - tgt, axis=1) + self._flat_rem[idx]
         return Guidance(
             p, self._vel[rows], tgt, self._flat_pts[idx - 1], goal_dist, obstacle_of_row[rows]
@@ -515,6 +733,13 @@ class Area:
             self._emit(now_s, state, self._uids[row])
 
 
+#: The per-drone arrays of an ``Area`` (``_grow``, ``export_state``).
+_STATE_ARRAYS = (
+    "_pos", "_vel", "_t_seen", "_status", "_wp", "_cmd_vel", "_cmd_basis_vel",
+    "_cmd_valid", "_rogue_count", "_rogue", "_last_replan", "_cls",
+)  # fmt: skip
+
+
 def _registration_problem(reg: Registration) -> str | None:
     if not isinstance(reg.uid, str) or not reg.uid:
         return "uid must be a non-empty string"
@@ -527,6 +752,8 @@ def _registration_problem(reg: Registration) -> str | None:
         return f"drone {reg.uid!r}: waypoint lng/lat out of range"
     if not math.isfinite(reg.time_s):
         return f"drone {reg.uid!r}: registration time must be finite"
+    if reg.drone_class is not None and (why := drone_class_problem(reg.drone_class)):
+        return f"drone {reg.uid!r}: drone class {why}"
     return None
 
 

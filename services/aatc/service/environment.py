@@ -1,5 +1,8 @@
 """What an area's service knows of its airspace: frame, NFZs, manned tracks, grid.
 
+No-fly zones apply only within their altitude bands (``aatc.geo.bands``): the
+planner, the reactive layer's NFZ term and ``segments_clear`` all use that rule.
+
 Built once per scenario (or per environment message, over the wire) and
 shared read-only by the route planner and the reactive layer.
 """
@@ -32,13 +35,22 @@ class Environment:
     def from_scenario(cls, scenario: Scenario, padding_m: float = GRID_PADDING_M) -> Environment:
         local = LocalScenario.build(scenario)
         s = scenario.settings
+        bands = list(local.nfz_bands_m)
         grid = build_grid(
             list(local.nfz_polygons),
             local.drone_bounds_m(padding_m),
             cell_size_m=s.cell_size_m,
             margin_m=s.nfz_margin_m,
+            bands_m=bands,
         )
-        return cls(local, s, grid, NFZObstacles.build(list(local.nfz_polygons)))
+        return cls(local, s, grid, NFZObstacles.build(list(local.nfz_polygons), bands))
+
+    def segments_clear(self, a_m: np.ndarray, b_m: np.ndarray) -> np.ndarray:
+        """(N,) bool: each segment a -> b ((N, 3) metres) crosses no zone its altitudes meet.
+
+        The same altitude rule as the planner and the reactive layer (``aatc.geo.bands``).
+        """
+        return self.nfz.segments_clear(a_m, b_m)
 
     @property
     def frame(self):

@@ -40,6 +40,10 @@ class Registration:
     uid: str
     waypoints: np.ndarray  # (K, 3)
     time_s: float = 0.0
+    #: The drone's class: the service flies it with that class's APF constants
+    #: (``aatc.reactive.constants.ConstantsBook``); None, or a class the
+    #: service does not know, gets the default set.
+    drone_class: str | None = None
 
 
 @dataclass(frozen=True)

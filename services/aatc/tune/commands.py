@@ -56,7 +56,14 @@ def register(subparsers: Any) -> None:
     p.add_argument(
         "--constants",
         metavar="FILE",
-        help="APF constants JSON for everything not tuned (default: built-in)",
+        help="APF constants JSON for everything not tuned (default: built-in); one set, or a "
+        "default set plus sets per drone class",
+    )
+    p.add_argument(
+        "--drone-class",
+        metavar="NAME",
+        help="tune the set of this drone class (the scenarios' droneClass): only its drones "
+        "fly the entities and are costed; the output is a constants file with that class",
     )
     p.add_argument("--out", default="out/tune", help="output directory (default out/tune)")
     p.add_argument(
@@ -102,15 +109,18 @@ class TextProgress:
 
 def _cmd_tune(args: argparse.Namespace) -> int:
     from aatc.cli import InputError
-    from aatc.reactive.constants import APFConstants, ConstantsError
+    from aatc.reactive.constants import ConstantsBook, ConstantsError, drone_class_problem
     from aatc.tune.evaluate import default_workers
     from aatc.tune.runner import TuneError, TuneSettings, load_suite, run_tuning
 
     workers = args.workers if args.workers is not None else default_workers()
     try:
-        base = APFConstants.load(args.constants) if args.constants else APFConstants()
+        base = ConstantsBook.load(args.constants) if args.constants else ConstantsBook()
     except ConstantsError as exc:
         raise InputError(str(exc)) from None
+    if args.drone_class is not None and (why := drone_class_problem(args.drone_class)):
+        raise InputError(f"--drone-class: {why}")
+    tuned = f"class {args.drone_class!r}" if args.drone_class else "the default set"
     settings = TuneSettings(args.population, args.elites, args.mutation, args.seed)
 
     def progress_for(g: int) -> TextProgress:
@@ -137,7 +147,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
             f"aatc tune: {len(train.scenarios)} training and {len(validate.scenarios)} "
             f"validation scenario(s); population {settings.population}, elites "
             f"{settings.elites}, mutation {settings.mutation}, seed {settings.seed}, "
-            f"{workers} worker(s)",
+            f"{workers} worker(s); tuning {tuned}",
             flush=True,
         )
         result = run_tuning(
@@ -151,6 +161,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
             resume=args.resume,
             progress_for=progress_for,
             report=report,
+            drone_class=args.drone_class,
         )
     except TuneError as exc:
         raise InputError(str(exc)) from None

@@ -10,6 +10,11 @@ constants.
 Results are deterministic and independent of the worker count and of the
 order in which workers finish: the bench has no randomness, every task
 carries its entity's index, and results are stored by that index.
+
+With a drone class (``aatc tune --drone-class NAME``) an entity is that
+class's set: the drones of the class fly it, every other drone flies the
+base book's set for its own class (the default set unless the base names
+it), and the cost counts the drones of the class only.
 """
 
 from __future__ import annotations
@@ -27,12 +32,20 @@ import numpy as np
 from aatc.bench.inproc import fly_inproc
 from aatc.bench.sim import BenchConfig
 from aatc.planning import GridError
-from aatc.reactive.constants import APFConstants
+from aatc.reactive.constants import APFConstants, ConstantsBook
 from aatc.scenario.model import Scenario
 from aatc.service.environment import Environment
 from aatc.tune.ga import GENES, UNREACHED_COST, run_cost
 
-__all__ = ["EntityResult", "Evaluator", "SuiteError", "constants_for", "default_workers"]
+__all__ = [
+    "EntityResult",
+    "Evaluator",
+    "SuiteError",
+    "constants_for",
+    "counted_uids",
+    "default_workers",
+    "entity_book",
+]
 
 #: Progress callback: (entities done, entities asked).
 Progress = Callable[[int, int], None]
@@ -55,6 +68,23 @@ def constants_for(genes: Sequence[float], base: APFConstants) -> APFConstants:
     return replace(base, **values)
 
 
+def entity_book(
+    genes: Sequence[float], base: ConstantsBook, drone_class: str | None = None
+) -> ConstantsBook:
+    """``base`` with the tuned set (class ``drone_class``'s, or the default) given ``genes``.
+
+    A class the base does not hold starts from the base's default set.
+    """
+    return base.with_set(drone_class, constants_for(genes, base.for_class(drone_class)))
+
+
+def counted_uids(scenario: Scenario, drone_class: str | None) -> frozenset[str]:
+    """The drones whose costs count: those of ``drone_class``, or every drone for None."""
+    return frozenset(
+        d.uid for d in scenario.drones if drone_class is None or d.drone_class == drone_class
+    )
+
+
 @dataclass(frozen=True)
 class EntityResult:
     """One entity's cost: the total and per scenario (suite order)."""
@@ -74,9 +104,15 @@ class _Suite:
     """Scenarios with their environments, built once; flies one entity over them."""
 
     def __init__(
-        self, scenarios: Sequence[Scenario], base: APFConstants, config: BenchConfig
+        self,
+        scenarios: Sequence[Scenario],
+        base: ConstantsBook,
+        config: BenchConfig,
+        drone_class: str | None = None,
     ) -> None:
         self.scenarios = list(scenarios)
+        self.drone_class = drone_class
+        self.counted = [counted_uids(sc, drone_class) for sc in self.scenarios]
         self.envs = []
         for sc in self.scenarios:
             try:
@@ -89,14 +125,16 @@ class _Suite:
     def evaluate(self, genes: Sequence[float]) -> EntityResult:
         costs: list[float] = []
         error = None
-        for sc, env in zip(self.scenarios, self.envs, strict=True):
+        book = entity_book(genes, self.base, self.drone_class)
+        for sc, env, counted in zip(self.scenarios, self.envs, self.counted, strict=True):
             try:
-                report = fly_inproc(sc, constants_for(genes, self.base), self.config, env).report
-                costs.append(run_cost((d["reached"], d["energy_j"]) for d in report["drones"]))
+                report = fly_inproc(sc, book, self.config, env).report
+                drones = [d for d in report["drones"] if d["uid"] in counted]
+                costs.append(run_cost((d["reached"], d["energy_j"]) for d in drones))
             except Exception as exc:  # constants the simulation cannot fly are simply bad
                 # An entity whose run raises reaches nothing on that scenario;
                 # the tuner reports the error instead of losing the generation.
-                costs.append(UNREACHED_COST * len(sc.drones))
+                costs.append(UNREACHED_COST * len(counted))
                 error = error or f"{sc.name}: {type(exc).__name__}: {exc}"
         return EntityResult(float(sum(costs)), tuple(costs), error)
 
@@ -106,13 +144,18 @@ _WORKER_SUITE: _Suite | None = None
 _WORKER_ERROR: str | None = None
 
 
-def _init_worker(scenarios: Sequence[Scenario], base: APFConstants, config: BenchConfig) -> None:
+def _init_worker(
+    scenarios: Sequence[Scenario],
+    base: ConstantsBook,
+    config: BenchConfig,
+    drone_class: str | None = None,
+) -> None:
     global _WORKER_SUITE, _WORKER_ERROR
     # Ctrl-C reaches the whole process group: the parent stops the pool;
     # workers that took the KeyboardInterrupt too could hang it.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
-        _WORKER_SUITE = _Suite(scenarios, base, config)
+        _WORKER_SUITE = _Suite(scenarios, base, config, drone_class)
     except Exception as exc:
         # A raising initializer makes multiprocessing.Pool respawn the worker
         # forever; keep the error and fail the first task with it instead.
@@ -143,25 +186,29 @@ class Evaluator:
     def __init__(
         self,
         scenarios: Sequence[Scenario],
-        base: APFConstants | None = None,
+        base: APFConstants | ConstantsBook | None = None,
         workers: int = 1,
         config: BenchConfig = TUNE_BENCH,
+        drone_class: str | None = None,
     ) -> None:
         if workers < 1:
             raise ValueError(f"workers must be at least 1, got {workers}")
         if not scenarios:
             raise ValueError("the suite has no scenarios")
         self.scenarios = list(scenarios)
-        self.base = base or APFConstants()
+        self.base = ConstantsBook.of(base)
+        self.drone_class = drone_class
         self.workers = workers
         # Built here whatever the worker count: with one worker this process
         # flies; with more, a scenario whose environment cannot be built fails
         # here, with its own exception, before any worker starts.
-        self._local = _Suite(self.scenarios, self.base, config)
+        self._local = _Suite(self.scenarios, self.base, config, drone_class)
         self._pool: Any = None
         if workers > 1:
             self._pool = _context().Pool(
-                workers, initializer=_init_worker, initargs=(self.scenarios, self.base, config)
+                workers,
+                initializer=_init_worker,
+                initargs=(self.scenarios, self.base, config, drone_class),
             )
 
     def evaluate(self, genes: np.ndarray, progress: Progress | None = None) -> list[EntityResult]:

@@ -7,7 +7,9 @@ This is where the tuner touches files.  Its outputs, all in one directory:
   so that ``--resume`` breeds the next generation exactly as an uninterrupted
   run would have;
 * ``best_constants.json``: the cheapest entity's constants as a complete
-  ``APFConstants`` file (``aatc run --constants FILE`` loads it);
+  ``APFConstants`` file (``aatc run --constants FILE`` loads it); with a
+  drone class, a constants book (``ConstantsBook``): the base's default set
+  and classes, with the tuned class's set;
 * ``history.json`` and ``history.png``: per generation the best and mean
   training cost and the validation cost of the best entity, beside the
   baseline (the untuned constants) on both suites.
@@ -32,10 +34,17 @@ from typing import Any
 
 import numpy as np
 
-from aatc.reactive.constants import APFConstants, ConstantsError
+from aatc.reactive.constants import APFConstants, ConstantsBook, ConstantsError
 from aatc.scenario.io import ScenarioError, load_scenarios, scenario_to_json
 from aatc.scenario.model import Scenario
-from aatc.tune.evaluate import EntityResult, Evaluator, Progress, SuiteError, constants_for
+from aatc.tune.evaluate import (
+    EntityResult,
+    Evaluator,
+    Progress,
+    SuiteError,
+    constants_for,
+    counted_uids,
+)
 from aatc.tune.ga import GENES, GAConfig, grid_points, initial_population, next_generation
 
 __all__ = [
@@ -140,12 +149,16 @@ class TuneSettings:
 
 @dataclass
 class TuneResult:
+    #: The tuned set (the drone class's, with ``--drone-class``).
     best: APFConstants
     best_cost: float
     best_validation_cost: float
     baseline: dict[str, float]
     history: list[dict[str, Any]]
     out_dir: Path
+    #: What ``best_constants.json`` holds: the base book with the tuned set in it.
+    book: ConstantsBook | None = None
+    drone_class: str | None = None
 
 
 #: Called with each finished generation's history entry (and its wall time).
@@ -159,17 +172,20 @@ def run_tuning(
     generations: int,
     out_dir: str | os.PathLike[str],
     *,
-    base: APFConstants | None = None,
+    base: APFConstants | ConstantsBook | None = None,
     workers: int = 1,
     resume: bool = False,
     progress_for: Callable[[int], Progress] | None = None,
     report: Report | None = None,
+    drone_class: str | None = None,
 ) -> TuneResult:
     """Run (or, with ``resume``, continue) the tuning up to ``generations`` generations.
 
     Generation 1 is the initial grid population; each later one is bred from
     the one before.  ``progress_for(g)`` gives the progress callback of
-    generation ``g``'s evaluation (from 1).
+    generation ``g``'s evaluation (from 1).  With ``drone_class`` the tuned
+    set is that class's (starting from the base's set for it, or its default
+    set): only that class's drones fly the entities, and only they are costed.
     """
     if generations < 1:
         raise TuneError(f"--generations must be at least 1, got {generations}")
@@ -177,16 +193,21 @@ def run_tuning(
         raise TuneError(f"--workers must be at least 1, got {workers}")
     if settings.seed < 0:
         raise TuneError(f"--seed must be >= 0, got {settings.seed}")
-    base = base or APFConstants()
+    book = ConstantsBook.of(base)
+    # ``base`` is from here on the set being tuned; ``book`` holds all the others.
+    base = book.for_class(drone_class)
     try:
         config = settings.ga_config(base)
     except ValueError as exc:
         raise TuneError(str(exc)) from None
     _check_grid_valid(base)
     _check_disjoint(train, validate)
+    if drone_class is not None:
+        _check_class_flies(drone_class, train, "--train")
+        _check_class_flies(drone_class, validate, "--validate")
     out = Path(out_dir)
     ckpt_path = out / CHECKPOINT
-    identity = _identity(settings, base, train, validate)
+    identity = _identity(settings, book, train, validate, drone_class)
 
     if resume:
         ckpt = _load_checkpoint(ckpt_path)
@@ -211,13 +232,13 @@ def run_tuning(
         history, wall, baseline, done = [], [], {}, 0
 
     if done >= generations:  # nothing left to run: refresh the outputs from the checkpoint
-        _write_outputs(out, base, history, wall, baseline)
-        return _result(history, baseline, base, out)
+        _write_outputs(out, book, drone_class, history, wall, baseline)
+        return _result(history, baseline, book, drone_class, out)
     base_genes = np.array([[getattr(base, g) for g in GENES]])
     validation_cache = {_key(h["best"]): h["validation_cost"] for h in history}
     try:
-        validator = Evaluator(validate.scenarios, base, workers=1)
-        trainer = Evaluator(train.scenarios, base, workers)
+        validator = Evaluator(validate.scenarios, book, workers=1, drone_class=drone_class)
+        trainer = Evaluator(train.scenarios, book, workers, drone_class=drone_class)
     except SuiteError as exc:
         raise TuneError(str(exc)) from None
     with trainer:
@@ -254,23 +275,30 @@ def run_tuning(
             history.append(entry)
             wall.append(round(time.perf_counter() - t0, 3))
             _save_checkpoint(ckpt_path, identity, population, costs, rng, history, wall, baseline)
-            _write_outputs(out, base, history, wall, baseline)
+            _write_outputs(out, book, drone_class, history, wall, baseline)
             if report:
                 report(entry, wall[-1])
-    return _result(history, baseline, base, out)
+    return _result(history, baseline, book, drone_class, out)
 
 
 def _result(
-    history: list[dict[str, Any]], baseline: dict[str, float], base: APFConstants, out: Path
+    history: list[dict[str, Any]],
+    baseline: dict[str, float],
+    book: ConstantsBook,
+    drone_class: str | None,
+    out: Path,
 ) -> TuneResult:
     top = _overall_best(history)
+    best = _constants(top["best"], book.for_class(drone_class))
     return TuneResult(
-        best=_constants(top["best"], base),
+        best=best,
         best_cost=top["best_cost"],
         best_validation_cost=top["validation_cost"],
         baseline=baseline,
         history=history,
         out_dir=out,
+        book=book.with_set(drone_class, best),
+        drone_class=drone_class,
     )
 
 
@@ -286,6 +314,15 @@ def _check_disjoint(train: Suite, validate: Suite) -> None:
         raise TuneError(
             f"scenario(s) in both --train and --validate: {', '.join(both)} "
             "(validation must use scenarios the tuning did not see)"
+        )
+
+
+def _check_class_flies(drone_class: str, suite: Suite, option: str) -> None:
+    # A suite without the class's drones would cost every entity 0 on it.
+    if not any(counted_uids(sc, drone_class) for sc in suite.scenarios):
+        raise TuneError(
+            f"{option}: no drone of class {drone_class!r} (the scenarios' droneClass) "
+            "in these scenarios: nothing to tune the class's constants on"
         )
 
 
@@ -341,12 +378,17 @@ def _overall_best(history: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def _identity(
-    settings: TuneSettings, base: APFConstants, train: Suite, validate: Suite
+    settings: TuneSettings,
+    book: ConstantsBook,
+    train: Suite,
+    validate: Suite,
+    drone_class: str | None,
 ) -> dict[str, Any]:
     return {
         **asdict(settings),
         "genes": list(GENES),
-        "base_constants": base.to_dict(),
+        "base_constants": book.to_dict(),
+        "drone_class": drone_class,
         "train": [asdict(e) for e in train.entries],
         "validate": [asdict(e) for e in validate.entries],
     }
@@ -469,20 +511,23 @@ def _load_checkpoint(path: Path) -> dict[str, Any]:
 
 def _write_outputs(
     out: Path,
-    base: APFConstants,
+    book: ConstantsBook,
+    drone_class: str | None,
     history: list[dict[str, Any]],
     wall: list[float],
     baseline: dict[str, float],
 ) -> None:
     top = _overall_best(history)
-    best = _constants(top["best"], base)
+    best = _constants(top["best"], book.for_class(drone_class))
     tmp = out / (BEST + ".tmp")
-    best.save(tmp)
+    # One set as before without classes; a book (default + classes) with them.
+    book.with_set(drone_class, best).save(tmp)
     os.replace(tmp, out / BEST)
     _atomic_json(
         out / HISTORY,
         {
             "genes": list(GENES),
+            "drone_class": drone_class,
             "baseline": baseline,
             "best": {**top["best"], "generation": top["generation"]},
             "generations": history,

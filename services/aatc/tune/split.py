@@ -30,6 +30,7 @@ TRAIN: tuple[str, ...] = (
 #: File names under ``scenarios/``: what the tuned set is judged on.
 VALIDATE: tuple[str, ...] = (
     "imperial_tunnel.json",
+    "london_real_airspace.json",
     "multi_drone_collision.json",
     "nightmare_of_hyde_park.json",
     "silent_drone.json",

@@ -21,7 +21,11 @@ plus ``ticks`` (T), ``origin`` ([lng0, lat0]) and ``blocks``: for each of
 ``t`` (float64 [T]), ``pos`` (float32 [T, N, 3]: lng - lng0, lat - lat0 in
 degrees, alt in metres), ``vel`` (int16 [T, N, 3], cm/s), ``state`` (uint8
 [T, N]) and ``manned`` (float32 [T, M, 3], same offsets as ``pos``, NaN
-while not airborne) an ``{"offset", "dtype", "shape"}`` entry.  Offsets from
+while not airborne) an ``{"offset", "dtype", "shape"}`` entry; when the
+frames carry the command each drone heard (``cmd_kind``, ``cmd_vel``), also
+``cmd_kind`` (int8 [T, N], codes into ``command_kinds``, -1 for none) and
+``cmd_vel`` (int16 [T, N, 3], cm/s).  Readers treat those two as optional:
+logs written before they existed have neither.  Offsets from
 the origin keep float32 at millimetres (an area is under half a degree
 across); velocities are logged to 0.01 m/s, so centimetres per second are
 exact.
@@ -95,6 +99,10 @@ def encode_compact(logs: Iterable[dict[str, Any]], log_version: int = 1) -> byte
         rows = np.zeros((T, n, 6))
         state = np.zeros((T, n), np.uint8)
         manned = np.full((T, m, 3), np.nan)
+        # The command each drone heard per tick: in every frame, or in none.
+        has_cmd = T > 0 and n > 0 and all("cmd_kind" in f and "cmd_vel" in f for f in frames)
+        cmd_kind = np.full((T, n), -1, np.int8)
+        cmd_vel = np.zeros((T, n, 3))
         for i, f in enumerate(frames):
             if n:
                 r = np.asarray(f["drones"], np.float64)
@@ -104,6 +112,14 @@ def encode_compact(logs: Iterable[dict[str, Any]], log_version: int = 1) -> byte
                     )
                 rows[i] = r
                 state[i] = f["state"]
+                if has_cmd:
+                    ck, cv = np.asarray(f["cmd_kind"]), np.asarray(f["cmd_vel"], np.float64)
+                    if ck.shape != (n,) or cv.shape != (n, 3):
+                        raise CompactError(
+                            f"scenarios[{k}].frames[{i}]: cmd_kind / cmd_vel need {n} entries"
+                        )
+                    cmd_kind[i] = ck
+                    cmd_vel[i] = cv
             for j, p in enumerate(f.get("manned") or []):
                 if p is not None:
                     manned[i, j] = p
@@ -123,6 +139,9 @@ def encode_compact(logs: Iterable[dict[str, Any]], log_version: int = 1) -> byte
             "state": add(state, "u1"),
             "manned": add(manned, "f4"),
         }
+        if has_cmd:
+            meta["blocks"]["cmd_kind"] = add(cmd_kind, "i1")
+            meta["blocks"]["cmd_vel"] = add(np.round(cmd_vel * 100.0), "i2")
         metas.append(meta)
     header = json.dumps(
         {"format": "aatc-viz-compact", "version": COMPACT_VERSION, "log_version": log_version,
@@ -149,7 +168,8 @@ def write_compact(
 def decode_compact(data: bytes) -> list[dict[str, Any]]:
     """The scenarios of a compact log: each its header entry plus numpy arrays
     ``t``, ``pos`` (absolute lng/lat/alt, float64), ``vel`` (m/s), ``state``
-    and ``manned_pos`` -- the reader the documentation's layout describes."""
+    and ``manned_pos`` (and, when logged, ``cmd_kind`` and ``cmd_vel`` in m/s)
+    -- the reader the documentation's layout describes."""
     if len(data) < 16 or data[:8] != MAGIC:
         raise CompactError("not a compact AATC log (bad magic)")
     version, hlen = struct.unpack_from("<II", data, 8)
@@ -179,11 +199,13 @@ def decode_compact(data: bytes) -> list[dict[str, Any]]:
         entry = {k: v for k, v in sc.items() if k != "blocks"}
         entry.update(t=arrays["t"], pos=pos, vel=arrays["vel"] / 100.0,
                      state=arrays["state"], manned_pos=manned)  # fmt: skip
+        if "cmd_kind" in arrays and "cmd_vel" in arrays:
+            entry.update(cmd_kind=arrays["cmd_kind"], cmd_vel=arrays["cmd_vel"] / 100.0)
         out.append(entry)
     return out
 
 
-_DTYPE_NAMES = {"f8": "float64", "f4": "float32", "i2": "int16", "u1": "uint8"}
+_DTYPE_NAMES = {"f8": "float64", "f4": "float32", "i2": "int16", "i1": "int8", "u1": "uint8"}
 
 
 def _origin(sc: dict[str, Any], rows: np.ndarray) -> list[float]:

@@ -16,8 +16,10 @@ Routes:
 * ``/api/logs/<id>``: a log's bytes: the compact companion when it is at
   least as new as the JSON, else the JSON (``?format=json`` forces JSON).
 
-Live mode (later) adds a WebSocket endpoint beside these; the front end
-already treats "frames arriving" as its only input (``docs/visualiser.md``).
+What a path answers is decided by ``route`` (pure: a ``Reply`` naming bytes
+or a file), so ``aatc live`` serves the same app from its WebSocket server
+(``aatc.viz.live``) without a second port; ``/api/status`` then says where
+the live WebSocket is.
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ import mimetypes
 import os
 import shutil
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from http import HTTPStatus
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
@@ -39,7 +41,16 @@ from urllib.parse import parse_qs, unquote, urlsplit
 
 from aatc.viz.compact import COMPACT_SUFFIX, companion_path
 
-__all__ = ["LIBRARIES", "LogEntry", "VizServer", "find_logs", "missing_libraries"]
+__all__ = [
+    "LIBRARIES",
+    "LogEntry",
+    "Reply",
+    "Site",
+    "VizServer",
+    "find_logs",
+    "missing_libraries",
+    "route",
+]
 
 STATIC_DIR = Path(__file__).resolve().parent / "static"
 JS_ROOT = Path(os.environ.get("AATC_JS_ROOT", "/usr/share/javascript"))
@@ -144,6 +155,95 @@ def _served_file(path: Path) -> Path:
     return path
 
 
+class Site:
+    """What the app's HTTP routes serve: the logs, the libraries, live status."""
+
+    def __init__(
+        self,
+        sources: Sequence[Path],
+        js_root: Path | None = None,
+        live: Callable[[], dict[str, Any] | None] | None = None,
+    ) -> None:
+        self.sources = [Path(s) for s in sources]
+        #: Where Debian puts JavaScript libraries (``$AATC_JS_ROOT`` overrides).
+        self.js_root = js_root or JS_ROOT
+        self.base = _common_base(self.sources)
+        #: In live mode, what ``/api/status`` reports under ``live``.
+        self.live = live
+
+    def logs(self) -> list[LogEntry]:
+        return find_logs(self.sources)
+
+
+@dataclass(frozen=True)
+class Reply:
+    """One HTTP answer: ``body`` bytes, or the ``file`` to stream."""
+
+    status: HTTPStatus
+    content_type: str = "text/plain; charset=utf-8"
+    body: bytes = b""
+    file: Path | None = None
+    cache: bool = True
+
+
+def _text(status: HTTPStatus, message: str) -> Reply:
+    return Reply(status, body=message.encode(), cache=False)
+
+
+def _json_reply(doc: Any) -> Reply:
+    return Reply(HTTPStatus.OK, "application/json", json.dumps(doc).encode(), cache=False)
+
+
+def _file_reply(target: Path | None, cache: bool = True) -> Reply:
+    if target is None or not target.is_file():
+        return _text(HTTPStatus.NOT_FOUND, "no such file")
+    ctype = mimetypes.guess_type(target.name)[0] or "application/octet-stream"
+    return Reply(HTTPStatus.OK, ctype, file=target, cache=cache)
+
+
+def route(site: Site, raw_path: str) -> Reply:
+    """What ``GET raw_path`` answers (see the module docstring)."""
+    url = urlsplit(raw_path)
+    path = unquote(url.path)
+    if path in ("/", "/index.html"):
+        return _file_reply(STATIC_DIR / "index.html")
+    if path.startswith("/static/"):
+        return _file_reply(_inside(STATIC_DIR, path[len("/static/") :]))
+    if path.startswith("/lib/"):
+        name, _, rest = path[len("/lib/") :].partition("/")
+        lib = LIBRARIES.get(name)
+        if lib is None:
+            return _text(HTTPStatus.NOT_FOUND, f"no library {name!r}")
+        target = _inside(site.js_root / lib.name, rest)
+        if target is None:
+            return _text(HTTPStatus.NOT_FOUND, "no such file")
+        if not target.is_file():
+            return _text(
+                HTTPStatus.NOT_FOUND,
+                f"{lib.name} is not installed here: run `{install_hint([lib])}`",
+            )
+        return _file_reply(target)
+    if path == "/api/status":
+        missing = missing_libraries(site.js_root)
+        return _json_reply(
+            {
+                "missing_libraries": [m.package for m in missing],
+                "install": install_hint(missing) if missing else None,
+                "live": site.live() if site.live is not None else False,
+            }
+        )
+    if path == "/api/logs":
+        return _json_reply({"logs": [e.describe(site.base) for e in site.logs()]})
+    if path.startswith("/api/logs/"):
+        ident = path[len("/api/logs/") :]
+        entry = next((e for e in site.logs() if e.id == ident), None)
+        if entry is None:
+            return _text(HTTPStatus.NOT_FOUND, f"no log {ident!r} (it may have moved)")
+        want_json = parse_qs(url.query).get("format") == ["json"]
+        return _file_reply(entry.path if want_json else entry.served, cache=False)
+    return _text(HTTPStatus.NOT_FOUND, f"nothing at {path}")
+
+
 class VizServer:
     """``aatc viz``'s HTTP server; ``serve_forever`` in the caller's thread or
     ``start`` in a background one (tests)."""
@@ -155,10 +255,10 @@ class VizServer:
         port: int = 8000,
         js_root: Path | None = None,
     ):
-        self.sources = [Path(s) for s in sources]
-        #: Where Debian puts JavaScript libraries (``$AATC_JS_ROOT`` overrides).
-        self.js_root = js_root or JS_ROOT
-        self.base = _common_base(self.sources)
+        self.site = Site(sources, js_root)
+        self.sources = self.site.sources
+        self.js_root = self.site.js_root
+        self.base = self.site.base
         handler = type("Handler", (_Handler,), {"viz": self})
         self.httpd = ThreadingHTTPServer((host, port), handler)
         self.httpd.daemon_threads = True
@@ -215,80 +315,27 @@ class _Handler(BaseHTTPRequestHandler):
             self._route()
 
     def _route(self) -> None:
-        url = urlsplit(self.path)
-        path = unquote(url.path)
-        if path in ("/", "/index.html"):
-            return self._file(STATIC_DIR / "index.html")
-        if path.startswith("/static/"):
-            return self._file(_inside(STATIC_DIR, path[len("/static/") :]))
-        if path.startswith("/lib/"):
-            name, _, rest = path[len("/lib/") :].partition("/")
-            lib = LIBRARIES.get(name)
-            if lib is None:
-                return self._error(HTTPStatus.NOT_FOUND, f"no library {name!r}")
-            target = _inside(self.viz.js_root / lib.name, rest)
-            if target is None:
-                return self._error(HTTPStatus.NOT_FOUND, "no such file")
-            if not target.is_file():
-                return self._error(
-                    HTTPStatus.NOT_FOUND,
-                    f"{lib.name} is not installed here: run `{install_hint([lib])}`",
-                )
-            return self._file(target)
-        if path == "/api/status":
-            missing = missing_libraries(self.viz.js_root)
-            return self._json(
-                {
-                    "missing_libraries": [m.package for m in missing],
-                    "install": install_hint(missing) if missing else None,
-                    "live": False,
-                }
-            )
-        if path == "/api/logs":
-            return self._json({"logs": [e.describe(self.viz.base) for e in self.viz.logs()]})
-        if path.startswith("/api/logs/"):
-            ident = path[len("/api/logs/") :]
-            entry = next((e for e in self.viz.logs() if e.id == ident), None)
-            if entry is None:
-                return self._error(HTTPStatus.NOT_FOUND, f"no log {ident!r} (it may have moved)")
-            want_json = parse_qs(url.query).get("format") == ["json"]
-            return self._file(entry.path if want_json else entry.served, cache=False)
-        return self._error(HTTPStatus.NOT_FOUND, f"nothing at {path}")
-
-    def _file(self, target: Path | None, cache: bool = True) -> None:
-        if target is None or not target.is_file():
-            return self._error(HTTPStatus.NOT_FOUND, "no such file")
-        ctype = mimetypes.guess_type(target.name)[0] or "application/octet-stream"
+        reply = route(self.viz.site, self.path)
+        if reply.file is None:
+            return self._send(reply, reply.body)
         try:
-            fh = open(target, "rb")  # noqa: SIM115 - closed below, after streaming
+            fh = open(reply.file, "rb")  # noqa: SIM115 - closed below, after streaming
         except OSError as exc:
-            return self._error(HTTPStatus.NOT_FOUND, f"cannot read {target.name}: {exc.strerror}")
+            msg = f"cannot read {reply.file.name}: {exc.strerror}"
+            return self._send(_text(HTTPStatus.NOT_FOUND, msg), msg.encode())
         with fh:
-            size = os.fstat(fh.fileno()).st_size
-            self.send_response(HTTPStatus.OK)
-            self.send_header("Content-Type", ctype)
-            self.send_header("Content-Length", str(size))
-            # Logs change when a run is repeated; libraries and the app do not.
-            self.send_header("Cache-Control", "max-age=300" if cache else "no-store")
-            self.end_headers()
+            self._send(reply, None, os.fstat(fh.fileno()).st_size)
             shutil.copyfileobj(fh, self.wfile, 1 << 20)
 
-    def _json(self, doc: Any) -> None:
-        body = json.dumps(doc).encode()
-        self.send_response(HTTPStatus.OK)
-        self.send_header("Content-Type", "application/json")
-        self.send_header("Content-Length", str(len(body)))
-        self.send_header("Cache-Control", "no-store")
+    def _send(self, reply: Reply, body: bytes | None, size: int | None = None) -> None:
+        self.send_response(reply.status)
+        self.send_header("Content-Type", reply.content_type)
+        self.send_header("Content-Length", str(len(body) if body is not None else size))
+        # Logs change when a run is repeated; libraries and the app do not.
+        self.send_header("Cache-Control", "max-age=300" if reply.cache else "no-store")
         self.end_headers()
-        self.wfile.write(body)
-
-    def _error(self, status: HTTPStatus, message: str) -> None:
-        body = message.encode()
-        self.send_response(status)
-        self.send_header("Content-Type", "text/plain; charset=utf-8")
-        self.send_header("Content-Length", str(len(body)))
-        self.end_headers()
-        self.wfile.write(body)
+        if body is not None:
+            self.wfile.write(body)
 
 
 def _inside(root: Path, rel: str) -> Path | None:

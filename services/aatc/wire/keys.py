@@ -13,6 +13,20 @@ Nodes, the client library and tests build keys only through this module
     aatc/svc/clock/tick            put       service -> anyone: real-time clock ticks
     aatc/alive/svc/<node>          liveliness token of a running service node
 
+Cluster mode (``docs/cluster.md``) adds, between its own nodes::
+
+    aatc/assign/table              query     anyone -> routers: the area assignment table
+    aatc/area/<area>/env           query     frontend -> both members of the pair
+    aatc/area/<area>/register      query     frontend -> both members: plan a drone's route
+    aatc/area/<area>/ingest        query     frontend -> both members: a telemetry batch
+    aatc/area/<area>/tick          query     frontend -> every member (``aatc/area/*/tick``)
+    aatc/area/<area>/takeover      query     frontend -> backup: the active is gone, command now
+    aatc/area/<area>/snapshot      query     member -> active: the whole state, to catch up
+    aatc/area/<area>/cmd           put       active -> frontends: the tick's command batch
+    aatc/area/<area>/handover      put       neighbour's active -> both members: route records
+    aatc/alive/area/<area>/<node>/<role>/<term>   liveliness token of an area member
+    aatc/alive/fe/<node>           liveliness token of a frontend
+
 A drone's uid may hold any characters (scenario uids are free-form), but a
 key chunk may not hold ``/ * $ ? #``: the uid is percent-encoded into its
 chunk (``uid_chunk``), and the payload carries the uid itself, which the
@@ -24,7 +38,11 @@ from __future__ import annotations
 from urllib.parse import quote, unquote
 
 __all__ = [
+    "ALIVE_FE_ALL",
     "ALIVE_SVC_ALL",
+    "AREA_CMD_ALL",
+    "AREA_TICK_ALL",
+    "ASSIGN_TABLE",
     "CLOCK_TICK",
     "DRONE_COMMAND_ALL",
     "DRONE_REGISTER_ALL",
@@ -34,10 +52,15 @@ __all__ = [
     "LOCKSTEP_TICK",
     "PREFIX",
     "STATUS",
+    "alive_area",
+    "alive_area_all",
+    "alive_fe",
     "alive_svc",
+    "area_key",
     "drone_command",
     "drone_register",
     "drone_telemetry",
+    "parse_alive_area",
     "uid_chunk",
     "uid_from_key",
 ]
@@ -94,3 +117,81 @@ def uid_from_key(key: str) -> str | None:
         return unquote(parts[2], errors="strict")
     except UnicodeDecodeError:
         return None
+
+
+# --- cluster mode ----------------------------------------------------------------
+
+ASSIGN_TABLE = f"{PREFIX}/assign/table"
+_AREA = f"{PREFIX}/area"
+#: What an area pair serves or receives: ``area_key(area, kind)``.
+AREA_KINDS = ("env", "register", "ingest", "tick", "takeover", "snapshot", "cmd", "handover")
+AREA_TICK_ALL = f"{_AREA}/*/tick"
+AREA_ENV_ALL = f"{_AREA}/*/env"
+AREA_CMD_ALL = f"{_AREA}/*/cmd"
+ALIVE_FE_ALL = f"{PREFIX}/alive/fe/*"
+#: Roles of the two members of an area pair.
+ROLES = ("active", "backup")
+
+
+def area_key(area: str, kind: str) -> str:
+    if kind not in AREA_KINDS:
+        raise ValueError(f"unknown area key kind {kind!r}")
+    return f"{_AREA}/{uid_chunk(area)}/{kind}"
+
+
+def area_from_key(key: str) -> str | None:
+    parts = str(key).split("/")
+    if len(parts) != 4 or parts[0] != PREFIX or parts[1] != "area":
+        return None
+    return unquote(parts[2])
+
+
+def alive_area(area: str, node: str, role: str, term: int) -> str:
+    if role not in ROLES:
+        raise ValueError(f"role must be one of {ROLES}, got {role!r}")
+    return f"{PREFIX}/alive/area/{uid_chunk(area)}/{uid_chunk(node)}/{role}/{int(term)}"
+
+
+def alive_area_all(area: str | None = None) -> str:
+    return f"{PREFIX}/alive/area/{uid_chunk(area) if area else '*'}/**"
+
+
+def parse_alive_area(key: str) -> tuple[str, str, str, int] | None:
+    """(area, node, role, term) of a member's liveliness key, or None."""
+    parts = str(key).split("/")
+    if len(parts) != 7 or parts[:3] != [PREFIX, "alive", "area"] or parts[5] not in ROLES:
+        return None
+    try:
+        return unquote(parts[3]), unquote(parts[4]), parts[5], int(parts[6])
+    except ValueError:
+        return None
+
+
+def alive_fe(node: str) -> str:
+    return f"{PREFIX}/alive/fe/{uid_chunk(node)}"
+
+
+def parse_alive_fe(key: str) -> str | None:
+    parts = str(key).split("/")
+    if len(parts) != 4 or parts[:3] != [PREFIX, "alive", "fe"]:
+        return None
+    return unquote(parts[3])
+
+
+# --- Global planner replicas (``docs/protocol.md``, "Global planner replicas") ----------
+#
+#     aatc/planner/route             query     anyone -> one planner replica: a route
+#     aatc/alive/planner/<node>      liveliness token of a planner replica
+#
+# Every replica declares the route queryable ``complete``: Zenoh's default query target
+# (BEST_MATCHING) then sends a query to one complete queryable, so exactly one live replica
+# answers, and another once that one is gone.
+
+__all__ += ["ALIVE_PLANNER_ALL", "PLANNER_ROUTE", "alive_planner"]
+
+PLANNER_ROUTE = f"{PREFIX}/planner/route"
+ALIVE_PLANNER_ALL = f"{PREFIX}/alive/planner/*"
+
+
+def alive_planner(node: str) -> str:
+    return f"{PREFIX}/alive/planner/{uid_chunk(node)}"

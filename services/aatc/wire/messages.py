@@ -25,6 +25,8 @@ from typing import Any, ClassVar
 import msgpack
 import numpy as np
 
+from aatc.reactive.constants import DRONE_CLASS_RULE, drone_class_problem
+
 __all__ = [
     "CLOCKS",
     "MAX_BYTES",
@@ -359,6 +361,8 @@ class RegisterRequest:
     #: Declared capabilities (m/s, m/s^2); the service needs at least its model's.
     max_speed_mps: float | None = None
     max_accel_mps2: float | None = None
+    #: The drone's class (``cls``): the service flies it with that class's APF constants.
+    drone_class: str | None = None
 
     KIND: ClassVar[str] = "register"
 
@@ -376,11 +380,13 @@ class RegisterRequest:
             lim["amax"] = self.max_accel_mps2
         if lim:
             msg["lim"] = lim
+        if self.drone_class is not None:
+            msg["cls"] = self.drone_class
         return pack(msg)
 
     @classmethod
     def decode(cls, data: bytes) -> RegisterRequest:
-        f = _Fields(unpack(data, cls.KIND), cls.KIND, ("uid", "wps"), ("t", "lim"))
+        f = _Fields(unpack(data, cls.KIND), cls.KIND, ("uid", "wps"), ("t", "lim", "cls"))
         uid = f.uid()
         wps = f.points("wps", 2, MAX_WAYPOINTS, POS_RANGES)
         t = f.number("t", 0.0, MAX_TIME_S) if f.has("t") else 0.0
@@ -389,7 +395,13 @@ class RegisterRequest:
             lim = _Fields(f.mapping("lim"), f"{cls.KIND}.lim", (), ("vmax", "amax"))
             vmax = lim.number("vmax", 0.0, MAX_VEL_MPS) if lim.has("vmax") else None
             amax = lim.number("amax", 0.0, 1000.0) if lim.has("amax") else None
-        return cls(uid, wps, t, vmax, amax)
+        drone_class = None
+        if f.has("cls"):
+            x = f.obj["cls"]
+            if drone_class_problem(x):
+                raise f.bad("cls", f"a drone class name ({DRONE_CLASS_RULE})", x)
+            drone_class = x
+        return cls(uid, wps, t, vmax, amax, drone_class)
 
 
 @dataclass(frozen=True)
@@ -463,6 +475,9 @@ class Command:
     #: The issuing node and its term: a drone ignores a lower term than it has seen.
     node: str
     term: int
+    #: The service session (ms of wall time when its environment was loaded; 0 if
+    #: unknown).  A drone orders commands by (session, tick, term, seq).
+    session: int = 0
 
     KIND: ClassVar[str] = "command"
 
@@ -480,8 +495,13 @@ class Command:
                 "why": self.reason,
                 "node": self.node,
                 "term": self.term,
+                **({"ses": self.session} if self.session else {}),
             }
         )
+
+    def order(self) -> tuple[int, float, int, int]:
+        """Newer commands compare greater (the client keeps the greatest)."""
+        return (self.session, self.tick, self.term, self.seq)
 
     @classmethod
     def decode(cls, data: bytes) -> Command:
@@ -489,7 +509,7 @@ class Command:
             unpack(data, cls.KIND),
             cls.KIND,
             ("uid", "seq", "tick", "k", "vel", "node", "term"),
-            ("wp", "wi", "why"),
+            ("wp", "wi", "why", "ses"),
         )
         return cls(
             f.uid(),
@@ -502,6 +522,7 @@ class Command:
             f.text("why") if f.has("why") else "",
             f.uid("node"),
             f.integer("term", 0, MAX_INT),
+            f.integer("ses", 0, MAX_INT) if f.has("ses") else 0,
         )
 
 
@@ -806,3 +827,110 @@ class ErrorReply:
     @classmethod
     def of(cls, exc: WireError) -> ErrorReply:
         return cls(exc.code, exc.message)
+
+
+# --- Global planner replicas (``docs/protocol.md``, "Global planner replicas") ----------
+
+__all__ += ["ROUTE_MODES", "RouteReply", "RouteRequest"]
+
+MAX_BYTES.update({"route": 64 * 1024, "route_reply": 4 * 1024 * 1024})
+#: How a planner may answer: ``auto`` (directly when the ends are close, else over the
+#: patch store), ``direct`` (only directly), ``patches`` (only over the patch store).
+ROUTE_MODES = ("auto", "direct", "patches")
+MAX_PATCHES = 100_000
+
+
+@dataclass(frozen=True)
+class RouteRequest:
+    """Anyone -> a planner replica (query on ``aatc/planner/route``): plan a route."""
+
+    #: (K, 3) lng/lat/alt, K >= 2: the start, then the goals in order.
+    waypoints: np.ndarray
+    mode: str = "auto"
+    #: Who asks (a drone uid or a node name), for the planner's log; optional.
+    uid: str | None = None
+
+    KIND: ClassVar[str] = "route"
+
+    def encode(self) -> bytes:
+        msg: dict[str, Any] = {
+            "v": SCHEMA_VERSION,
+            "wps": np.asarray(self.waypoints, float).tolist(),
+            "mode": self.mode,
+        }
+        if self.uid is not None:
+            msg["uid"] = self.uid
+        return pack(msg)
+
+    @classmethod
+    def decode(cls, data: bytes) -> RouteRequest:
+        f = _Fields(unpack(data, cls.KIND), cls.KIND, ("wps",), ("mode", "uid"))
+        return cls(
+            f.points("wps", 2, MAX_WAYPOINTS, POS_RANGES),
+            f.text("mode", 16, ROUTE_MODES) if f.has("mode") else "auto",
+            f.uid("uid") if f.has("uid") else None,
+        )
+
+
+@dataclass(frozen=True)
+class RouteReply:
+    """Planner replica -> requester: the route (an ``ok`` reply, also when there is none)."""
+
+    #: "ok", or why there is no route (``unreachable``, ``start_blocked``, ``outside_grid``...).
+    status: str
+    message: str
+    #: (K, 3) lng/lat/alt; empty unless ``status`` is "ok".
+    route: np.ndarray
+    length_m: float
+    #: Geohashes of the patches crossed, in order (the whole route, every leg).
+    patches: tuple[str, ...]
+    #: "direct", "patches", or both joined by "+" for a route of several legs.
+    method: str
+    #: The replica that answered and how long it planned (ms).
+    node: str
+    planning_ms: float
+
+    KIND: ClassVar[str] = "route_reply"
+
+    def encode(self) -> bytes:
+        return pack(
+            {
+                "v": SCHEMA_VERSION,
+                "st": self.status,
+                "msg": self.message,
+                "route": np.asarray(self.route, float).reshape(-1, 3).tolist(),
+                "len": float(self.length_m),
+                "patches": list(self.patches),
+                "how": self.method,
+                "node": self.node,
+                "ms": float(self.planning_ms),
+            }
+        )
+
+    @classmethod
+    def decode(cls, data: bytes) -> RouteReply:
+        f = _Fields(
+            unpack(data, cls.KIND),
+            cls.KIND,
+            ("st", "route", "len", "node"),
+            ("msg", "patches", "how", "ms"),
+        )
+        route = (
+            f.points("route", 0, MAX_ROUTE_POINTS, POS_RANGES)
+            if f.obj["route"]
+            else np.zeros((0, 3))
+        )
+        patches = []
+        if f.has("patches"):
+            for i, p in enumerate(f.array("patches", 0, MAX_PATCHES)):
+                patches.append(f.text("", 12, value=p, path=f"patches[{i}]"))
+        return cls(
+            f.text("st", 64),
+            f.text("msg") if f.has("msg") else "",
+            route,
+            f.number("len", 0.0, 1e9),
+            tuple(patches),
+            f.text("how", 64) if f.has("how") else "",
+            f.uid("node"),
+            f.number("ms", 0.0, 1e9) if f.has("ms") else 0.0,
+        )

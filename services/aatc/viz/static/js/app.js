@@ -1,10 +1,11 @@
 // The visualiser app: logs, simulations, the player (play/pause/speed/scrub/
 // step), the event list and the details panel; the 2D and 3D views only draw
 // the moment the player is at.  Everything the views draw comes from one
-// Simulation (model.js); live mode will feed the same model from a WebSocket.
+// Simulation (model.js); live mode (aatc live) feeds the same model from a
+// WebSocket, one frame per "state" message, and sends the user's steering.
 
 import { parseLog, LogError } from "./loader.js";
-import { STATUS, STATUS_COLOR, EVENT_COLOR, MAJOR_EVENTS } from "./model.js";
+import { Simulation, STATUS, STATUS_COLOR, EVENT_COLOR, MAJOR_EVENTS } from "./model.js";
 
 const $ = (id) => document.getElementById(id);
 const fmt = (x, d = 1) => (x === null || x === undefined || Number.isNaN(x) ? "–" : Number(x).toFixed(d));
@@ -107,7 +108,8 @@ function renderSimList() {
     const li = document.createElement("li");
     const r = s.report || {};
     const bad = (r.drones_dead || 0) + (r.nfz_intrusions || 0) + (r.losses_of_separation || 0);
-    li.innerHTML = `${esc(s.name)}<br><span class="muted">${s.N} drones${s.M ? `, ${s.M} manned` : ""}, ${fmt(s.times[s.T - 1], 0)} s${bad ? ` · <b style="color:#d62728">${bad} safety event(s)</b>` : ""}</span>`;
+    const span = app.live ? `live, up to ${fmt(app.live.timeLimit, 0)} s` : `${fmt(s.times[s.T - 1], 0)} s`;
+    li.innerHTML = `${esc(s.name)}<br><span class="muted">${s.N} drones${s.M ? `, ${s.M} manned` : ""}, ${span}${bad ? ` · <b style="color:#d62728">${bad} safety event(s)</b>` : ""}</span>`;
     li.dataset.index = k;
     li.addEventListener("click", () => selectSim(k));
     ul.appendChild(li);
@@ -136,8 +138,9 @@ function selectSim(k) {
 let lastStamp = null;
 
 function play() {
-  if (!app.sim || app.sim.T < 2) return;
-  if (app.ft >= app.sim.T - 1) app.ft = 0;
+  if (!app.sim || (app.sim.T < 2 && !app.live)) return;
+  // Live: "play" follows the newest frame; a finished log starts over.
+  if (app.ft >= app.sim.T - 1 && !app.live) app.ft = 0;
   app.playing = true;
   $("play").textContent = "❙❙";
   lastStamp = null;
@@ -156,16 +159,26 @@ function pause() {
 function tick(stamp) {
   if (!app.playing) return;
   const sim = app.sim;
+  // Live, caught up with the newest frame and nothing new: skip drawing the
+  // same picture again (clicks and new frames draw by themselves).
+  if (app.live && app.ft >= sim.T - 1 && app.drawnT === sim.T) {
+    lastStamp = stamp;
+    requestAnimationFrame(tick);
+    return;
+  }
   if (lastStamp !== null) {
     // Time between frames actually drawn: what "smooth" means (tests read it).
     app.frameIntervals.push(stamp - lastStamp);
     if (app.frameIntervals.length > 240) app.frameIntervals.shift();
     const tickS = sim.T > 1 ? (sim.times[sim.T - 1] - sim.times[0]) / (sim.T - 1) : 1;
     app.ft = Math.min(sim.T - 1, app.ft + ((stamp - lastStamp) / 1000) * (app.speed / tickS));
+    // Live: never more than a tick behind the newest frame.
+    if (app.live && app.ft < sim.T - 2) app.ft = sim.T - 2;
   }
   lastStamp = stamp;
   render();
-  if (app.ft >= sim.T - 1) pause();
+  app.drawnT = app.ft >= sim.T - 1 ? sim.T : -1;
+  if (app.ft >= sim.T - 1 && !app.live) pause();
   else requestAnimationFrame(tick);
 }
 
@@ -189,7 +202,8 @@ function render() {
   for (const v of app.views) v.render(app.ft);
   const f = Math.round(app.ft);
   $("scrub").value = String(f);
-  $("clock").textContent = `t = ${fmt(sim.times[Math.floor(app.ft)] + (app.ft % 1) * ((sim.times[1] - sim.times[0]) || 1), 1)} s / ${fmt(sim.times[sim.T - 1], 0)} s · tick ${f}`;
+  const end = app.live ? app.live.timeLimit : sim.times[sim.T - 1];
+  $("clock").textContent = `t = ${fmt(sim.times[Math.floor(app.ft)] + (app.ft % 1) * ((sim.times[1] - sim.times[0]) || 1), 1)} s / ${fmt(end, 0)} s · tick ${f}`;
   updateEventHighlight(f);
   renderDetails(f);
   app.renderTimes.push(performance.now() - t0);
@@ -300,9 +314,16 @@ function renderDetails(f) {
     row("position", `${fmt(p[0], 6)}, ${fmt(p[1], 6)}<br>alt ${fmt(p[2], 1)} m`);
     row("speed", `${fmt(Math.hypot(v[0], v[1], v[2]), 2)} m/s (vertical ${fmt(v[2], 2)})`);
     row("energy", `${fmt(d.energyJ / 1000, 1)} kJ so far${rep ? ` · ${fmt(rep.energy_j / 1000, 1)} kJ at the end` : ""}`);
+    const c = d.command;
+    row("last command", c ? `${esc(c.kind)}${c.kind === "velocity" ? ` (${fmt(c.vel[0], 1)}, ${fmt(c.vel[1], 1)}, ${fmt(c.vel[2], 1)}) m/s` : ""} at ${fmt(c.t, 0)} s` : sim.hasCommands ? "none yet" : "not in this log");
+    if (app.live) {
+      const h = app.live.holders[sim.uids[i]];
+      row("hijacked", h ? (h === app.live.me ? "<b>by you</b>" : `by ${esc(h)}`) : "no");
+    }
     row("next waypoint", d.nextGoal === null ? "none (last goal reached)" : `#${d.nextGoal}: ${fmt(d.goal[0], 6)}, ${fmt(d.goal[1], 6)}, ${fmt(d.goal[2], 0)} m`);
     row("last service event", d.lastService ? `${esc(d.lastService.type)} at ${fmt(d.lastService.t, 0)} s` : "–");
-    row("route", `${esc(sim.routeStatus[i])}, ${sim.routes[i].length} points`);
+    const nRoutes = sim.routeChanges[i].filter(([fr]) => fr <= f).length;
+    row("route", `${esc(sim.routeStatus[i])}, ${sim.routeAt(i, f).length} points${nRoutes ? ` (replanned ${nRoutes}×)` : ""}`);
     if (rep) row("outcome", `${esc(rep.state)}${rep.reached ? ", reached" : ""}${rep.dead_reason ? `, ${esc(rep.dead_reason)} with ${esc(rep.dead_with)}` : ""}; min sep ${fmt(rep.min_separation_m, 1)} m`);
   } else if (s.kind === "manned") {
     const j = s.index;
@@ -320,6 +341,7 @@ function renderDetails(f) {
 app.select = (sel) => {
   app.selected = sel;
   highlighted = -1;
+  if (app.live) updateLiveControls();
   render();
 };
 app.followEntity = (sel) => {
@@ -406,12 +428,19 @@ async function main() {
   });
   window.addEventListener("keydown", (e) => {
     if (e.target.tagName === "INPUT" && e.target.type !== "range") return;
+    if (app.live && liveKey(e, true)) return;
     if (e.key === " ") { e.preventDefault(); app.playing ? pause() : play(); }
     else if (e.key === "ArrowRight") { e.preventDefault(); step(1); }
     else if (e.key === "ArrowLeft") { e.preventDefault(); step(-1); }
     else if (e.key === "Escape") app.followEntity(null);
   });
+  window.addEventListener("keyup", (e) => { if (app.live) liveKey(e, false); });
   window.addEventListener("resize", () => { app.views.forEach((v) => v.resize()); drawEventStrip(); render(); });
+  if (status.live) {
+    await startLive(status.live);
+    app.ready = true;
+    return;
+  }
   const logs = await listLogs();
   const params = new URLSearchParams(location.search);
   const want = params.get("log");
@@ -424,6 +453,202 @@ async function main() {
     if (app.sims[sim]) selectSim(sim);
   }
   app.ready = true;
+}
+
+// --- live mode ---------------------------------------------------------------
+
+const STEER_KEYS = { ArrowUp: [0, 1, 0], ArrowDown: [0, -1, 0], ArrowRight: [1, 0, 0], ArrowLeft: [-1, 0, 0], w: [0, 0, 1], W: [0, 0, 1], s: [0, 0, -1], S: [0, 0, -1] };
+
+function liveSend(msg) {
+  const ws = app.live && app.live.ws;
+  if (ws && ws.readyState === WebSocket.OPEN) ws.send(typeof msg === "string" ? msg : JSON.stringify(msg));
+}
+app.liveSend = liveSend;
+
+function startLive(info) {
+  const live = (app.live = {
+    me: null, holders: {}, started: !!info.started, finished: !!info.finished, errors: [], received: {},
+    keys: new Set(), controlled: null, lastVec: null, queue: [], env: null, timeLimit: 0, report: null,
+  });
+  $("live-bar").hidden = false;
+  $("live-control").hidden = false;
+  $("log-label").hidden = true;
+  $("file-label").hidden = true;
+  $("live-info").textContent = `${info.name} · connecting…`;
+  $("live-start").addEventListener("click", () => liveSend({ type: "start" }));
+  $("hijack").addEventListener("click", () => hijackSelected());
+  $("release").addEventListener("click", () => release());
+  return new Promise((resolve) => {
+    const proto = location.protocol === "https:" ? "wss:" : "ws:";
+    const ws = (live.ws = new WebSocket(`${proto}//${location.host}${info.ws}`));
+    ws.addEventListener("open", () => ws.send(JSON.stringify({ type: "connect" })));
+    ws.addEventListener("message", (e) => {
+      let m;
+      try { m = JSON.parse(e.data); } catch (err) { return; }
+      live.received[m.type] = (live.received[m.type] || 0) + 1;
+      if (m.type === "environment") { onEnvironment(m); resolve(); }
+      else if (!live.env) live.queue.push(m); // before the environment: keep for later
+      else onLiveMessage(m);
+    });
+    ws.addEventListener("close", () => {
+      live.closed = true;
+      showMessage("The live server closed the connection (it stopped, or the network went away). Reload to reconnect.");
+      resolve();
+    });
+  });
+}
+
+// Which drones were hijacked at each frame, from the hijack events so far.
+function holdersByFrame(sim, events, T) {
+  const out = Array.from({ length: T }, () => ({}));
+  const open = new Map();
+  const spans = [];
+  for (const e of events) {
+    if (e.type === "hijack_start") open.set(e.uid, [e.t, e.by]);
+    else if (e.type === "hijack_end" && open.has(e.uid)) { spans.push([e.uid, ...open.get(e.uid), e.t]); open.delete(e.uid); }
+  }
+  for (const [uid, [t0, by]] of open) spans.push([uid, t0, by, Infinity]);
+  for (const [uid, t0, by, t1] of spans) {
+    for (let f = sim.frameAt(t0); f < T && sim.times[f] < t1; f++) out[f][uid] = by;
+  }
+  return out;
+}
+
+function onEnvironment(env) {
+  const live = app.live;
+  live.env = env;
+  live.me = env.client;
+  live.holders = { ...(env.hijacked || {}) };
+  live.started = env.started;
+  live.finished = env.finished;
+  live.timeLimit = env.time_limit_s;
+  const N = env.drones.length, M = (env.manned || []).length;
+  const sim = new Simulation({ ...env, events: [] }, N, M, Math.max(64, env.frames.length * 2));
+  for (const fr of env.frames) sim.appendFrame(fr.t, fr.drones, fr.state, fr.manned, fr.cmd_kind, fr.cmd_vel);
+  sim.extendLive(0, []);
+  sim.addEvents(env.events);
+  sim.extendLive(0, holdersByFrame(sim, sim.events, sim.T));
+  sim.bounds = sim._bounds();
+  app.sims = [sim];
+  app.logName = `live: ${env.name}`;
+  app.speed = env.speed;
+  // The page plays at the run's own pace: show it in the speed box.
+  const sp = $("speed");
+  if (![...sp.options].some((o) => Number(o.value) === env.speed)) sp.add(new Option(`${env.speed}×`, String(env.speed)));
+  sp.value = [...sp.options].find((o) => Number(o.value) === env.speed).value;
+  $("log-name").textContent = app.logName;
+  renderSimList();
+  selectSim(0);
+  app.ft = sim.T - 1;
+  updateLiveBar();
+  updateLiveControls();
+  play();
+  for (const m of live.queue.splice(0)) onLiveMessage(m);
+}
+
+function onLiveMessage(m) {
+  const live = app.live, sim = app.sim;
+  if (m.type === "state") {
+    // A frame the environment already held arrives once more: skip it.
+    if (sim.T && m.t <= sim.times[sim.T - 1]) return;
+    sim.appendFrame(m.t, m.drones, m.state, m.manned, m.cmd_kind, m.cmd_vel);
+    sim.extendLive(sim.T - 1, [m.hijacked || {}]);
+    for (const [uid, route] of Object.entries(m.routes || {})) sim.addRoute(sim.index.get(uid), sim.T - 1, route);
+    $("scrub").max = String(sim.T - 1);
+    if (!app.playing) render();
+  } else if (m.type === "event") {
+    sim.addEvents(m.events);
+    for (const e of m.events) if (e.type === "unroutable" && sim.index.has(e.uid)) sim.routeStatus[sim.index.get(e.uid)] = e.status;
+    renderEventList();
+    drawEventStrip();
+  } else if (m.type === "hijacked") {
+    if (m.by) live.holders[m.uid] = m.by;
+    else delete live.holders[m.uid];
+    if (m.by === live.me) {
+      live.controlled = m.uid;
+      app.selected = { kind: "drone", index: sim.index.get(m.uid) };
+    } else if (live.controlled === m.uid) {
+      live.controlled = null;
+      live.lastVec = null;
+    }
+    updateLiveControls();
+    render();
+  } else if (m.type === "started") {
+    live.started = true;
+    updateLiveBar();
+  } else if (m.type === "finished") {
+    live.finished = true;
+    live.report = m.report || null;
+    const r = m.report;
+    updateLiveBar();
+    if (m.error) showMessage(m.error);
+    else if (r) showMessage(`The run is over: ${r.drones_landed} of ${r.drones_total} landed, ${r.drones_dead} dead, losses of separation ${r.losses_of_separation}, NFZ intrusions ${r.nfz_intrusions}.${m.log ? ` Event log: ${m.log}` : ""}`, "info");
+  } else if (m.type === "error") {
+    live.errors.push(m);
+    if (live.errors.length > 50) live.errors.shift();
+    showMessage(`The live server refused a ${m.request || "message"}: ${m.message}`);
+    clearTimeout(live.errorTimer);
+    live.errorTimer = setTimeout(() => showMessage(""), 5000);
+  }
+}
+
+function updateLiveBar() {
+  const live = app.live;
+  const who = Object.keys(live.holders).length;
+  $("live-info").textContent = `${live.env ? live.env.name : ""} · you are ${live.me || "…"} · ${live.finished ? "finished" : live.started ? `running ×${app.speed}` : "waiting for Start"}${who ? ` · ${who} hijacked` : ""}`;
+  $("live-start").disabled = live.started || live.finished;
+}
+
+function updateLiveControls() {
+  const live = app.live, sim = app.sim;
+  if (!live || !sim) return;
+  const sel = app.selected && app.selected.kind === "drone" ? sim.uids[app.selected.index] : null;
+  const holder = sel ? live.holders[sel] : undefined;
+  $("hijack").disabled = !sel || !!holder || !live.started || live.finished;
+  $("hijack").textContent = sel ? `Hijack ${sel}` : "Hijack selected drone";
+  $("release").disabled = !live.controlled;
+  $("release").textContent = live.controlled ? `Release ${live.controlled}` : "Release";
+  $("live-control").classList.toggle("mine", !!live.controlled);
+  updateLiveBar();
+}
+
+function steerVector() {
+  const v = [0, 0, 0];
+  for (const k of app.live.keys) { const d = STEER_KEYS[k]; if (d) { v[0] += d[0]; v[1] += d[1]; v[2] += d[2]; } }
+  return v.map((x) => Math.sign(x));
+}
+
+function sendSteer(uid, force = false) {
+  const live = app.live;
+  const v = steerVector();
+  const key = v.join();
+  if (!force && key === live.lastVec) return;
+  live.lastVec = key;
+  liveSend({ type: "hijackInput", uid, dx: v[0], dy: v[1], dz: v[2] });
+}
+
+function hijackSelected() {
+  const sim = app.sim;
+  if (!app.selected || app.selected.kind !== "drone") return;
+  sendSteer(sim.uids[app.selected.index], true);
+}
+
+function release() {
+  const live = app.live;
+  if (live.controlled) liveSend({ type: "unhijack", uid: live.controlled });
+}
+
+// Keys in live mode: arrows and W/S steer the drone this browser holds; U
+// releases it.  Returns true when the key was used for that.
+function liveKey(e, down) {
+  const live = app.live;
+  if (!live.controlled) return false;
+  if (down && (e.key === "u" || e.key === "U")) { release(); return true; }
+  if (!(e.key in STEER_KEYS)) return false;
+  e.preventDefault();
+  if (down) live.keys.add(e.key); else live.keys.delete(e.key);
+  sendSteer(live.controlled);
+  return true;
 }
 
 main();

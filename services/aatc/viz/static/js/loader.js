@@ -58,7 +58,7 @@ function parseJsonLog(doc, name) {
           throw new LogError(`${where}.frames[${i}].drones[${j}]: expected [lng, lat, alt, ve, vn, vu].`);
         }
       }
-      sim.appendFrame(fr.t, d, fr.state, fr.manned);
+      sim.appendFrame(fr.t, d, fr.state, fr.manned, fr.cmd_kind, fr.cmd_vel);
     });
     return sim.finish();
   });
@@ -84,7 +84,7 @@ function parseCompact(bytes, name) {
   }
   checkVersion(header.log_version, name);
   const data = Math.ceil((16 + hlen) / 8) * 8;
-  const kinds = { float64: Float64Array, float32: Float32Array, int16: Int16Array, uint8: Uint8Array };
+  const kinds = { float64: Float64Array, float32: Float32Array, int16: Int16Array, int8: Int8Array, uint8: Uint8Array };
   const view = (b, what) => {
     const Kind = kinds[b && b.dtype];
     if (!Kind) throw new LogError(`${name}: block ${what} has an unknown type.`);
@@ -110,7 +110,18 @@ function parseCompact(bytes, name) {
     // Centimetres per second on disk; m/s in the model.
     const vel = new Float32Array(vel16.length);
     for (let i = 0; i < vel16.length; i++) vel[i] = vel16[i] / 100;
-    sim.setColumns(view(b.t, "t"), view(b.pos, "pos"), vel, view(b.state, "state"), view(b.manned, "manned"));
+    // The command each drone heard per tick: optional blocks (older logs lack them).
+    let cmdKind = null, cmdVel = null;
+    if (b.cmd_kind && b.cmd_vel) {
+      if (b.cmd_kind.shape.join() !== [T, N].join() || b.cmd_vel.shape.join() !== [T, N, 3].join()) {
+        throw new LogError(`${where}: blocks "cmd_kind" / "cmd_vel" have the wrong shape (expected ${T} x ${N} and ${T} x ${N} x 3).`);
+      }
+      cmdKind = view(b.cmd_kind, "cmd_kind");
+      const cv = view(b.cmd_vel, "cmd_vel");
+      cmdVel = new Float32Array(cv.length);
+      for (let i = 0; i < cv.length; i++) cmdVel[i] = cv[i] / 100;
+    }
+    sim.setColumns(view(b.t, "t"), view(b.pos, "pos"), vel, view(b.state, "state"), view(b.manned, "manned"), cmdKind, cmdVel);
     return sim.finish();
   });
 }

@@ -1,8 +1,9 @@
 // The in-memory model of one simulation: typed columns over ticks, the same
-// whichever way the frames arrived (JSON log, compact log, or -- for live
-// mode later -- state messages over a WebSocket, through appendFrame()).
+// whichever way the frames arrived (JSON log, compact log, or -- in live
+// mode -- state messages over a WebSocket, through appendFrame() and
+// extendLive()).
 
-export const STATUS = ["pending", "flying", "landed", "dead", "stuck", "unrouted", "rogue", "silent"];
+export const STATUS = ["pending", "flying", "landed", "dead", "stuck", "unrouted", "rogue", "silent", "hijacked"];
 export const STATUS_CODE = Object.fromEntries(STATUS.map((s, i) => [s, i]));
 export const STATUS_COLOR = {
   pending: "#9aa0a6",
@@ -13,6 +14,7 @@ export const STATUS_COLOR = {
   unrouted: "#5f6368",
   rogue: "#ff7f0e",
   silent: "#9467bd",
+  hijacked: "#e6007e",
 };
 
 // Events worth a marker on the map and a highlight in the list; the rest
@@ -20,7 +22,7 @@ export const STATUS_COLOR = {
 export const MAJOR_EVENTS = new Set([
   "dead", "nfz_intrusion", "stuck", "timeout", "missed_command", "landed", "landed_off_goal", "replan",
   "unroutable", "no_route", "replan_failed", "telemetry_rejected", "rogue", "lost",
-  "move_start", "silence_start",
+  "move_start", "silence_start", "hijack_start", "hijack_end",
 ]);
 export const EVENT_COLOR = {
   dead: "#d62728", nfz_intrusion: "#b00020", stuck: "#8c564b", timeout: "#8c564b",
@@ -28,7 +30,7 @@ export const EVENT_COLOR = {
   unroutable: "#5f6368", no_route: "#5f6368", replan_failed: "#b00020",
   rogue: "#ff7f0e", move_start: "#ff7f0e", move_end: "#ff7f0e", silence_start: "#9467bd",
   silence_end: "#9467bd", lost: "#9467bd", takeoff: "#1f6fd1", telemetry_rejected: "#e6a800",
-  replan: "#5f6368",
+  replan: "#5f6368", hijack_start: "#e6007e", hijack_end: "#e6007e",
 };
 
 // Battery model of aatc/bench/energy.py (a unit test keeps the two equal).
@@ -42,6 +44,7 @@ export class Simulation {
     this.name = meta.name;
     this.scenario = meta.scenario || {};
     this.stateNames = meta.state_names;
+    this.commandKinds = meta.command_kinds || ["velocity", "land", "hold"];
     this.uids = meta.drones.map((d) => d.uid);
     this.routes = meta.drones.map((d) => d.route || []);
     this.routeStatus = meta.drones.map((d) => d.route_status);
@@ -64,6 +67,9 @@ export class Simulation {
     this.mPerDegLng = (Math.PI / 180) * (WGS84_A / Math.sqrt(w)) * Math.cos(phi);
     this.index = new Map(this.uids.map((u, i) => [u, i]));
     this.mannedIndex = new Map(this.mannedUids.map((u, i) => [u, i]));
+    // Route changes (replans) per drone: [frame, route] in frame order.
+    this.routeChanges = this.uids.map(() => []);
+    this.routeVersionFrames = [];
   }
 
   _grow(cap) {
@@ -78,12 +84,18 @@ export class Simulation {
     this.vel = copy(this.vel, Float32Array, N * 3);
     this.state = copy(this.state, Uint8Array, N);
     this.mannedPos = copy(this.mannedPos, Float64Array, M * 3);
+    this.cmdKind = copy(this.cmdKind, Int8Array, N);
+    if (this.T === 0) this.cmdKind.fill(-1);
+    else this.cmdKind.fill(-1, this.T * N);
+    this.cmdVel = copy(this.cmdVel, Float32Array, N * 3);
+    if (this.status) this.status = copy(this.status, Uint8Array, N);
     this._cap = cap;
   }
 
   // One tick's state. drones: [[lng, lat, alt, ve, vn, vu], ...] (N rows),
-  // state: N codes into stateNames, manned: M rows of [lng, lat, alt] or null.
-  appendFrame(t, drones, state, manned) {
+  // state: N codes into stateNames, manned: M rows of [lng, lat, alt] or null;
+  // cmdKind / cmdVel (optional): the command each drone heard (-1: none).
+  appendFrame(t, drones, state, manned, cmdKind, cmdVel) {
     if (this.T === this._cap) this._grow(this._cap * 2);
     const { N, M, T } = this;
     const [lng0, lat0] = this.origin;
@@ -100,21 +112,113 @@ export class Simulation {
       if (r) { this.mannedPos[k] = r[0] - lng0; this.mannedPos[k + 1] = r[1] - lat0; this.mannedPos[k + 2] = r[2]; }
       else this.mannedPos[k] = this.mannedPos[k + 1] = this.mannedPos[k + 2] = NaN;
     }
+    if (Array.isArray(cmdKind) && Array.isArray(cmdVel)) {
+      this.hasCommands = true;
+      for (let i = 0; i < N; i++) {
+        this.cmdKind[T * N + i] = cmdKind[i];
+        const c = cmdVel[i] || [0, 0, 0], k = (T * N + i) * 3;
+        this.cmdVel[k] = c[0]; this.cmdVel[k + 1] = c[1]; this.cmdVel[k + 2] = c[2];
+      }
+    }
     this.T = T + 1;
   }
 
+  // Live mode: display states for frames [from, T) (hijacked: uids held by
+  // someone at each of them), without the whole-log pass of finish().
+  extendLive(from, hijackedByFrame) {
+    const { N, T } = this;
+    if (!this.status || this.status.length < this._cap * N) {
+      const a = new Uint8Array(this._cap * N);
+      if (this.status) a.set(this.status.subarray(0, Math.min(this.status.length, a.length)));
+      this.status = a;
+    }
+    const code = this.stateNames.map((n) => STATUS_CODE[n] ?? STATUS_CODE.flying);
+    for (let f = from; f < T; f++) {
+      for (let i = 0; i < N; i++) this.status[f * N + i] = code[this.state[f * N + i]];
+      const held = hijackedByFrame[f - from] || {};
+      for (const uid of Object.keys(held)) {
+        const i = this.index.get(uid);
+        if (i !== undefined && this.status[f * N + i] === STATUS_CODE.flying) this.status[f * N + i] = STATUS_CODE.hijacked;
+      }
+    }
+  }
+
+  // Live mode: events of a tick, placed like finish() places them.
+  addEvents(evs) {
+    for (const e of evs) {
+      e.index = this.events.length;
+      e.frame = this.frameAt(e.t);
+      this._place(e);
+      this.events.push(e);
+      if (e.type === "replan" && Array.isArray(e.route)) this.addRoute(this.index.get(e.uid), e.frame, e.route);
+    }
+  }
+
+  // A drone's route from frame f on (a replan), or its first route.
+  addRoute(i, f, route) {
+    if (i === undefined) return;
+    if (!this.routes[i] || !this.routes[i].length) {
+      this.routes[i] = route;
+      if (this.routeStatus[i] === "pending") this.routeStatus[i] = "ok";
+      this.routeVersionFrames.push(f);
+      return;
+    }
+    const ch = this.routeChanges[i];
+    if (ch.length && ch[ch.length - 1][1] === route) return;
+    ch.push([f, route]);
+    this.routeVersionFrames.push(f);
+  }
+
+  // The route drone i follows at frame f: its latest replan by then.
+  routeAt(i, f) {
+    const ch = this.routeChanges[i];
+    let r = this.routes[i];
+    for (let k = 0; k < ch.length && ch[k][0] <= f; k++) r = ch[k][1];
+    return r;
+  }
+
+  // Changes to the drawn routes up to frame f (views rebuild when it moves).
+  routeVersion(f) {
+    let n = 0;
+    for (const x of this.routeVersionFrames) if (x <= f) n++;
+    return n;
+  }
+
+  // The last command drone i heard at or before frame f: {kind, vel, t} or null.
+  lastCommand(i, f) {
+    if (!this.hasCommands) return null;
+    const N = this.N;
+    for (let k = Math.min(f, this.T - 1); k >= 0; k--) {
+      const kind = this.cmdKind[k * N + i];
+      if (kind >= 0) {
+        const q = (k * N + i) * 3;
+        return { kind: this.commandKinds[kind] || String(kind), vel: [this.cmdVel[q], this.cmdVel[q + 1], this.cmdVel[q + 2]], t: this.times[k], frame: k };
+      }
+    }
+    return null;
+  }
+
+  _place(e) {
+    const i = this.index.get(e.uid);
+    const f = Math.min(e.frame, this.T - 1);
+    if (i !== undefined && f >= 0) e.where = this.dronePos(i, f);
+    else if (this.mannedIndex.has(e.uid) && f >= 0) e.where = this.mannedAt(this.mannedIndex.get(e.uid), f);
+    else e.where = null;
+  }
+
   // Columns straight from a compact log (offsets already relative to origin).
-  setColumns(times, pos, vel, state, mannedPos) {
+  setColumns(times, pos, vel, state, mannedPos, cmdKind, cmdVel) {
     this.times = times; this.pos = pos; this.vel = vel; this.state = state; this.mannedPos = mannedPos;
     this.T = times.length;
     this._cap = this.T;
+    if (cmdKind && cmdVel) { this.cmdKind = cmdKind; this.cmdVel = cmdVel; this.hasCommands = true; }
   }
 
   // Called once all frames are in: derived status and event positions.
   finish() {
     const { N, T } = this;
     const code = this.stateNames.map((n) => STATUS_CODE[n] ?? STATUS_CODE.flying);
-    this.status = new Uint8Array(T * N);
+    this.status = new Uint8Array(Math.max(T, this._cap) * N);
     for (let k = 0; k < T * N; k++) this.status[k] = code[this.state[k]];
     // A flying drone inside a scripted move (or flagged rogue by the service)
     // is shown rogue; inside a silence action, silent.
@@ -136,17 +240,17 @@ export class Simulation {
         }
       }
     };
+    // Steered by a person in live mode (logged as hijack_start / hijack_end);
+    // first, so that the service's "rogue" flag for it does not hide it.
+    overlay("hijack_start", ["hijack_end"], STATUS_CODE.hijacked);
     overlay("silence_start", ["silence_end"], STATUS_CODE.silent);
     overlay("rogue", ["cooperative", "lost"], STATUS_CODE.rogue, (e) => e.source === "service");
     overlay("move_start", ["move_end"], STATUS_CODE.rogue);
     this.events.forEach((e, k) => {
       e.index = k;
       e.frame = this.frameAt(e.t);
-      const i = this.index.get(e.uid);
-      const f = Math.min(e.frame, T - 1);
-      if (i !== undefined && f >= 0) e.where = this.dronePos(i, f);
-      else if (this.mannedIndex.has(e.uid) && f >= 0) e.where = this.mannedAt(this.mannedIndex.get(e.uid), f);
-      else e.where = null;
+      this._place(e);
+      if (e.type === "replan" && Array.isArray(e.route)) this.addRoute(this.index.get(e.uid), e.frame, e.route);
     });
     this.bounds = this._bounds();
     return this;
@@ -268,7 +372,7 @@ export class Simulation {
     for (let k = 0; k <= f; k++) {
       const st = this.status[k * this.N + i];
       const v = this.droneVel(i, k);
-      if (st === STATUS_CODE.flying || st === STATUS_CODE.rogue || st === STATUS_CODE.silent) {
+      if (st === STATUS_CODE.flying || st === STATUS_CODE.rogue || st === STATUS_CODE.silent || st === STATUS_CODE.hijacked) {
         const dt = k > 0 ? this.times[k] - this.times[k - 1] : 0;
         const speed = Math.hypot(v[0], v[1], v[2]);
         let accelDotV = 0;
@@ -288,7 +392,7 @@ export class Simulation {
       if (e.t > now) continue;
       if (e.uid === this.uids[i] && e.source === "service") lastCmd = e;
     }
-    return { energyJ: energy, nextGoal: next < goals.length ? next : null, goal: goals.length ? this.goals(i)[Math.min(next, goals.length - 1)] : null, lastService: lastCmd };
+    return { energyJ: energy, command: this.lastCommand(i, f), nextGoal: next < goals.length ? next : null, goal: goals.length ? this.goals(i)[Math.min(next, goals.length - 1)] : null, lastService: lastCmd };
   }
 
   _bounds() {

@@ -89,7 +89,7 @@ export class View2D {
     const tr = this._transform();
     if (!this.tiles._map) this._grid(g, tr, W, H);
     this._nfz(g, tr);
-    this._routes(g, tr, sel);
+    this._routes(g, tr, sel, f);
     this._mannedTracks(g, tr, fl);
     this._trails(g, tr, fl, ft, sel);
     this._events(g, tr, f);
@@ -157,16 +157,17 @@ export class View2D {
     }
   }
 
-  _routes(g, tr, sel) {
+  _routes(g, tr, sel, f) {
     const sim = this.sim;
     g.setLineDash([5, 4]);
     g.strokeStyle = "rgba(60, 64, 67, 0.45)";
     g.lineWidth = 1;
     g.beginPath();
-    sim.routes.forEach((r) => r.forEach((p, k) => (k ? g.lineTo(tr.x(p[0]), tr.y(p[1])) : g.moveTo(tr.x(p[0]), tr.y(p[1])))));
+    // Each drone's route as it stands at this moment (replans included).
+    for (let i = 0; i < sim.N; i++) sim.routeAt(i, f).forEach((p, k) => (k ? g.lineTo(tr.x(p[0]), tr.y(p[1])) : g.moveTo(tr.x(p[0]), tr.y(p[1]))));
     g.stroke();
     if (sel && sel.kind === "drone") {
-      const r = sim.routes[sel.index];
+      const r = sim.routeAt(sel.index, f);
       g.strokeStyle = "#1a73e8";
       g.lineWidth = 2;
       g.beginPath();
@@ -343,14 +344,27 @@ export class View2D {
     g.lineWidth = 3;
     g.strokeStyle = "rgba(255,255,255,0.9)";
     g.fillStyle = "#111";
+    // Live mode: who holds which drone ("yours" for this browser's).
+    const live = this.app.live, holders = live ? live.holders : null;
     for (let i = 0; i < N; i++) {
       const isSel = sel && sel.kind === "drone" && sel.index === i;
       const isFol = fol && fol.kind === "drone" && fol.index === i;
-      if (!labels && !isSel && !isFol) continue;
+      const holder = holders ? holders[sim.uids[i]] : undefined;
+      if (!labels && !isSel && !isFol && !holder) continue;
       const x = scr[i * 2], y = scr[i * 2 + 1];
       if (x < -10 || y < -10 || x > W + 10 || y > H + 10) continue;
-      g.strokeText(sim.uids[i], x + 7, y - 6);
-      g.fillText(sim.uids[i], x + 7, y - 6);
+      const text = holder ? `${sim.uids[i]} · ${holder === live.me ? "yours" : holder}` : sim.uids[i];
+      // Clear of the holder's ring when there is one.
+      const lx = holder ? x + r + 11 : x + 7, ly = holder ? y - r - 4 : y - 6;
+      g.strokeText(text, lx, ly);
+      g.fillText(text, lx, ly);
+      if (holder) {
+        g.save();
+        g.strokeStyle = STATUS_COLOR.hijacked; g.lineWidth = holder === live.me ? 3 : 1.5;
+        g.setLineDash(holder === live.me ? [] : [3, 3]);
+        g.beginPath(); g.arc(x, y, r + 9, 0, 2 * Math.PI); g.stroke();
+        g.restore();
+      }
       if (isSel || isFol) {
         g.save();
         g.strokeStyle = isFol ? "#e8710a" : "#1a73e8"; g.lineWidth = 2;

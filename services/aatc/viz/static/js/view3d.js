@@ -136,13 +136,9 @@ export class View3D {
       this.static.add(new THREE.Mesh(geo, nfzMat));
       this.static.add(new THREE.LineSegments(new THREE.EdgesGeometry(geo), edgeMat));
     }
-    // Planned routes: one merged line buffer.
-    const rp = [];
-    for (const r of sim.routes) for (let k = 1; k < r.length; k++) {
-      const a = this._xyz(...r[k - 1]), c = this._xyz(...r[k]);
-      rp.push(a.x, a.y, a.z, c.x, c.y, c.z);
-    }
-    this.static.add(this._segments(rp, new THREE.LineBasicMaterial({ color: 0x5f6368, transparent: true, opacity: 0.45 })));
+    // Planned routes: one merged line buffer (rebuilt when a route changes).
+    this.routeLines = null;
+    this._buildRoutes(0);
     // Manned tracks.
     const mp = [];
     for (const t of sim.mannedTracks()) for (let k = 1; k < t.length; k++) {
@@ -196,20 +192,8 @@ export class View3D {
     this.manned = new THREE.Points(mg, new THREE.PointsMaterial({ size: 18, sizeAttenuation: false, color: 0xf2b600, map: this.disc, alphaTest: 0.5, transparent: true }));
     this.manned.frustumCulled = false;
     this.static.add(this.manned);
-    const evs = sim.events.filter((e) => e.where && MAJOR_EVENTS.has(e.type));
-    this.majorEvents = evs;
-    this.evPos = new Float32Array(Math.max(1, evs.length) * 3);
-    this.evCol = new Float32Array(Math.max(1, evs.length) * 3);
-    evs.forEach((e, k) => {
-      this._xyz(...e.where).toArray(this.evPos, k * 3);
-      new THREE.Color(EVENT_COLOR[e.type] || "#9aa0a6").toArray(this.evCol, k * 3);
-    });
-    const eg = new THREE.BufferGeometry();
-    eg.setAttribute("position", new THREE.BufferAttribute(this.evPos, 3));
-    eg.setAttribute("color", new THREE.BufferAttribute(this.evCol, 3));
-    this.eventPts = new THREE.Points(eg, new THREE.PointsMaterial({ size: 10, sizeAttenuation: false, vertexColors: THREE.VertexColors }));
-    this.eventPts.frustumCulled = false;
-    this.static.add(this.eventPts);
+    this.eventPts = null;
+    this._buildEvents();
     // Camera: from the south-west, above, looking at the middle.
     const cx = (w + e) / 2, cz = -(s + n) / 2;
     this.controls.target.set(cx, top / 2, cz);
@@ -230,6 +214,44 @@ export class View3D {
     this.resize();
   }
 
+  // The routes as they stand at frame f (replans included).
+  _buildRoutes(f) {
+    const sim = this.sim;
+    if (this.routeLines) { this.static.remove(this.routeLines); this.routeLines.geometry.dispose(); this.routeLines.material.dispose(); }
+    const rp = [];
+    for (let i = 0; i < sim.N; i++) {
+      const r = sim.routeAt(i, f);
+      for (let k = 1; k < r.length; k++) {
+        const a = this._xyz(...r[k - 1]), c = this._xyz(...r[k]);
+        rp.push(a.x, a.y, a.z, c.x, c.y, c.z);
+      }
+    }
+    this.routeLines = this._segments(rp, new THREE.LineBasicMaterial({ color: 0x5f6368, transparent: true, opacity: 0.45 }));
+    this.static.add(this.routeLines);
+    this._routeVer = sim.routeVersion(f);
+  }
+
+  // Event markers (rebuilt when live mode adds events).
+  _buildEvents() {
+    const sim = this.sim;
+    if (this.eventPts) { this.static.remove(this.eventPts); this.eventPts.geometry.dispose(); this.eventPts.material.dispose(); }
+    const evs = sim.events.filter((e) => e.where && MAJOR_EVENTS.has(e.type));
+    this.majorEvents = evs;
+    this.evPos = new Float32Array(Math.max(1, evs.length) * 3);
+    this.evCol = new Float32Array(Math.max(1, evs.length) * 3);
+    evs.forEach((e, k) => {
+      this._xyz(...e.where).toArray(this.evPos, k * 3);
+      new THREE.Color(EVENT_COLOR[e.type] || "#9aa0a6").toArray(this.evCol, k * 3);
+    });
+    const eg = new THREE.BufferGeometry();
+    eg.setAttribute("position", new THREE.BufferAttribute(this.evPos, 3));
+    eg.setAttribute("color", new THREE.BufferAttribute(this.evCol, 3));
+    this.eventPts = new THREE.Points(eg, new THREE.PointsMaterial({ size: 10, sizeAttenuation: false, vertexColors: THREE.VertexColors }));
+    this.eventPts.frustumCulled = false;
+    this.static.add(this.eventPts);
+    this._evCount = sim.events.length;
+  }
+
   _segments(arr, mat, dashed = false) {
     const g = new THREE.BufferGeometry();
     g.setAttribute("position", new THREE.Float32BufferAttribute(arr, 3));
@@ -244,6 +266,8 @@ export class View3D {
     if (!sim || !this.drones) return;
     const N = sim.N, fl = Math.floor(ft);
     const tmp = [0, 0, 0], v = new THREE.Vector3();
+    if (sim.routeVersion(fl) !== this._routeVer) this._buildRoutes(fl);
+    if (sim.events.length !== this._evCount) this._buildEvents();
     for (let i = 0; i < N; i++) {
       sim.dronePosAt(i, ft, tmp);
       this._xyz(tmp[0], tmp[1], tmp[2], v).toArray(this.dronePos, i * 3);
@@ -355,9 +379,15 @@ export class View3D {
       if (vis) el.style.left = `${x}px`, el.style.top = `${y}px`;
       if (text !== undefined) el.textContent = text;
     };
-    this.labelEls.forEach((el, i) => show(el, i));
+    // Live mode: a held drone's label says whose it is.
+    const live = this.app.live;
+    const label = (i) => {
+      const h = live && live.holders[this.sim.uids[i]];
+      return h ? `${this.sim.uids[i]} · ${h === live.me ? "yours" : h}` : this.sim.uids[i];
+    };
+    this.labelEls.forEach((el, i) => show(el, i, live ? label(i) : undefined));
     const sel = this.app.selected;
-    if (sel && sel.kind === "drone" && !this.labelEls[sel.index]) show(this.selLabel, sel.index, this.sim.uids[sel.index]);
+    if (sel && sel.kind === "drone" && !this.labelEls[sel.index]) show(this.selLabel, sel.index, label(sel.index));
     else this.selLabel.style.display = "none";
   }
 

@@ -1,0 +1,7 @@
+"""``python -m loadtest`` (from the repository root): the same as ``aatc loadtest``."""
+
+import sys
+
+from aatc.loadgen.commands import main
+
+sys.exit(main())

@@ -1,0 +1,218 @@
+"""The client library's bulk path: thousands of drones of one process, as arrays.
+
+A ``Drone`` handle declares a Zenoh publisher and a subscriber of its own;
+declaring one costs about 1-3 ms on a 2-core machine, so a process carrying
+10,000 drones would spend half a minute just starting.  A ``Fleet`` keeps the
+**per-drone wire protocol** exactly (each drone registers on its own key,
+puts its telemetry on ``aatc/drone/<uid>/telemetry`` and gets its commands on
+``aatc/drone/<uid>/command``) and shares the bookkeeping instead:
+
+* telemetry is put on each drone's key without a declared publisher (BLOCK
+  congestion control, as the protocol asks), from arrays of positions and
+  velocities;
+* commands come through **one** subscriber on the fleet's uid prefix
+  (``aatc/drone/<prefix>$*/command``); its Zenoh callback only stamps the
+  arrival time and queues the bytes, and ``drain`` decodes and validates
+  them on the caller's thread, dropping invalid, misaddressed and stale ones
+  (the drone rule: a command not newer than the last one taken);
+* registrations run a bounded number at a time.
+
+Every uid of a fleet starts with its prefix, made of characters a key chunk
+keeps as they are (``A-Z a-z 0-9 - _ . ~``).
+"""
+
+from __future__ import annotations
+
+import re
+import threading
+import time
+from collections import Counter
+from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+import zenoh
+
+from aatc.client.core import REGISTER_TIMEOUT_S, Client, ServiceError
+from aatc.wire import keys
+from aatc.wire.messages import Command, RegisterReply, RegisterRequest, Telemetry, WireError
+
+__all__ = ["CommandArrivals", "Fleet"]
+
+_PREFIX_RE = re.compile(r"[A-Za-z0-9._~-]{1,32}")
+
+
+@dataclass(frozen=True)
+class CommandArrivals:
+    """Commands taken by one ``Fleet.drain``, one row each, in arrival order."""
+
+    index: np.ndarray  # (K,) int: the drone's index in the fleet
+    recv_s: np.ndarray  # (K,) float: arrival, time.monotonic() on the Zenoh thread
+    tick_s: np.ndarray  # (K,) float: the command's tick
+    kind: np.ndarray  # (K,) int8: CommandKind
+    vel_enu_mps: np.ndarray  # (K, 3)
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+
+class Fleet:
+    """Many drones of one ``Client``: see the module docstring."""
+
+    def __init__(self, client: Client, prefix: str, uids: Sequence[str]) -> None:
+        if not _PREFIX_RE.fullmatch(prefix):
+            raise ValueError(
+                f"fleet prefix {prefix!r}: 1..32 characters of A-Z a-z 0-9 - _ . ~ (key-safe)"
+            )
+        bad = [u for u in uids if not u.startswith(prefix)]
+        if bad:
+            raise ValueError(f"fleet uids must start with {prefix!r}; these do not: {bad[:5]}")
+        self.client = client
+        self.prefix = prefix
+        self.uids: list[str] = []
+        self.index: dict[str, int] = {}
+        self._tel_keys: list[str] = []
+        self._seq = np.zeros(0, np.int64)
+        self._last_order: list[tuple[int, float, int, int] | None] = []
+        #: Commands dropped by reason (invalid, uid_mismatch, unknown_uid, stale_command).
+        self.drops: Counter[str] = Counter()
+        self._inbox: list[tuple[str, bytes, float]] = []
+        self._lock = threading.Lock()
+        self.add(uids)
+        # The prefix's chunk is the prefix itself (key-safe); ``$*`` matches the rest
+        # of the chunk, so this subscriber hears exactly this fleet's command keys.
+        probe = keys.drone_command(prefix)
+        chunk = keys.uid_chunk(prefix)
+        key_expr = probe.replace(f"/{chunk}/", f"/{chunk}$*/", 1)
+        self._sub = client.session.declare_subscriber(key_expr, self._on_sample)
+
+    def __len__(self) -> int:
+        return len(self.uids)
+
+    def add(self, uids: Sequence[str]) -> np.ndarray:
+        """Add drones (uids starting with the prefix); returns their indices."""
+        start = len(self.uids)
+        for uid in uids:
+            if not uid.startswith(self.prefix):
+                raise ValueError(f"fleet uid {uid!r} does not start with {self.prefix!r}")
+            if uid in self.index:
+                raise ValueError(f"fleet uid {uid!r} is already in the fleet")
+            self.index[uid] = len(self.uids)
+            self.uids.append(uid)
+            self._tel_keys.append(keys.drone_telemetry(uid))
+            self._last_order.append(None)
+        # Numbering starts at the current time in ms, like ``Drone``: a restarted
+        # process counts on upward and the service does not take it for a replay.
+        more = np.full(len(uids), int(time.time() * 1000), np.int64)
+        self._seq = np.concatenate([self._seq, more])
+        return np.arange(start, len(self.uids))
+
+    # --- registration -------------------------------------------------------------
+
+    def register(
+        self,
+        index: Sequence[int] | np.ndarray,
+        waypoints: Sequence[np.ndarray],
+        in_flight: int = 16,
+        timeout_s: float = REGISTER_TIMEOUT_S,
+    ) -> list[RegisterReply | Exception]:
+        """Register drones ``index[j]`` with ``waypoints[j]`` ((K, 3) lng/lat/alt), ``in_flight``
+        at a time; one reply per drone, or the exception (``ServiceError``...) it raised."""
+        idx = [int(i) for i in index]
+        if len(idx) != len(waypoints):
+            raise ValueError("register: one waypoint array per drone")
+        for i in idx:  # a new flight is ordered afresh (the service restarts its seqs too)
+            self._last_order[i] = None
+
+        def one(j: int) -> RegisterReply | Exception:
+            uid = self.uids[idx[j]]
+            req = RegisterRequest(uid, np.asarray(waypoints[j], dtype=np.float64))
+            try:
+                raw = self.client.query(keys.drone_register(uid), req.encode(), timeout_s)
+                return RegisterReply.decode(raw)
+            except (ServiceError, TimeoutError, WireError) as exc:
+                return exc
+
+        if not idx:
+            return []
+        with ThreadPoolExecutor(max_workers=max(1, min(in_flight, len(idx)))) as pool:
+            return list(pool.map(one, range(len(idx))))
+
+    # --- telemetry ------------------------------------------------------------------
+
+    def send_telemetry(
+        self,
+        index: np.ndarray,
+        pos_lla: np.ndarray,
+        vel_enu_mps: np.ndarray,
+        t: float,
+        status: str = "flying",
+    ) -> np.ndarray:
+        """One report per drone ``index[j]`` (position lng/lat/alt, velocity east/north/up);
+        returns the seqs sent."""
+        index = np.asarray(index, np.int64)
+        self._seq[index] += 1
+        seqs = self._seq[index]
+        pos = np.asarray(pos_lla, np.float64).tolist()
+        vel = np.asarray(vel_enu_mps, np.float64).tolist()
+        put = self.client.session.put
+        block = zenoh.CongestionControl.BLOCK
+        t = float(t)
+        for j, (i, seq) in enumerate(zip(index.tolist(), seqs.tolist(), strict=True)):
+            p, v = pos[j], vel[j]
+            msg = Telemetry(self.uids[i], seq, t, (p[0], p[1], p[2]), (v[0], v[1], v[2]), status)
+            put(self._tel_keys[i], msg.encode(), congestion_control=block)
+        return seqs
+
+    # --- commands ---------------------------------------------------------------------
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        # On a Zenoh thread: stamp, copy out and queue; nothing else.
+        item = (str(sample.key_expr), sample.payload.to_bytes(), time.monotonic())
+        with self._lock:
+            self._inbox.append(item)
+
+    def drain(self) -> CommandArrivals:
+        """Decode the commands that arrived since the last call (on the caller's thread)."""
+        with self._lock:
+            items, self._inbox = self._inbox, []
+        idx: list[int] = []
+        recv: list[float] = []
+        tick: list[float] = []
+        kind: list[int] = []
+        vel: list[tuple[float, float, float]] = []
+        for key, payload, arrived in items:
+            try:
+                cmd = Command.decode(payload)
+            except WireError as exc:
+                self.drops[exc.code] += 1
+                continue
+            i = self.index.get(cmd.uid, -1)
+            if i < 0:
+                self.drops["unknown_uid"] += 1
+                continue
+            if keys.uid_from_key(key) != cmd.uid:
+                self.drops["uid_mismatch"] += 1
+                continue
+            order = cmd.order()
+            last = self._last_order[i]
+            if last is not None and order <= last:
+                self.drops["stale_command"] += 1
+                continue
+            self._last_order[i] = order
+            idx.append(i)
+            recv.append(arrived)
+            tick.append(cmd.tick)
+            kind.append(cmd.kind)
+            vel.append(cmd.vel)
+        return CommandArrivals(
+            np.array(idx, np.int64),
+            np.array(recv, np.float64),
+            np.array(tick, np.float64),
+            np.array(kind, np.int8),
+            np.array(vel, np.float64).reshape(-1, 3),
+        )
+
+    def close(self) -> None:
+        self._sub.undeclare()

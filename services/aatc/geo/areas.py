@@ -1,0 +1,208 @@
+"""Which area backend owns a position, and which areas' halos it lies in.
+
+The cluster config (``deploy/cluster.*.json5``, ``docs/cluster.md``) splits
+a served region, a lng/lat box, into geohash cells of one precision and
+assigns every cell to exactly one named area.  A config may assign a whole
+shorter prefix (``gcpv`` covers every precision-5 cell under it).  Loading
+checks the two mistakes that would silently strand drones: a cell of the
+region that no area owns, and a cell that two areas claim.
+
+``AssignmentTable.owners`` and ``halo_areas`` are array work over all rows of
+a telemetry batch: the frontend runs them for every batch it forwards.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from aatc.geo.geohash import cell_bounds, cell_size_deg, encode, is_geohash
+
+__all__ = ["NO_AREA", "AssignmentError", "AssignmentTable"]
+
+#: ``owners`` value of a position no area owns.
+NO_AREA = ""
+#: Metres per degree of latitude (and of longitude at the equator): the halo
+#: test needs only a conservative conversion, not a projection.
+_M_PER_DEG = 111_320.0
+#: Regions larger than this many cells are refused (a typo in the precision).
+MAX_CELLS = 200_000
+
+
+class AssignmentError(ValueError):
+    """A cluster assignment that would leave cells unowned or owned twice."""
+
+
+@dataclass(frozen=True)
+class AssignmentTable:
+    """Cells of ``precision`` inside ``bbox`` (W, S, E, N) -> area names.
+
+    ``version`` is a content hash: nodes compare it to know they agree.
+    """
+
+    precision: int
+    bbox: tuple[float, float, float, float]
+    cells: Mapping[str, str]  # every precision-``precision`` cell of the region -> area
+    halo_m: float
+    version: str = field(default="")
+
+    @classmethod
+    def build(
+        cls,
+        precision: int,
+        bbox: Sequence[float],
+        areas: Mapping[str, Sequence[str]],
+        halo_m: float,
+        where: str = "cluster config",
+    ) -> AssignmentTable:
+        """Expand prefixes to cells and check coverage; errors name the cell and areas."""
+        if not isinstance(precision, int) or isinstance(precision, bool) or not 1 <= precision <= 9:
+            raise AssignmentError(
+                f"{where}: precision must be a whole number 1..9, got {precision!r}"
+            )
+        if len(bbox) != 4 or not all(isinstance(v, int | float) for v in bbox):
+            raise AssignmentError(f"{where}: bbox must be [west, south, east, north] in degrees")
+        w, s, e, n = (float(v) for v in bbox)
+        if not (-180 <= w < e <= 180 and -90 <= s < n <= 90):
+            raise AssignmentError(f"{where}: bbox {list(bbox)} is not a lng/lat box W<E, S<N")
+        if not math.isfinite(halo_m) or halo_m < 0:
+            raise AssignmentError(f"{where}: halo_m must be a finite number >= 0, got {halo_m!r}")
+        if not areas:
+            raise AssignmentError(f"{where}: areas must name at least one area")
+        region = set(_cells_in_bbox((w, s, e, n), precision))
+        owner: dict[str, str] = {}
+        for name, prefixes in areas.items():
+            if not isinstance(name, str) or not name or "/" in name or "*" in name:
+                raise AssignmentError(f"{where}: area name {name!r} must be a non-empty key chunk")
+            if isinstance(prefixes, str) or not isinstance(prefixes, Sequence) or not prefixes:
+                raise AssignmentError(f"{where}: areas.{name} must be a non-empty list of cells")
+            for i, prefix in enumerate(prefixes):
+                if not isinstance(prefix, str) or not is_geohash(prefix) or len(prefix) > precision:
+                    raise AssignmentError(
+                        f"{where}: areas.{name}[{i}] = {prefix!r} is not a geohash of at most "
+                        f"{precision} characters"
+                    )
+                covered = [c for c in region if c.startswith(prefix)]
+                if not covered:
+                    raise AssignmentError(
+                        f"{where}: areas.{name}[{i}] = {prefix!r} lies outside the bbox "
+                        f"{list(bbox)}"
+                    )
+                for c in covered:
+                    other = owner.get(c)
+                    if other is not None:
+                        raise AssignmentError(
+                            f"{where}: cell {c} is assigned twice: to {other!r} and to {name!r}"
+                        )
+                    owner[c] = name
+        missing = sorted(region - owner.keys())
+        if missing:
+            shown = ", ".join(missing[:8]) + (" ..." if len(missing) > 8 else "")
+            raise AssignmentError(
+                f"{where}: {len(missing)} cell(s) of the bbox are assigned to no area: {shown}"
+            )
+        table = cls(precision, (w, s, e, n), dict(sorted(owner.items())), float(halo_m))
+        return cls(table.precision, table.bbox, table.cells, table.halo_m, table._hash())
+
+    # --- lookups ----------------------------------------------------------------
+
+    @property
+    def areas(self) -> tuple[str, ...]:
+        return tuple(sorted(set(self.cells.values())))
+
+    def owners(self, lng: np.ndarray, lat: np.ndarray) -> np.ndarray:
+        """The owning area of each position (``NO_AREA`` outside the region)."""
+        cells = encode(lng, lat, self.precision)
+        return self._lookup(cells)
+
+    def halo_areas(self, lng: np.ndarray, lat: np.ndarray) -> list[set[str]]:
+        """For each position, the *other* areas within ``halo_m`` of it.
+
+        Conservative: the owners of nine probe points (the position and the
+        corners and edge midpoints of a square of half-side ``halo_m``).  A
+        cell is at least as large as the halo in the configs we ship (the
+        loader warns otherwise), so no cell can hide between the probes.
+        """
+        lng = np.asarray(lng, dtype=np.float64)
+        lat = np.asarray(lat, dtype=np.float64)
+        n = len(lng)
+        dlat = self.halo_m / _M_PER_DEG
+        dlng = dlat / np.maximum(np.cos(np.radians(lat)), 1e-6)
+        owners = []
+        for fx in (-1.0, 0.0, 1.0):
+            for fy in (-1.0, 0.0, 1.0):
+                owners.append(self.owners(lng + fx * dlng, lat + fy * dlat))
+        probe = np.stack(owners, axis=1)  # (n, 9)
+        own = probe[:, 4]
+        out: list[set[str]] = [set() for _ in range(n)]
+        # Most rows see only their own area: handle the rest only.
+        for i in np.nonzero((probe != own[:, None]).any(axis=1))[0]:
+            out[i] = {a for a in probe[i] if a != own[i] and a != NO_AREA}
+        return out
+
+    def cell_of(self, lng: float, lat: float) -> str:
+        return str(encode(np.array([lng]), np.array([lat]), self.precision)[0])
+
+    def halo_fits_cells(self) -> bool:
+        """True when every cell is at least ``halo_m`` across (the probes see every cell)."""
+        any_cell = next(iter(self.cells))
+        w, s, e, n = cell_bounds(any_cell)
+        lat = max(abs(self.bbox[1]), abs(self.bbox[3]))
+        width_m = (e - w) * _M_PER_DEG * math.cos(math.radians(lat))
+        return min(width_m, (n - s) * _M_PER_DEG) >= self.halo_m
+
+    # --- wire form ----------------------------------------------------------------
+
+    def to_dict(self) -> dict[str, Any]:
+        by_area: dict[str, list[str]] = {}
+        for c, a in self.cells.items():
+            by_area.setdefault(a, []).append(c)
+        return {
+            "precision": self.precision,
+            "bbox": list(self.bbox),
+            "halo_m": self.halo_m,
+            "areas": by_area,
+            "version": self.version,
+        }
+
+    @classmethod
+    def from_dict(cls, doc: Mapping[str, Any], where: str = "assignment table") -> AssignmentTable:
+        if not isinstance(doc, Mapping):
+            raise AssignmentError(f"{where}: expected a map")
+        for key in ("precision", "bbox", "areas", "halo_m"):
+            if key not in doc:
+                raise AssignmentError(f"{where}: missing {key}")
+        return cls.build(doc["precision"], doc["bbox"], doc["areas"], doc["halo_m"], where)
+
+    # --- details ---------------------------------------------------------------------
+
+    def _lookup(self, cells: np.ndarray) -> np.ndarray:
+        uniq, inv = np.unique(cells, return_inverse=True)
+        names = np.array([self.cells.get(str(c), NO_AREA) for c in uniq], dtype=object)
+        return names[inv].astype(str) if len(cells) else np.zeros(0, str)
+
+    def _hash(self) -> str:
+        doc = {"p": self.precision, "b": self.bbox, "h": self.halo_m, "c": self.cells}
+        return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def _cells_in_bbox(bbox: tuple[float, float, float, float], precision: int) -> list[str]:
+    """Every cell of ``precision`` that overlaps ``bbox``."""
+    w, s, e, n = bbox
+    cw, ch = cell_size_deg(precision)
+    nx = math.floor((e + 180.0) / cw - 1e-9) - math.floor((w + 180.0) / cw) + 1
+    ny = math.floor((n + 90.0) / ch - 1e-9) - math.floor((s + 90.0) / ch) + 1
+    if nx * ny > MAX_CELLS:
+        raise AssignmentError(
+            f"the bbox holds {nx * ny} cells of precision {precision}: more than {MAX_CELLS}"
+        )
+    x0 = (math.floor((w + 180.0) / cw) + 0.5) * cw - 180.0
+    y0 = (math.floor((s + 90.0) / ch) + 0.5) * ch - 90.0
+    gx, gy = np.meshgrid(x0 + cw * np.arange(nx), y0 + ch * np.arange(ny))
+    return sorted(set(encode(gx.ravel(), gy.ravel(), precision).tolist()))

@@ -1,0 +1,187 @@
+"""``aatc loadtest`` (also ``python -m loadtest`` from the repository root)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+__all__ = ["build_parser", "main", "register"]
+
+#: The suite's scenarios, whose London zones the random missions avoid.
+_SCENARIOS = Path(__file__).resolve().parents[3] / "scenarios"
+
+
+def _add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--drones", "-n", type=int, default=1000, help="drones (ramp: the first step)")
+    p.add_argument("--duration", type=float, default=60.0, help="seconds of flight (not ramp)")
+    p.add_argument("--seed", type=int, default=1, help="seed of the random missions")
+    p.add_argument(
+        "--missions",
+        metavar="SCENARIO",
+        help="fly the drones of this scenario file (e.g. from `aatc scenario generate`); "
+        "default: random London missions clear of the suite's no-fly zones",
+    )
+    p.add_argument(
+        "--zones-from",
+        default=str(_SCENARIOS),
+        metavar="DIR",
+        help="scenarios whose London no-fly zones the random missions avoid",
+    )
+    p.add_argument("--box-km", type=float, default=16.0, help="side of the random missions' box")
+    ramp = p.add_argument_group("ramp (raise N until the service falls behind)")
+    ramp.add_argument("--ramp", action="store_true")
+    ramp.add_argument("--ramp-step", type=int, default=2000, help="drones added per step")
+    ramp.add_argument("--ramp-step-s", type=float, default=30.0, help="seconds per step")
+    ramp.add_argument("--ramp-max", type=int, default=40_000, help="stop here")
+    ramp.add_argument(
+        "--ramp-within", type=float, default=0.999, help="a step passes with this share within 1 s"
+    )
+    p.add_argument(
+        "--connect",
+        action="append",
+        metavar="ENDPOINT",
+        help="a running service's router (repeat for every router); default: start a dev node",
+    )
+    p.add_argument("--config", help="Zenoh json5 config file (default: $ZENOH_CONFIG)")
+    p.add_argument(
+        "--keep-env",
+        action="store_true",
+        help="with --connect: do not load the missions' environment (the service keeps its own)",
+    )
+    p.add_argument(
+        "--watch",
+        action="append",
+        default=[],
+        metavar="NAME=PID",
+        help="another process to measure in /proc (e.g. a router of the cluster)",
+    )
+    p.add_argument(
+        "--rt-batch-s",
+        type=float,
+        default=None,
+        help="the dev node's real-time batch period (default: the service's; 1 = the old "
+        "one tick a second)",
+    )
+    p.add_argument("--out", default="out/loadtest", help="directory for loadtest.json and .png")
+    p.add_argument("--quiet", action="store_true", help="no live progress line")
+
+
+def build_parser(prog: str = "python -m loadtest") -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog=prog, description="Real-time load test: N drones at 1 Hz against the service"
+    )
+    _add_arguments(p)
+    return p
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser("loadtest", help="real-time load test: N drones at 1 Hz")
+    _add_arguments(p)
+    p.set_defaults(func=_cmd)
+
+
+def _bad(msg: str) -> Exception:
+    try:
+        from aatc.cli import InputError
+
+        return InputError(msg)
+    except ImportError:  # pragma: no cover
+        return SystemExit(f"loadtest: error: {msg}")
+
+
+def _cmd(args: argparse.Namespace) -> int:
+    from aatc.client.core import ConnectError, ServiceUnavailableError
+    from aatc.loadgen.engine import LoadConfig, LoadError, run_load
+    from aatc.loadgen.missions import (
+        MissionError,
+        RandomCityMissions,
+        ScenarioMissions,
+        suite_zones,
+    )
+    from aatc.loadgen.report import format_summary, write_json, write_plot
+    from aatc.nodes.service import RT_BATCH_S
+
+    if args.drones < 1:
+        raise _bad("--drones must be at least 1")
+    if args.duration <= 0:
+        raise _bad("--duration must be positive")
+    if args.keep_env and not args.connect:
+        raise _bad("--keep-env needs --connect (a dev node starts with no environment)")
+    if args.rt_batch_s is not None and args.connect:
+        raise _bad("--rt-batch-s sets the dev node's period; a --connect service has its own")
+    watch = {}
+    for item in args.watch:
+        name, _, pid = item.partition("=")
+        if not name or not pid.isdigit():
+            raise _bad(f"--watch {item!r}: expected NAME=PID")
+        watch[name] = int(pid)
+    try:
+        if args.missions:
+            source = ScenarioMissions(args.missions)
+        else:
+            source = RandomCityMissions(
+                suite_zones(args.zones_from), seed=args.seed, half_width_m=args.box_km * 500.0
+            )
+    except MissionError as exc:
+        raise _bad(str(exc)) from None
+    quiet = args.quiet or not sys.stdout.isatty()
+    cfg = LoadConfig(
+        drones=args.drones,
+        duration_s=args.duration,
+        seed=args.seed,
+        ramp=args.ramp,
+        ramp_step=args.ramp_step,
+        ramp_step_s=args.ramp_step_s,
+        ramp_max=max(args.ramp_max, args.drones),
+        ramp_within_1s=args.ramp_within,
+        connect=args.connect,
+        config_file=args.config,
+        load_env=not args.keep_env,
+        rt_batch_s=RT_BATCH_S if args.rt_batch_s is None else args.rt_batch_s,
+        watch=watch,
+        progress=None if args.quiet else (_live if not quiet else print),
+    )
+    try:
+        result = run_load(cfg, source)
+    except (LoadError, MissionError, ConnectError, ServiceUnavailableError) as exc:
+        raise _bad(str(exc)) from None
+    if not quiet and not args.quiet:
+        print()
+    out = Path(args.out)
+    j = write_json(result, out / "loadtest.json")
+    png = write_plot(result, out / "loadtest.png")
+    print(format_summary(result))
+    print(f"json: {j}\nplot: {png}")
+    s = result["summary"]
+    return 0 if s["missed"] == 0 and s["losses_of_separation"] == 0 else 1
+
+
+_last_len = 0
+
+
+def _live(line: str) -> None:
+    """One progress line, rewritten in place; other messages on lines of their own."""
+    global _last_len
+    if line.startswith("t="):
+        pad = max(0, _last_len - len(line))
+        sys.stdout.write("\r" + line + " " * pad)
+        _last_len = len(line)
+    else:
+        sys.stdout.write(("\n" if _last_len else "") + line + "\n")
+        _last_len = 0
+    sys.stdout.flush()
+
+
+def main(argv: list[str] | None = None) -> int:
+    from aatc.cli import InputError
+
+    args = build_parser().parse_args(argv)
+    try:
+        return _cmd(args)
+    except InputError as exc:
+        print(f"loadtest: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130

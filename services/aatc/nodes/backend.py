@@ -1,0 +1,511 @@
+"""An area backend: one member (active or backup) of an area pair in the cluster.
+
+``aatc backend --config deploy/cluster.local.json5 --area NAME --role active|backup``
+
+Both members of a pair receive every input (the frontends query both) and
+keep the same ``Area`` model; only the **active** one publishes the tick's
+commands.  Roles live in the members' liveliness tokens
+``aatc/alive/area/<area>/<node>/<role>/<term>``:
+
+* a backup that finds no active token (the active died: a SIGKILLed
+  process's token goes in milliseconds, a frozen one's after its 500 ms
+  lease) promotes itself with ``term`` = highest term seen + 1;
+* an active that sees another active with a higher term (it was frozen and
+  has been replaced) demotes itself to backup and catches up;
+* a member that starts while an active exists starts as backup and takes a
+  snapshot of the active's state (``snapshot`` query) before serving.
+
+Every command carries the term, and the frontends drop batches of a term
+lower than the highest they know for the area, so a resumed old active
+cannot override the new one.
+
+Like the service node, Zenoh callbacks only queue; one worker thread owns
+the ``Area``.  Halo rows (drones of neighbouring areas near the border) are
+ingested as obstacles; after each tick the active sends hand-over records
+(route and progress) of its drones to the areas whose halo they are in, so
+the neighbour can take a drone over the tick it crosses.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from collections import Counter
+from typing import Any
+
+import numpy as np
+import zenoh
+
+from aatc.constants import TICK_S
+from aatc.geo.areas import AssignmentTable
+from aatc.reactive.constants import ConstantsBook, ConstantsError
+from aatc.scenario.io import ScenarioError, parse_scenario
+from aatc.service.area import Area, DroneStatus
+from aatc.service.environment import Environment
+from aatc.service.types import CommandBatch, Registration, TelemetryBatch
+from aatc.wire import keys
+from aatc.wire.cluster import (
+    AreaEnv,
+    AreaRows,
+    AreaTick,
+    CommandBatchMsg,
+    HandoverMsg,
+    MemberReply,
+    SnapshotReply,
+)
+from aatc.wire.messages import (
+    EnvReply,
+    EnvRequest,
+    ErrorReply,
+    IngestReply,
+    RegisterReply,
+    RegisterRequest,
+    TickReply,
+    WireError,
+)
+from aatc.wire.seq import SeqFilter
+
+__all__ = ["AreaMember", "command_seq"]
+
+log = logging.getLogger("aatc.nodes.backend")
+
+#: How long a starting member looks for an active one before it serves alone.
+DISCOVER_S = 1.0
+SNAPSHOT_TIMEOUT_S = 10.0
+
+
+def command_seq(t: float) -> int:
+    """The seq of every command of tick ``t``: both members, and every area, agree."""
+    return round(t / TICK_S) + 1
+
+
+class AreaMember:
+    """Serve area ``area`` in role ``role`` on ``session`` until ``close``."""
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        table: AssignmentTable,
+        area: str,
+        role: str,
+        node_id: str,
+    ) -> None:
+        if area not in table.areas:
+            raise ValueError(
+                f"area {area!r} is not in the assignment table (areas: {', '.join(table.areas)})"
+            )
+        if role not in keys.ROLES:
+            raise ValueError(f"role must be active or backup, got {role!r}")
+        self.session = session
+        self.table = table
+        self.area = area
+        self.node_id = node_id
+        self.role = role
+        self.term = 1 if role == "active" else 0
+        self.drops: Counter[str] = Counter()
+        self.served: Counter[str] = Counter()
+        self._inbox: queue.SimpleQueue[tuple[Any, ...] | None] = queue.SimpleQueue()
+        self._stop = threading.Event()
+        # Worker-owned state.
+        self._area_core: Area | None = None
+        self._env_req: EnvRequest | None = None
+        self._epoch = 0
+        self._seq = SeqFilter()
+        self._last_tick = -np.inf
+        self._last_batch: tuple[float, CommandBatch] | None = None
+        self._halo_of: dict[str, tuple[str, ...]] = {}
+        self._sent: dict[tuple[str, str], tuple[int, int]] = {}
+        self._events: list[dict[str, Any]] = []
+        # Other members, from their liveliness tokens: key -> (node, role, term).
+        self._members: dict[str, tuple[str, str, int]] = {}
+        self._members_lock = threading.Lock()
+        #: The highest term any member of the pair has announced: a promotion goes above it.
+        self._highest_term = self.term
+
+        put = self._inbox.put
+        self._live_sub = session.liveliness().declare_subscriber(
+            keys.alive_area_all(area), self._on_alive, history=True
+        )
+        self._join()
+        self._token = session.liveliness().declare_token(self._token_key())
+        block = zenoh.CongestionControl.BLOCK
+        self._cmd_pub = session.declare_publisher(
+            keys.area_key(area, "cmd"), congestion_control=block
+        )
+        self._handover_pubs: dict[str, zenoh.Publisher] = {}
+        self._entities = [
+            session.declare_subscriber(
+                keys.area_key(area, "handover"), lambda s: put(("handover", s.payload.to_bytes()))
+            ),
+            *(
+                session.declare_queryable(
+                    keys.area_key(area, kind), lambda q, k=kind: put(("q", k, q)), complete=False
+                )
+                for kind in ("env", "register", "ingest", "tick", "takeover", "snapshot")
+            ),
+        ]
+        self._thread = threading.Thread(target=self._run, name=f"aatc-{node_id}", daemon=True)
+        self._thread.start()
+        log.info("area %s: member %s serving as %s, term %d", area, node_id, self.role, self.term)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._inbox.put(None)
+        self._thread.join(5.0)
+        for ent in self._entities:
+            ent.undeclare()
+        self._token.undeclare()
+        self._live_sub.undeclare()
+
+    # --- membership ------------------------------------------------------------------
+
+    def _token_key(self) -> str:
+        return keys.alive_area(self.area, self.node_id, self.role, self.term)
+
+    def _on_alive(self, sample: zenoh.Sample) -> None:
+        # On a Zenoh thread: update the view and wake the worker; nothing else.
+        key = str(sample.key_expr)
+        parsed = keys.parse_alive_area(key)
+        if parsed is None or parsed[1] == self.node_id:
+            return
+        with self._members_lock:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._members[key] = (parsed[1], parsed[2], parsed[3])
+                self._highest_term = max(self._highest_term, parsed[3])
+            else:
+                self._members.pop(key, None)
+        self._inbox.put(("members",))
+
+    def _others(self) -> list[tuple[str, str, int]]:
+        with self._members_lock:
+            return list(self._members.values())
+
+    def _active_other(self) -> tuple[str, str, int] | None:
+        actives = [m for m in self._others() if m[1] == "active"]
+        return max(actives, key=lambda m: m[2]) if actives else None
+
+    def _set_role(self, role: str, term: int) -> None:
+        if (role, term) == (self.role, self.term):
+            return
+        self.role, self.term = role, term
+        old = self._token
+        self._token = self.session.liveliness().declare_token(self._token_key())
+        old.undeclare()
+        log.warning("area %s: member %s is now %s, term %d", self.area, self.node_id, role, term)
+
+    def _join(self) -> None:
+        """Start as backup behind an existing active, with its state."""
+        deadline = time.monotonic() + DISCOVER_S
+        while time.monotonic() < deadline and self._active_other() is None:
+            time.sleep(0.05)
+        other = self._active_other()
+        if other is None:
+            if self.role == "backup":
+                log.info(
+                    "area %s: no active member found; %s waits as backup", self.area, self.node_id
+                )
+            return
+        self.role, self.term = "backup", other[2]
+        self._catch_up()
+
+    def _catch_up(self) -> None:
+        """Take the active's whole state (a restarted or demoted member)."""
+        try:
+            replies = self.session.get(
+                keys.area_key(self.area, "snapshot"),
+                payload=b"",
+                target=zenoh.QueryTarget.ALL,
+                # Every reply as it comes: this member's own queryable cannot
+                # answer while it waits here, so never wait for all of them.
+                consolidation=zenoh.ConsolidationMode.NONE,
+                timeout=SNAPSHOT_TIMEOUT_S,
+            )
+            for reply in replies:
+                if reply.ok is None:
+                    continue
+                try:
+                    snap = SnapshotReply.decode(reply.ok.payload.to_bytes())
+                except WireError as exc:
+                    log.warning("area %s: bad snapshot reply: %s", self.area, exc)
+                    continue
+                if snap.node == self.node_id:
+                    continue
+                self._load_env(snap.env, snap.epoch)
+                assert self._area_core is not None
+                self._area_core.import_state(snap.state)
+                self._last_tick = snap.last_tick
+                self.term = max(self.term, snap.term)
+                log.info(
+                    "area %s: %s caught up from %s (%d drones, tick %g)",
+                    self.area, self.node_id, snap.node, len(snap.state["uids"]), snap.last_tick,
+                )  # fmt: skip
+                return
+        except Exception:
+            log.exception("area %s: catching up failed; serving from an empty state", self.area)
+
+    def _check_roles(self) -> None:
+        """Promote a backup without an active; demote an active that was replaced."""
+        other = self._active_other()
+        with self._members_lock:
+            highest = max(self._highest_term, self.term)
+        if self.role == "backup" and other is None:
+            self._set_role("active", highest + 1)
+            with self._members_lock:
+                self._highest_term = self.term
+        elif (
+            self.role == "active"
+            and other is not None
+            and (other[2], other[0])
+            > (
+                self.term,
+                self.node_id,
+            )
+        ):
+            # Replaced while frozen or cut off (equal terms: the node name decides,
+            # so that two actives can never both stay).
+            self._set_role("backup", other[2])
+            self._catch_up()
+
+    # --- the worker -------------------------------------------------------------------
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                item = self._inbox.get(timeout=0.5)
+            except queue.Empty:
+                continue
+            if item is None:
+                return
+            try:
+                self._handle(item)
+            except Exception:
+                log.exception("area %s: internal error (still serving)", self.area)
+
+    def _handle(self, item: tuple[Any, ...]) -> None:
+        if item[0] == "members":
+            self._check_roles()
+            return
+        if item[0] == "handover":
+            self._on_handover(item[1])
+            return
+        _, kind, query = item
+        with query:
+            payload = query.payload.to_bytes() if query.payload is not None else b""
+            try:
+                if kind == "snapshot":
+                    if self.role != "active" or self._area_core is None or self._env_req is None:
+                        return  # only the active answers; the querier takes its reply
+                    out = self._snapshot().encode()
+                    query.reply(query.key_expr, out)
+                    return
+                body, published = self._answer(kind, payload)
+                reply = MemberReply(self.area, self.node_id, self.role, self.term, body, published)
+                query.reply(query.key_expr, reply.encode())
+            except WireError as exc:
+                self.drops[exc.code] += 1
+                log.warning("area %s: refused a %s query: %s", self.area, kind, exc.message)
+                query.reply_err(ErrorReply.of(exc).encode())
+
+    def _answer(self, kind: str, payload: bytes) -> tuple[bytes, bool]:
+        if kind == "env":
+            return self._on_env(payload), False
+        if kind == "register":
+            return self._on_register(payload), False
+        if kind == "ingest":
+            return self._on_ingest(payload), False
+        if kind == "tick":
+            return self._on_tick(payload)
+        return self._on_takeover(payload)
+
+    def _need(self, epoch: int | None = None) -> Area:
+        if self._area_core is None:
+            raise WireError("not_ready", f"area {self.area}: no environment loaded")
+        if epoch is not None and epoch != self._epoch:
+            raise WireError(
+                "session", f"area {self.area}: session {epoch} is not the current {self._epoch}"
+            )
+        return self._area_core
+
+    # --- environment and registration ---------------------------------------------------
+
+    def _on_env(self, payload: bytes) -> bytes:
+        msg = AreaEnv.decode(payload)
+        self._load_env(msg.env, msg.epoch)
+        self.served["environments"] += 1
+        return EnvReply(msg.epoch, self._env_name, msg.env.clock, self.node_id, self.term).encode()
+
+    def _load_env(self, req: EnvRequest, epoch: int) -> None:
+        try:
+            scenario = parse_scenario(req.scenario, source="env.scn")
+            constants = (
+                ConstantsBook.from_dict(req.constants, "env.apf")
+                if req.constants
+                else ConstantsBook()
+            )
+            env = Environment.from_scenario(scenario)
+        except (ScenarioError, ConstantsError, ValueError) as exc:
+            raise WireError("invalid", str(exc)) from None
+        self._area_core = Area(env, constants=constants)
+        self._env_req = req
+        self._env_name = scenario.name
+        self._epoch = epoch
+        self._seq.clear()
+        self._last_tick = -np.inf
+        self._last_batch = None
+        self._halo_of.clear()
+        self._sent.clear()
+        self._events.clear()
+
+    def _on_register(self, payload: bytes) -> bytes:
+        area = self._need()
+        req = RegisterRequest.decode(payload)
+        res = area.register(
+            Registration(req.uid, req.waypoints, time_s=req.t, drone_class=req.drone_class)
+        )
+        events = area.drain_events()
+        if not res.accepted:
+            raise WireError("refused", res.message)
+        self._seq.reset(req.uid)
+        self.served["registrations"] += 1
+        return RegisterReply(
+            req.uid, True, res.status, res.message, res.route, res.route_length_m, events
+        ).encode()
+
+    # --- telemetry -----------------------------------------------------------------------
+
+    def _on_ingest(self, payload: bytes) -> bytes:
+        msg = AreaRows.decode(payload)
+        area = self._need(msg.epoch)
+        fresh = np.array(
+            [self._seq.check(u, int(s)) is None for u, s in zip(msg.uids, msg.seq, strict=True)],
+            bool,
+        )
+        idx = np.nonzero(fresh)[0]
+        batch = TelemetryBatch(
+            tuple(msg.uids[i] for i in idx), msg.time_s[idx], msg.pos[idx], msg.vel[idx]
+        )
+        rep = area.ingest(batch, owned=msg.owned[idx])
+        refused = {u for u, _ in rep.rejected}
+        for i in idx:
+            uid = msg.uids[i]
+            if uid not in refused:
+                self._seq.accept(uid, int(msg.seq[i]))
+            if msg.owned[i]:
+                # Leaving a neighbour's halo: it forgets the drone in time, so a
+                # record must go again when the drone comes back.
+                for gone in set(self._halo_of.get(uid, ())) - set(msg.halo[i]):
+                    self._sent.pop((uid, gone), None)
+                self._halo_of[uid] = msg.halo[i]
+            elif uid in self._halo_of:
+                # Handed over: its records now come from the new owner only.
+                for other in self._halo_of.pop(uid):
+                    self._sent.pop((uid, other), None)
+        self._events.extend(area.drain_events())
+        owned = {msg.uids[i] for i in np.nonzero(msg.owned)[0]}
+        rejected = [(u, why) for u, why in rep.rejected if u in owned]
+        rejected += [
+            (msg.uids[i], "replayed or out-of-order seq") for i in np.nonzero(~fresh & msg.owned)[0]
+        ]
+        self.served["rows"] += len(msg.uids)
+        return IngestReply(msg.t, len(owned) - len(rejected), tuple(rejected)).encode()
+
+    def _on_handover(self, payload: bytes) -> None:
+        try:
+            msg = HandoverMsg.decode(payload)
+            area = self._need(msg.epoch)
+        except WireError as exc:
+            self.drops[exc.code] += 1
+            log.warning("area %s: hand-over message dropped: %s", self.area, exc.message)
+            return
+        for rec in msg.records:
+            if not area.import_record(rec):
+                log.debug(
+                    "area %s: record of %s from %s not taken", self.area, rec["uid"], msg.source
+                )
+        self._events.extend(area.drain_events())
+        self.served["handover_records"] += len(msg.records)
+
+    # --- ticks ---------------------------------------------------------------------------
+
+    def _on_tick(self, payload: bytes) -> tuple[bytes, bool]:
+        msg = AreaTick.decode(payload)
+        area = self._need(msg.epoch)
+        if msg.t <= self._last_tick:
+            raise WireError(
+                "out_of_order", f"area {self.area}: tick {msg.t:g} is not after {self._last_tick:g}"
+            )
+        self._last_tick = msg.t
+        cmds = area.tick(msg.t)
+        self._events.extend(area.drain_events())
+        self._last_batch = (msg.t, cmds)
+        self.served["ticks"] += 1
+        # A backup alone commands at once: the active is gone.
+        self._check_roles()
+        published = self.role == "active"
+        if published:
+            self._publish(cmds)
+            self._send_handovers(area)
+        seq = command_seq(msg.t)
+        events, self._events = self._events, []
+        body = TickReply(msg.t, tuple((u, seq) for u in cmds.uids), events).encode()
+        return body, published
+
+    def _on_takeover(self, payload: bytes) -> tuple[bytes, bool]:
+        """The tick ran but no active published: command it now if the active is gone."""
+        msg = AreaTick.decode(payload)
+        self._need(msg.epoch)
+        self._check_roles()
+        if self.role != "active" or self._last_batch is None or self._last_batch[0] != msg.t:
+            return TickReply(msg.t, ()).encode(), False
+        cmds = self._last_batch[1]
+        self._publish(cmds)
+        assert self._area_core is not None
+        self._send_handovers(self._area_core)
+        seq = command_seq(msg.t)
+        return TickReply(msg.t, tuple((u, seq) for u in cmds.uids)).encode(), True
+
+    def _publish(self, cmds: CommandBatch) -> None:
+        n = len(cmds.uids)
+        msg = CommandBatchMsg(
+            self.area, self.node_id, self.term, self._epoch, float(cmds.tick_s), tuple(cmds.uids),
+            np.full(n, command_seq(cmds.tick_s), np.int64), cmds.kind, cmds.vel_enu_mps,
+            cmds.next_waypoint, cmds.waypoint_index, tuple(cmds.reason),
+        )  # fmt: skip
+        self._cmd_pub.put(msg.encode())
+        self.served["commands"] += n
+
+    def _send_handovers(self, area: Area) -> None:
+        """Route records of this area's drones to the areas whose halo they are in."""
+        out: dict[str, list[dict[str, Any]]] = {}
+        for uid, halo in self._halo_of.items():  # drones near a border only
+            if not halo:
+                continue
+            status = area.status_of(uid)
+            if status == DroneStatus.HALO:
+                continue
+            ver = area.record_version(uid)
+            terminal = status in (DroneStatus.LANDED, DroneStatus.LOST)
+            for other in halo:
+                if self._sent.get((uid, other)) != ver or terminal:
+                    out.setdefault(other, []).append(area.handover_record(uid))
+                    self._sent[(uid, other)] = ver
+            if terminal:
+                self._halo_of[uid] = ()
+        for other, records in out.items():
+            pub = self._handover_pubs.get(other)
+            if pub is None:
+                pub = self.session.declare_publisher(
+                    keys.area_key(other, "handover"),
+                    congestion_control=zenoh.CongestionControl.BLOCK,
+                )
+                self._handover_pubs[other] = pub
+            pub.put(HandoverMsg(self.area, self._epoch, tuple(records)).encode())
+
+    def _snapshot(self) -> SnapshotReply:
+        assert self._area_core is not None and self._env_req is not None
+        return SnapshotReply(
+            self.area, self.node_id, self.term, self._epoch, self._env_req,
+            self._area_core.export_state(), float(max(self._last_tick, -1e9)),
+        )  # fmt: skip

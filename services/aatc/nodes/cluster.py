@@ -1,0 +1,355 @@
+"""The local cluster: its config file, the assignment service, and the launcher.
+
+A cluster config (``deploy/cluster.local.json5``; ``docs/cluster.md``)::
+
+    {
+      routers: ["tcp/127.0.0.1:7611", "tcp/127.0.0.1:7612"],
+      frontends: ["fe-1", "fe-2"],
+      planners: ["planner-1", "planner-2"],
+      lease_ms: 500,            // lease of every watched process (failure detection)
+      precision: 5,             // geohash precision of the cells
+      bbox: [W, S, E, N],       // the served region: every cell in it is assigned once
+      halo_m: 400,              // how far beyond its border an area sees traffic
+      areas: { a1: ["gcpuu", ...], ... },
+    }
+
+The routers serve the assignment table on ``aatc/assign/table``; every other
+node fetches it from there (``fetch_table``).  ``ClusterLauncher`` starts
+every node as its own process (``aatc cluster up``), logs under one folder,
+and records their pids in ``<logs>/cluster.json`` for ``down`` and ``status``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import json5
+import zenoh
+
+from aatc.geo.areas import AssignmentError, AssignmentTable
+from aatc.nodes.config import ConfigError
+from aatc.wire import keys
+
+__all__ = [
+    "AssignmentServer",
+    "ClusterConfig",
+    "ClusterLauncher",
+    "fetch_table",
+    "member_extra",
+]
+
+DEFAULT_CONFIG = "deploy/cluster.local.json5"
+_KEYS = {
+    "routers", "frontends", "planners", "store", "lease_ms", "precision", "bbox", "halo_m", "areas",
+}  # fmt: skip
+
+
+@dataclass(frozen=True)
+class ClusterConfig:
+    path: str
+    routers: tuple[str, ...]
+    frontends: tuple[str, ...]
+    planners: tuple[str, ...]
+    lease_ms: int
+    table: AssignmentTable
+    #: The planners' patch store (``aatc precompute``), if any.
+    store: str | None = None
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> ClusterConfig:
+        where = str(path)
+        try:
+            with open(path, encoding="utf-8") as fh:
+                doc = json5.load(fh)
+        except OSError as exc:
+            raise ConfigError(f"{where}: cannot read the cluster config: {exc.strerror}") from None
+        except ValueError as exc:
+            raise ConfigError(f"{where}: invalid json5: {exc}") from None
+        return cls.from_dict(doc, where)
+
+    @classmethod
+    def from_dict(cls, doc: Any, where: str = "cluster config") -> ClusterConfig:
+        if not isinstance(doc, Mapping):
+            raise ConfigError(f"{where}: must hold an object")
+        unknown = sorted(set(doc) - _KEYS)
+        if unknown:
+            raise ConfigError(f"{where}: unknown key(s) {', '.join(unknown)}")
+        for key in ("routers", "areas", "precision", "bbox"):
+            if key not in doc:
+                raise ConfigError(f"{where}: missing {key}")
+
+        def names(key: str, default: Sequence[str]) -> tuple[str, ...]:
+            v = doc.get(key, list(default))
+            if not isinstance(v, list) or not all(isinstance(x, str) and x for x in v):
+                raise ConfigError(f"{where}: {key} must be a list of non-empty strings")
+            if len(set(v)) != len(v):
+                raise ConfigError(f"{where}: {key} lists a name twice")
+            return tuple(v)
+
+        routers = names("routers", ())
+        if not routers:
+            raise ConfigError(f"{where}: routers must list at least one endpoint")
+        lease = doc.get("lease_ms", 500)
+        if not isinstance(lease, int) or isinstance(lease, bool) or not 100 <= lease <= 60_000:
+            raise ConfigError(f"{where}: lease_ms must be a whole number 100..60000, got {lease!r}")
+        try:
+            table = AssignmentTable.build(
+                doc["precision"], doc["bbox"], doc["areas"], float(doc.get("halo_m", 400)), where
+            )
+        except (AssignmentError, TypeError) as exc:
+            raise ConfigError(str(exc)) from None
+        store = doc.get("store")
+        if store is not None and (not isinstance(store, str) or not store):
+            raise ConfigError(f"{where}: store must be a directory path, got {store!r}")
+        return cls(
+            where,
+            routers,
+            names("frontends", ("fe-1",)),
+            names("planners", ()),
+            lease,
+            table,
+            store,
+        )
+
+
+def member_extra(lease_ms: int) -> dict[str, Any]:
+    """Zenoh config of a watched process: its own lease, so a frozen one is noticed fast."""
+    return {"transport": {"link": {"tx": {"lease": lease_ms, "keep_alive": 4}}}}
+
+
+class AssignmentServer:
+    """Serve the assignment table on ``aatc/assign/table`` (hosted by each router)."""
+
+    def __init__(self, session: zenoh.Session, table: AssignmentTable) -> None:
+        self._payload = json.dumps(table.to_dict()).encode()
+        self._q = session.declare_queryable(keys.ASSIGN_TABLE, self._on_query, complete=True)
+
+    def _on_query(self, query: zenoh.Query) -> None:
+        # Answering from the callback is safe here: a reply is a local send, no wait.
+        with query:
+            query.reply(query.key_expr, self._payload)
+
+    def close(self) -> None:
+        self._q.undeclare()
+
+
+def fetch_table(session: zenoh.Session, timeout_s: float = 10.0) -> AssignmentTable:
+    """The live assignment table, from the routers (retried until ``timeout_s``)."""
+    deadline = time.monotonic() + timeout_s
+    last = "no router answered"
+    while time.monotonic() < deadline:
+        for reply in session.get(keys.ASSIGN_TABLE, timeout=2.0):
+            if reply.ok is None:
+                continue
+            try:
+                doc = json.loads(reply.ok.payload.to_bytes())
+                return AssignmentTable.from_dict(doc, f"{keys.ASSIGN_TABLE} reply")
+            except (ValueError, AssignmentError) as exc:
+                last = str(exc)
+        time.sleep(0.2)
+    raise ConfigError(f"cannot read the assignment table from {keys.ASSIGN_TABLE}: {last}")
+
+
+# --- the launcher ------------------------------------------------------------------------
+
+
+@dataclass
+class Proc:
+    name: str
+    role: str
+    argv: list[str]
+    pid: int = 0
+
+
+class ClusterLauncher:
+    """Start, stop and inspect a local cluster: each node its own process."""
+
+    def __init__(self, config_path: str, logs: str | os.PathLike[str]) -> None:
+        self.config_path = str(config_path)
+        self.config = ClusterConfig.load(config_path)
+        self.logs = Path(logs)
+        self.state_file = self.logs / "cluster.json"
+
+    def plan(self) -> list[Proc]:
+        """Every process of the cluster, in start order."""
+        aatc = [sys.executable, "-m", "aatc.cli"]
+        cfg = ["--config", self.config_path]
+        procs = [
+            Proc(f"router-{i + 1}", "router", [*aatc, "cluster-router", *cfg, "--index", str(i)])
+            for i in range(len(self.config.routers))
+        ]
+        for area in self.config.table.areas:
+            for role, suffix in (("active", "a"), ("backup", "b")):
+                name = f"{area}-{suffix}"
+                procs.append(
+                    Proc(
+                        name,
+                        f"backend:{area}:{role}",
+                        [*aatc, "backend", *cfg, "--area", area, "--role", role, "--node", name],
+                    )
+                )
+        for fe in self.config.frontends:
+            procs.append(Proc(fe, "frontend", [*aatc, "frontend", *cfg, "--node", fe]))
+        store = ["--store", self.config.store] if self.config.store else []
+        for pl in self.config.planners:
+            procs.append(
+                Proc(pl, "planner", [*aatc, "planner", *self._connect_args(), *store, "--node", pl])
+            )
+        return procs
+
+    def _connect_args(self) -> list[str]:
+        out = []
+        for r in self.config.routers:
+            out += ["--connect", r]
+        return out
+
+    def up(self, wait_s: float = 60.0) -> list[Proc]:
+        if self.state_file.exists() and any(_alive(p["pid"]) for p in self._state()):
+            raise ConfigError(
+                f"a cluster is already running from {self.state_file}: `aatc cluster down` first"
+            )
+        self.logs.mkdir(parents=True, exist_ok=True)
+        procs = self.plan()
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        for i, p in enumerate(procs):
+            log = open(self.logs / f"{p.name}.log", "ab")  # noqa: SIM115 (the child owns it)
+            child = subprocess.Popen(
+                p.argv, stdout=log, stderr=subprocess.STDOUT, env=env, start_new_session=True
+            )
+            log.close()
+            p.pid = child.pid
+            if p.role == "router" and i == len(self.config.routers) - 1:
+                time.sleep(0.5)  # let the routers listen before the clients connect
+            if p.role.endswith(":active"):
+                time.sleep(0.3)  # the active first, so that its pair's backup finds it
+        self._save(procs)
+        self.wait_ready(wait_s)
+        return procs
+
+    def wait_ready(self, wait_s: float) -> None:
+        """Until every node's liveliness token is up (or raise, naming the missing ones)."""
+        from aatc.nodes.config import zenoh_config
+
+        deadline = time.monotonic() + wait_s
+        want = {f"fe:{fe}" for fe in self.config.frontends}
+        want |= {f"planner:{pl}" for pl in self.config.planners}
+        want |= {f"area:{a}" for a in self.config.table.areas}
+        config = zenoh_config("client", connect=list(self.config.routers))
+        missing = want
+        session = None
+        while session is None:
+            try:
+                session = zenoh.open(config)
+            except Exception as exc:  # the routers are still starting
+                if time.monotonic() > deadline:
+                    raise ConfigError(f"no cluster router is reachable: {exc}") from None
+                time.sleep(0.3)
+        with session as s:
+            while time.monotonic() < deadline:
+                seen = set()
+                for reply in s.liveliness().get("aatc/alive/**", timeout=2.0):
+                    if reply.ok is None:
+                        continue
+                    key = str(reply.ok.key_expr)
+                    fe = keys.parse_alive_fe(key)
+                    if fe:
+                        seen.add(f"fe:{fe}")
+                    if key.startswith(keys.PREFIX + "/alive/planner/"):
+                        seen.add("planner:" + key.rsplit("/", 1)[-1])
+                    member = keys.parse_alive_area(key)
+                    if member and member[2] == "active":
+                        seen.add(f"area:{member[0]}")
+                missing = want - seen
+                if not missing:
+                    return
+                dead = [p["name"] for p in self._state() if not _alive(p["pid"])]
+                if dead:
+                    raise ConfigError(
+                        f"cluster node(s) exited at start: {', '.join(dead)} "
+                        f"(see {self.logs}/<name>.log)"
+                    )
+                time.sleep(0.3)
+        raise ConfigError(f"cluster not ready after {wait_s:g} s: missing {sorted(missing)}")
+
+    def down(self) -> int:
+        procs = self._state()
+        for p in procs:
+            _signal(p["pid"], signal.SIGTERM)
+        deadline = time.monotonic() + 5.0
+        while time.monotonic() < deadline and any(_alive(p["pid"]) for p in procs):
+            time.sleep(0.1)
+        for p in procs:
+            _signal(p["pid"], signal.SIGKILL)
+        if self.state_file.exists():
+            self.state_file.unlink()
+        return len(procs)
+
+    def status(self) -> list[dict[str, Any]]:
+        return [{**p, "alive": _alive(p["pid"])} for p in self._state()]
+
+    def pid_of(self, name: str) -> int:
+        for p in self._state():
+            if p["name"] == name:
+                return int(p["pid"])
+        raise KeyError(name)
+
+    def restart(self, name: str) -> int:
+        """Start node ``name`` again (after a drill killed it); returns its new pid."""
+        procs = self._state()
+        for p in procs:
+            if p["name"] == name:
+                log = open(self.logs / f"{name}.log", "ab")  # noqa: SIM115
+                child = subprocess.Popen(
+                    p["argv"],
+                    stdout=log,
+                    stderr=subprocess.STDOUT,
+                    env={**os.environ, "PYTHONUNBUFFERED": "1"},
+                    start_new_session=True,
+                )
+                log.close()
+                p["pid"] = child.pid
+                self.state_file.write_text(json.dumps(procs, indent=1))
+                return child.pid
+        raise KeyError(name)
+
+    def _save(self, procs: list[Proc]) -> None:
+        doc = [{"name": p.name, "role": p.role, "argv": p.argv, "pid": p.pid} for p in procs]
+        self.state_file.write_text(json.dumps(doc, indent=1))
+
+    def _state(self) -> list[dict[str, Any]]:
+        if not self.state_file.exists():
+            return []
+        return list(json.loads(self.state_file.read_text()))
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    # A zombie (exited, not yet reaped by its parent) counts as dead.
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().split(") ")[-1][:1] != "Z"
+    except OSError:
+        return False
+
+
+def _signal(pid: int, sig: int) -> None:
+    try:
+        os.killpg(pid, sig)
+    except (ProcessLookupError, PermissionError):
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.kill(pid, sig)

@@ -1,0 +1,205 @@
+"""Cluster sub-commands: ``aatc cluster up|down|status``, ``aatc frontend``,
+``aatc backend``, ``aatc cluster-router`` and ``aatc drill`` (``docs/cluster.md``)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+from typing import Any
+
+__all__ = ["register"]
+
+
+def register(subparsers: Any) -> None:
+    c = subparsers.add_parser("cluster", help="start, stop or inspect the local cluster")
+    c.add_argument("action", choices=("up", "down", "status"))
+    c.add_argument("--config", default="deploy/cluster.local.json5", help="cluster config (json5)")
+    c.add_argument("--logs", default="out/cluster", help="folder of the nodes' logs and pids")
+    c.set_defaults(func=_cmd_cluster)
+
+    r = subparsers.add_parser("cluster-router", help="one router of the cluster (serves the table)")
+    r.add_argument("--config", required=True)
+    r.add_argument("--index", type=int, required=True, help="which of the config's routers")
+    r.set_defaults(func=_cmd_router)
+
+    f = subparsers.add_parser("frontend", help="a geo frontend of the cluster")
+    f.add_argument("--config", required=True)
+    f.add_argument("--node", default="fe-1")
+    f.set_defaults(func=_cmd_frontend)
+
+    b = subparsers.add_parser("backend", help="one member of an area pair of the cluster")
+    b.add_argument("--config", required=True)
+    b.add_argument("--area", required=True)
+    b.add_argument("--role", choices=("active", "backup"), required=True)
+    b.add_argument("--node", help="this member's name (default AREA-ROLE)")
+    b.set_defaults(func=_cmd_backend)
+
+    d = subparsers.add_parser("drill", help="fly a scenario against the local cluster with a fault")
+    d.add_argument("name", help="drill name (aatc drill list: all of them)")
+    d.add_argument("--config", default="deploy/cluster.local.json5")
+    d.add_argument("--scenario", default="scenarios/great_london_beehive.json")
+    d.add_argument("--logs", default="out/drill")
+    d.add_argument("--json", help="write the drill report here too")
+    d.set_defaults(func=_cmd_drill)
+
+
+def _load(path: str):  # type: ignore[no-untyped-def]
+    from aatc.cli import InputError
+    from aatc.nodes.cluster import ClusterConfig
+    from aatc.nodes.config import ConfigError
+
+    try:
+        return ClusterConfig.load(path)
+    except ConfigError as exc:
+        raise InputError(str(exc)) from None
+
+
+def _logging() -> None:
+    logging.basicConfig(
+        level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
+    )
+
+
+def _client_session(cfg: Any):  # type: ignore[no-untyped-def]
+    import zenoh
+
+    from aatc.nodes.cluster import member_extra
+    from aatc.nodes.config import zenoh_config
+
+    conf = zenoh_config("client", connect=list(cfg.routers), extra=member_extra(cfg.lease_ms))
+    return zenoh.open(conf)
+
+
+def _cmd_cluster(args: argparse.Namespace) -> int:
+    from aatc.cli import InputError
+    from aatc.nodes.cluster import ClusterLauncher
+    from aatc.nodes.config import ConfigError
+
+    try:
+        launcher = ClusterLauncher(args.config, args.logs)
+        if args.action == "up":
+            procs = launcher.up()
+            print(f"aatc cluster: {len(procs)} processes up; logs in {args.logs}")
+            connect = " ".join(f"--connect {r}" for r in launcher.config.routers)
+            print(f"  fly against it: aatc run SCENARIO {connect}")
+        elif args.action == "down":
+            n = launcher.down()
+            print(f"aatc cluster: stopped {n} processes")
+        else:
+            rows = launcher.status()
+            if not rows:
+                print(f"aatc cluster: not running (no {launcher.state_file})")
+                return 1
+            for row in rows:
+                state = "up" if row["alive"] else "DOWN"
+                print(f"  {row['name']:<14} {row['role']:<22} pid {row['pid']:<8} {state}")
+            return 0 if all(r["alive"] for r in rows) else 1
+    except ConfigError as exc:
+        raise InputError(str(exc)) from None
+    return 0
+
+
+def _cmd_router(args: argparse.Namespace) -> int:
+    import zenoh
+
+    from aatc.cli import InputError
+    from aatc.nodes.cluster import AssignmentServer, member_extra
+    from aatc.nodes.config import ConfigError, zenoh_config
+    from aatc.nodes.router import wait_for_signal
+
+    cfg = _load(args.config)
+    if not 0 <= args.index < len(cfg.routers):
+        raise InputError(f"--index {args.index}: the config lists {len(cfg.routers)} routers")
+    me = cfg.routers[args.index]
+    others = [r for r in cfg.routers if r != me]
+    try:
+        conf = zenoh_config("router", listen=[me], connect=others, extra=member_extra(cfg.lease_ms))
+        session = zenoh.open(conf)
+    except (ConfigError, Exception) as exc:
+        raise InputError(f"cannot start a router on {me}: {exc}") from None
+    server = AssignmentServer(session, cfg.table)
+    print(f"aatc cluster-router: listening on {me}; table {cfg.table.version}", flush=True)
+    wait_for_signal()
+    server.close()
+    session.close()
+    return 0
+
+
+def _cmd_frontend(args: argparse.Namespace) -> int:
+    from aatc.cli import InputError
+    from aatc.nodes.cluster import fetch_table
+    from aatc.nodes.config import ConfigError
+    from aatc.nodes.frontend import Frontend
+    from aatc.nodes.router import wait_for_signal
+
+    _logging()
+    cfg = _load(args.config)
+    try:
+        session = _client_session(cfg)
+        table = fetch_table(session)
+    except ConfigError as exc:
+        raise InputError(str(exc)) from None
+    except Exception as exc:
+        raise InputError(f"cannot reach a router at {', '.join(cfg.routers)}: {exc}") from None
+    fe = Frontend(session, table, args.node)
+    print(f"aatc frontend {args.node}: serving {len(table.areas)} areas", flush=True)
+    wait_for_signal()
+    fe.close()
+    session.close()
+    return 0
+
+
+def _cmd_backend(args: argparse.Namespace) -> int:
+    from aatc.cli import InputError
+    from aatc.nodes.backend import AreaMember
+    from aatc.nodes.cluster import fetch_table
+    from aatc.nodes.config import ConfigError
+    from aatc.nodes.router import wait_for_signal
+
+    _logging()
+    cfg = _load(args.config)
+    if args.area not in cfg.table.areas:
+        raise InputError(
+            f"--area {args.area}: not an area of {args.config} "
+            f"(areas: {', '.join(cfg.table.areas)})"
+        )
+    try:
+        session = _client_session(cfg)
+        table = fetch_table(session)
+    except ConfigError as exc:
+        raise InputError(str(exc)) from None
+    except Exception as exc:
+        raise InputError(f"cannot reach a router at {', '.join(cfg.routers)}: {exc}") from None
+    try:
+        member = AreaMember(
+            session, table, args.area, args.role, args.node or f"{args.area}-{args.role}"
+        )
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+    print(
+        f"aatc backend {member.node_id}: area {args.area}, {member.role}, term {member.term}",
+        flush=True,
+    )
+    wait_for_signal()
+    member.close()
+    session.close()
+    return 0
+
+
+def _cmd_drill(args: argparse.Namespace) -> int:
+    from aatc.cli import InputError
+    from aatc.nodes.config import ConfigError
+    from aatc.nodes.drill import DRILLS, format_report, run_drill
+
+    if args.name not in DRILLS:
+        raise InputError(f"unknown drill {args.name!r}; drills: {', '.join(sorted(DRILLS))}")
+    try:
+        report = run_drill(args.name, args.config, args.scenario, args.logs)
+    except ConfigError as exc:
+        raise InputError(str(exc)) from None
+    print(format_report(report))
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as fh:
+            json.dump(report, fh, indent=1)
+    return 0 if report["passed"] else 1

@@ -1,0 +1,438 @@
+"""Failover drills: fly a scenario against a fresh local cluster while doing one fault.
+
+``aatc drill NAME [--config deploy/cluster.local.json5] [--scenario ...]``
+
+Each drill starts the cluster (``ClusterLauncher``, one process per node),
+flies the scenario through it with the lockstep bench, and does its fault
+once the service has commanded ``FAULT_TICK`` ticks.  A watcher session
+records, on the wall clock: the fault, the liveliness change that reveals
+it (detection), and the first command batch after it from the affected
+area at a new term, or the next tick (resumption).  The report lists
+commands missed per drone (from the bench), the longest run of consecutive
+missed ticks, losses of separation, and whether the drill passed the
+targets of ``docs/cluster.md``: no drone more than one tick without a valid
+command (none at all for ``kill-active``) and no loss of separation.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import signal
+import tempfile
+import threading
+import time
+from collections import defaultdict
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from aatc.client.lockstep import fly_zenoh
+from aatc.nodes.cluster import ClusterLauncher
+from aatc.nodes.config import ConfigError, zenoh_config
+from aatc.scenario.io import load_scenario
+from aatc.wire import keys
+from aatc.wire.cluster import CommandBatchMsg
+from aatc.wire.messages import WireError
+
+__all__ = ["DRILLS", "FAULT_TICK", "format_report", "run_drill"]
+
+#: The fault happens once this many ticks have been commanded.
+FAULT_TICK = 40.0
+STOP_S = 5.0
+
+
+@dataclass(frozen=True)
+class Drill:
+    description: str
+    #: Largest run of consecutive ticks a drone may go without a command.
+    max_missed_run: int
+    #: The cluster keeps serving every area (False: one area is meant to go down).
+    degraded: bool = False
+
+
+DRILLS: dict[str, Drill] = {
+    "kill-active": Drill("kill -9 the active member of the busiest area pair", 0),
+    "stop-active": Drill(
+        f"SIGSTOP the active of the busiest pair for {STOP_S:g} s, then SIGCONT", 1
+    ),
+    "kill-router": Drill("kill -9 the first router", 1),
+    "kill-frontend": Drill("kill -9 the first frontend", 1),
+    "kill-backup-then-active": Drill(
+        "kill -9 the backup of the busiest pair, then its active 5 ticks later", 1, True
+    ),
+    "kill-planner": Drill(
+        "kill -9 a planner replica while drones ask for their routes before leaving", 1
+    ),
+}
+
+
+class _Watcher:
+    """Wall-clock times of liveliness changes and command batches, per area."""
+
+    def __init__(self, endpoints: list[str]) -> None:
+        self.session = zenoh.open(zenoh_config("client", connect=endpoints))
+        self.t0 = time.monotonic()
+        self.lock = threading.Lock()
+        self.alive_events: list[tuple[float, str, str]] = []  # (wall, PUT/DELETE, key)
+        self.batches: list[tuple[float, str, int, float, int]] = []  # wall, area, term, t, n
+        self._subs = [
+            self.session.liveliness().declare_subscriber("aatc/alive/**", self._on_alive),
+            self.session.declare_subscriber(keys.AREA_CMD_ALL, self._on_cmd),
+        ]
+
+    def now(self) -> float:
+        return time.monotonic() - self.t0
+
+    def _on_alive(self, sample: zenoh.Sample) -> None:
+        kind = "PUT" if sample.kind == zenoh.SampleKind.PUT else "DELETE"
+        with self.lock:
+            self.alive_events.append((self.now(), kind, str(sample.key_expr)))
+
+    def _on_cmd(self, sample: zenoh.Sample) -> None:
+        try:
+            msg = CommandBatchMsg.decode(sample.payload.to_bytes())
+        except WireError:
+            return
+        with self.lock:
+            self.batches.append((self.now(), msg.area, msg.term, msg.t, len(msg.uids)))
+
+    def last_tick(self) -> float:
+        with self.lock:
+            return max((b[3] for b in self.batches), default=0.0)
+
+    def busiest_area(self) -> str:
+        with self.lock:
+            recent = self.batches[-20:]
+        counts: dict[str, int] = defaultdict(int)
+        for b in recent:
+            counts[b[1]] += b[4]
+        return max(counts, key=lambda a: counts[a]) if counts else ""
+
+    def close(self) -> None:
+        for s in self._subs:
+            s.undeclare()
+        self.session.close()
+
+
+def run_drill(
+    name: str,
+    config_path: str,
+    scenario_path: str,
+    logs: str | os.PathLike[str] | None = None,
+) -> dict[str, Any]:
+    drill = DRILLS[name]
+    logs = Path(logs or tempfile.mkdtemp(prefix=f"aatc-drill-{name}-"))
+    launcher = ClusterLauncher(config_path, logs)
+    if name == "kill-planner" and (len(launcher.config.planners) < 2 or not launcher.config.store):
+        raise ConfigError(
+            f"{config_path}: the kill-planner drill needs at least 2 planners and a store "
+            "(aatc precompute) in the config"
+        )
+    scenario = load_scenario(scenario_path)
+    launcher.up()
+    routes = (
+        _RouteStream(list(launcher.config.routers), scenario) if name == "kill-planner" else None
+    )
+    watcher = _Watcher(list(launcher.config.routers))
+    fault: dict[str, Any] = {}
+    try:
+        result: dict[str, Any] = {}
+
+        def fly() -> None:
+            try:
+                result["run"] = fly_zenoh(scenario, list(launcher.config.routers))
+            except Exception as exc:  # reported, not raised from a thread
+                result["error"] = f"{type(exc).__name__}: {exc}"
+
+        flight = threading.Thread(target=fly, name="drill-bench", daemon=True)
+        flight.start()
+        while flight.is_alive() and watcher.last_tick() < FAULT_TICK:
+            time.sleep(0.02)
+        if flight.is_alive():
+            fault = _do_fault(name, launcher, watcher, routes)
+        flight.join()
+        if routes is not None:
+            fault["routes"] = routes.stop()
+        if "error" in result:
+            raise RuntimeError(f"drill {name}: the bench failed: {result['error']}")
+        return _report(name, drill, scenario_path, result["run"], fault, watcher, logs)
+    finally:
+        if routes is not None and not routes.stopped:
+            routes.stop()
+        watcher.close()
+        launcher.down()
+
+
+def _do_fault(
+    name: str, launcher: ClusterLauncher, watcher: _Watcher, routes: _RouteStream | None
+) -> dict[str, Any]:
+    area = watcher.busiest_area() or launcher.config.table.areas[0]
+    fault: dict[str, Any] = {"area": area, "at_tick": watcher.last_tick()}
+
+    def kill(node: str) -> None:
+        os.kill(launcher.pid_of(node), signal.SIGKILL)
+
+    active, backup = _pair(area, watcher, launcher)
+    fault["wall_s"] = watcher.now()
+    if name == "kill-active":
+        fault["target"] = active
+        kill(active)
+        # A restarted member rejoins as backup and catches up.
+        time.sleep(3.0)
+        launcher.restart(active)
+        fault["restarted_s"] = watcher.now()
+    elif name == "stop-active":
+        fault["target"] = active
+        pid = launcher.pid_of(active)
+        os.kill(pid, signal.SIGSTOP)
+        time.sleep(STOP_S)
+        os.kill(pid, signal.SIGCONT)
+        fault["resumed_process_s"] = watcher.now()
+    elif name == "kill-router":
+        fault["target"] = "router-1"
+        kill("router-1")
+    elif name == "kill-frontend":
+        fault["target"] = launcher.config.frontends[0]
+        kill(launcher.config.frontends[0])
+    elif name == "kill-planner":
+        assert routes is not None
+        fault["area"] = "-"
+        routes.wait_for(20)
+        # The replica that has been answering: killing an idle one would prove nothing.
+        with routes.lock:
+            busiest = max(routes.by_node, key=routes.by_node.__getitem__, default="")
+        fault["target"] = (
+            busiest if busiest in launcher.config.planners else launcher.config.planners[0]
+        )
+        fault["wall_s"] = watcher.now()
+        kill(fault["target"])
+        routes.wait_for(routes.count() + 40)
+    elif name == "kill-backup-then-active":
+        fault["target"] = f"{backup}, then {active}"
+        kill(backup)
+        start = watcher.last_tick()
+        while watcher.last_tick() < start + 5:
+            time.sleep(0.02)
+        fault["second_wall_s"] = watcher.now()
+        kill(active)
+    return fault
+
+
+class _RouteStream:
+    """Drones asking the planner replicas for their routes, one after another, until stopped."""
+
+    def __init__(self, endpoints: list[str], scenario: Any) -> None:
+        from aatc.client.core import Client
+
+        self.client = Client(endpoints)
+        self.missions = [[(w.lng, w.lat, w.alt) for w in d.waypoints] for d in scenario.drones]
+        self.lock = threading.Lock()
+        self.answered = 0
+        self.after_fault = 0
+        self.fault_at: float | None = None
+        self.errors: list[str] = []
+        self.max_ms = 0.0
+        self.by_node: dict[str, int] = defaultdict(int)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="drill-routes", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        from aatc.client.planner import request_route
+
+        i = 0
+        while not self._stop.is_set():
+            wps = self.missions[i % len(self.missions)]
+            i += 1
+            t0 = time.monotonic()
+            try:
+                rep = request_route(self.client, wps, uid=f"drill-{i}", timeout_s=10.0)
+                ok = rep.status == "ok"
+                why = f"{rep.status}: {rep.message}"
+            except Exception as exc:  # a refused or unanswered request: counted
+                ok, why, rep = False, f"{type(exc).__name__}: {exc}", None
+            ms = (time.monotonic() - t0) * 1000
+            with self.lock:
+                if ok and rep is not None:
+                    self.answered += 1
+                    self.by_node[rep.node] += 1
+                    if self.fault_at is not None:
+                        self.after_fault += 1
+                else:
+                    self.errors.append(why)
+                self.max_ms = max(self.max_ms, ms)
+
+    def count(self) -> int:
+        with self.lock:
+            return self.answered + len(self.errors)
+
+    def wait_for(self, n: int, timeout_s: float = 120.0) -> None:
+        deadline = time.monotonic() + timeout_s
+        while self.count() < n and time.monotonic() < deadline:
+            time.sleep(0.01)
+        with self.lock:
+            if self.fault_at is None:
+                self.fault_at = time.monotonic()
+
+    @property
+    def stopped(self) -> bool:
+        return self._stop.is_set()
+
+    def stop(self) -> dict[str, Any]:
+        self._stop.set()
+        self._thread.join(15.0)
+        self.client.close()
+        with self.lock:
+            return {
+                "answered": self.answered,
+                "failed": len(self.errors),
+                "after_fault": self.after_fault,
+                "max_ms": self.max_ms,
+                "by_node": dict(self.by_node),
+                "errors": self.errors[:10],
+            }
+
+
+def _pair(area: str, watcher: _Watcher, launcher: ClusterLauncher) -> tuple[str, str]:
+    """(active, backup) node names of ``area`` now, from the liveliness tokens."""
+    roles: dict[str, str] = {}
+    with watcher.lock:
+        events = list(watcher.alive_events)
+    for _, kind, key in events:
+        parsed = keys.parse_alive_area(key)
+        if parsed and parsed[0] == area:
+            if kind == "PUT":
+                roles[parsed[1]] = parsed[2]
+            else:
+                roles.pop(parsed[1], None)
+    # The watcher only sees changes after it started; fall back on the launch roles.
+    active = next((n for n, r in roles.items() if r == "active"), f"{area}-a")
+    fallback = f"{area}-b" if active != f"{area}-b" else f"{area}-a"
+    backup = next((n for n, r in roles.items() if r == "backup"), fallback)
+    return active, backup
+
+
+def _report(
+    name: str,
+    drill: Drill,
+    scenario_path: str,
+    run: Any,
+    fault: dict[str, Any],
+    watcher: _Watcher,
+    logs: Path,
+) -> dict[str, Any]:
+    rep = run.report
+    missed_by_drone = {
+        d["uid"]: d["missed_commands"] for d in rep["drones"] if d["missed_commands"]
+    }
+    longest = _longest_missed_run(run.log["events"])
+    t_fault = fault.get("wall_s")
+    detected = resumed = None
+    if t_fault is not None:
+        with watcher.lock:
+            alive = list(watcher.alive_events)
+            batches = list(watcher.batches)
+        deletes = [w for w, kind, _ in alive if kind == "DELETE" and w >= t_fault]
+        detected = round((deletes[0] - t_fault) * 1000, 1) if deletes else None
+        area = fault.get("area")
+        after = [b for b in batches if b[0] > t_fault]
+        if name in ("kill-active", "stop-active", "kill-backup-then-active"):
+            old_term = max((b[2] for b in batches if b[1] == area and b[0] <= t_fault), default=0)
+            new = [b for b in after if b[1] == area and b[2] > old_term]
+            resumed = round((new[0][0] - t_fault) * 1000, 1) if new else None
+        else:
+            resumed = round((after[0][0] - t_fault) * 1000, 1) if after else None
+    losses = rep["losses_of_separation"]
+    passed = losses == 0 and longest <= drill.max_missed_run and bool(fault)
+    if "routes" in fault:
+        passed = passed and fault["routes"]["failed"] == 0 and fault["routes"]["after_fault"] > 0
+    return {
+        "drill": name,
+        "description": drill.description,
+        "scenario": scenario_path,
+        "fault": fault,
+        "detected_after_ms": detected,
+        "resumed_after_ms": resumed,
+        "missed_commands_total": int(sum(missed_by_drone.values())),
+        "missed_commands_by_drone": missed_by_drone,
+        "longest_missed_run_ticks": longest,
+        "missed_at_ticks": sorted(
+            {float(e["t"]) for e in run.log["events"] if e.get("type") == "missed_command"}
+        ),
+        "allowed_missed_run_ticks": drill.max_missed_run,
+        "losses_of_separation": losses,
+        "nfz_intrusions": rep["nfz_intrusions"],
+        "drones_landed": rep["drones_landed"],
+        "drones_total": rep["drones_total"],
+        "degraded_mode": drill.degraded,
+        "passed": passed,
+        "logs": str(logs),
+    }
+
+
+def _longest_missed_run(events: list[dict[str, Any]]) -> int:
+    """The longest run of consecutive ticks in which one drone got no command."""
+    by_drone: dict[str, list[float]] = defaultdict(list)
+    for e in events:
+        if e.get("type") == "missed_command":
+            by_drone[e["uid"]].append(float(e["t"]))
+    longest = 0
+    for times in by_drone.values():
+        times.sort()
+        run = 1
+        longest = max(longest, 1)
+        for a, b in itertools.pairwise(times):
+            run = run + 1 if abs(b - a - 1.0) < 1e-6 else 1
+            longest = max(longest, run)
+    return longest
+
+
+def format_report(report: dict[str, Any]) -> str:
+    f = report["fault"]
+    lines = [
+        f"== drill {report['drill']}: {report['description']} ==",
+        f"scenario: {report['scenario']}",
+        f"fault: {f.get('target', '-')} (area {f.get('area', '-')}) at tick "
+        f"{f.get('at_tick', '-')}, {f.get('wall_s', 0):.2f} s after the watcher started",
+        f"detected after: {report['detected_after_ms']} ms; service resumed after: "
+        f"{report['resumed_after_ms']} ms",
+        f"missed commands: {report['missed_commands_total']} "
+        f"(longest run {report['longest_missed_run_ticks']} tick(s), allowed "
+        f"{report['allowed_missed_run_ticks']})",
+        f"losses of separation: {report['losses_of_separation']}; NFZ intrusions: "
+        f"{report['nfz_intrusions']}; landed {report['drones_landed']}/{report['drones_total']}",
+    ]
+    if "routes" in f:
+        r = f["routes"]
+        lines.append(
+            f"route requests: {r['answered']} answered, {r['failed']} failed, "
+            f"{r['after_fault']} after the fault; slowest {r['max_ms']:.0f} ms; "
+            f"answered by {r['by_node']}"
+        )
+        for why in r["errors"][:3]:
+            lines.append(f"  failure: {why}")
+    if report["missed_at_ticks"]:
+        lines.append(f"ticks with missed commands: {_ranges(report['missed_at_ticks'])}")
+    if report["missed_commands_by_drone"]:
+        worst = sorted(report["missed_commands_by_drone"].items(), key=lambda kv: -kv[1])[:10]
+        lines.append("missed per drone: " + ", ".join(f"{u} {n}" for u, n in worst))
+    if report["degraded_mode"]:
+        lines.append(
+            "degraded mode: the pair is gone; its drones are told to HOLD (hover) with the "
+            "reason, and stay there until a member of the pair is back"
+        )
+    lines.append("PASSED" if report["passed"] else "FAILED")
+    return "\n".join(lines)
+
+
+def _ranges(ticks: list[float]) -> str:
+    out: list[list[float]] = []
+    for t in ticks:
+        if out and abs(t - out[-1][1] - 1.0) < 1e-6:
+            out[-1][1] = t
+        else:
+            out.append([t, t])
+    return ", ".join(f"{a:g}" if a == b else f"{a:g}-{b:g}" for a, b in out)

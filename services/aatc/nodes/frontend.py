@@ -1,0 +1,585 @@
+"""The geo frontend: the drone-facing gateway of the cluster.
+
+``aatc frontend --config deploy/cluster.local.json5 [--node fe-1]``
+
+Drones and the bench speak the same protocol to the cluster as to a dev node
+(``docs/protocol.md``); the frontends serve it.  Every frontend subscribes
+to all telemetry and keeps each drone's latest report, so any frontend can
+answer any query and a frontend's death loses nothing:
+
+* ``aatc/drone/<uid>/register``: the area owning the start position plans
+  the route (both members of its pair are asked; the active's answer wins);
+* ``aatc/svc/env``: every area pair loads the environment; the reply's
+  session is the cluster session (``epoch``: wall-clock ms at load);
+* ``aatc/svc/lockstep/ingest``: once the listed telemetry is in, the rows
+  are sent to their areas batched per area, each row flagged *owned* (the
+  area its position lies in) or *halo* (another area within ``halo_m``);
+* ``aatc/svc/lockstep/tick``: every member ticks; the actives publish
+  command batches; a pair whose active died mid-tick is asked to take over;
+  drones of an area with no live member, or at a position no area owns, get
+  a HOLD with the reason (degraded mode);
+* command batches (``aatc/area/*/cmd``) are fanned out to the drones: each
+  drone by one frontend, chosen by rendezvous hashing over the live
+  frontends, so when a frontend dies the others take its drones over.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import logging
+import queue
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import zenoh
+
+from aatc.geo.areas import NO_AREA, AssignmentTable
+from aatc.nodes.backend import command_seq
+from aatc.service.types import CommandKind
+from aatc.wire import keys
+from aatc.wire.cluster import AreaEnv, AreaRows, AreaTick, CommandBatchMsg, MemberReply
+from aatc.wire.messages import (
+    Command,
+    EnvReply,
+    EnvRequest,
+    ErrorReply,
+    IngestReply,
+    LockstepIngest,
+    LockstepTick,
+    RegisterRequest,
+    StatusReply,
+    Telemetry,
+    TickReply,
+    WireError,
+)
+
+__all__ = ["Frontend"]
+
+log = logging.getLogger("aatc.nodes.frontend")
+
+INGEST_DEADLINE_S = 2.0
+#: How long a frontend waits for the members of a pair to answer.
+AREA_TIMEOUT_S = 5.0
+#: How long, once the answers that matter are in, the other members may still answer.
+BACKUP_GRACE_S = 0.05
+#: Telemetry waiting beyond this is dropped (``overload``), as in the service node.
+MAX_BACKLOG = 200_000
+
+
+class Frontend:
+    def __init__(self, session: zenoh.Session, table: AssignmentTable, node_id: str) -> None:
+        self.session = session
+        self.table = table
+        self.node_id = node_id
+        self.drops: Counter[str] = Counter()
+        self.served: Counter[str] = Counter()
+        self._inbox: queue.SimpleQueue[tuple[Any, ...] | None] = queue.SimpleQueue()
+        self._stop = threading.Event()
+        self._latest: dict[str, Telemetry] = {}
+        self._barrier: tuple[Any, LockstepIngest, float] | None = None
+        self._epoch = 0
+        self._view_lock = threading.Lock()
+        self._frontends: set[str] = {node_id}
+        #: area -> {member key: (node, role, term)}
+        self._members: dict[str, dict[str, tuple[str, str, int]]] = {}
+        self._max_term: dict[str, int] = {}
+        self._publishers: dict[str, zenoh.Publisher] = {}
+        self._pub_lock = threading.Lock()
+        self._fanout: queue.SimpleQueue[bytes | None] = queue.SimpleQueue()
+
+        put = self._inbox.put
+        live = session.liveliness()
+        self._subs = [
+            live.declare_subscriber(keys.ALIVE_FE_ALL, self._on_fe_alive, history=True),
+            live.declare_subscriber(keys.alive_area_all(), self._on_area_alive, history=True),
+        ]
+        self._entities = [
+            session.declare_subscriber(keys.DRONE_TELEMETRY_ALL, self._on_telemetry_sample),
+            session.declare_subscriber(
+                keys.AREA_CMD_ALL, lambda s: self._fanout.put(s.payload.to_bytes())
+            ),
+            *(
+                session.declare_queryable(key, lambda q, k=kind: put(("q", k, q)), complete=True)
+                for key, kind in (
+                    (keys.DRONE_REGISTER_ALL, "register"),
+                    (keys.ENV, "env"),
+                    (keys.LOCKSTEP_INGEST, "ingest"),
+                    (keys.LOCKSTEP_TICK, "tick"),
+                    (keys.STATUS, "status"),
+                )
+            ),
+        ]
+        self._token = live.declare_token(keys.alive_fe(node_id))
+        self._threads = [
+            threading.Thread(target=self._run, name=f"aatc-{node_id}", daemon=True),
+            threading.Thread(target=self._run_fanout, name=f"aatc-{node_id}-out", daemon=True),
+        ]
+        for th in self._threads:
+            th.start()
+
+    def close(self) -> None:
+        self._stop.set()
+        self._inbox.put(None)
+        self._fanout.put(None)
+        for th in self._threads:
+            th.join(5.0)
+        for ent in [*self._entities, *self._subs]:
+            ent.undeclare()
+        self._token.undeclare()
+
+    # --- views (on Zenoh threads: update and return) ---------------------------------
+
+    def _on_fe_alive(self, sample: zenoh.Sample) -> None:
+        node = keys.parse_alive_fe(str(sample.key_expr))
+        if node is None:
+            return
+        with self._view_lock:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._frontends.add(node)
+            elif node != self.node_id:
+                self._frontends.discard(node)
+
+    def _on_area_alive(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        parsed = keys.parse_alive_area(key)
+        if parsed is None:
+            return
+        area, node, role, term = parsed
+        with self._view_lock:
+            members = self._members.setdefault(area, {})
+            if sample.kind == zenoh.SampleKind.PUT:
+                members[key] = (node, role, term)
+                if role == "active":
+                    self._max_term[area] = max(self._max_term.get(area, 0), term)
+            else:
+                members.pop(key, None)
+
+    def _live_areas(self) -> set[str]:
+        with self._view_lock:
+            return {a for a, m in self._members.items() if m}
+
+    def _fans_out(self, uid: str) -> bool:
+        """Rendezvous hashing: the live frontend with the highest score serves ``uid``."""
+        with self._view_lock:
+            fes = sorted(self._frontends)
+        best = max(
+            fes, key=lambda fe: hashlib.blake2b(f"{fe}|{uid}".encode(), digest_size=8).digest()
+        )
+        return best == self.node_id
+
+    def _on_telemetry_sample(self, sample: zenoh.Sample) -> None:
+        if self._inbox.qsize() >= MAX_BACKLOG:
+            self.drops["overload"] += 1
+            return
+        self._inbox.put(("tel", str(sample.key_expr), sample.payload.to_bytes()))
+
+    # --- the worker ----------------------------------------------------------------------
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            wait = 0.5
+            if self._barrier is not None:
+                wait = min(wait, max(self._barrier[2] - time.monotonic(), 0.0))
+            try:
+                item = self._inbox.get(timeout=wait)
+            except queue.Empty:
+                item = None
+            try:
+                if item is not None:
+                    self._handle(item)
+                self._check_barrier()
+            except Exception:
+                log.exception("frontend %s: internal error (still serving)", self.node_id)
+
+    def _handle(self, item: tuple[Any, ...]) -> None:
+        if item[0] == "tel":
+            self._on_telemetry(item[1], item[2])
+            return
+        _, kind, query = item
+        if kind == "ingest":
+            try:
+                self._on_ingest(query)
+            except Exception as exc:
+                with query:
+                    self._reply_error(query, kind, exc)
+            return
+        with query:
+            try:
+                payload = query.payload.to_bytes() if query.payload is not None else b""
+                if kind == "register":
+                    out = self._on_register(str(query.key_expr), payload)
+                elif kind == "env":
+                    out = self._on_env(payload)
+                elif kind == "tick":
+                    out = self._on_tick(payload)
+                else:
+                    out = self._status().encode()
+                query.reply(query.key_expr, out)
+            except Exception as exc:
+                self._reply_error(query, kind, exc)
+
+    def _reply_error(self, query: Any, kind: str, exc: Exception) -> None:
+        if isinstance(exc, WireError):
+            self.drops[exc.code] += 1
+            log.warning("frontend %s: refused a %s query: %s", self.node_id, kind, exc.message)
+            query.reply_err(ErrorReply.of(exc).encode())
+        else:
+            log.exception("frontend %s: internal error on a %s query", self.node_id, kind)
+            query.reply_err(ErrorReply("internal", f"internal error: {exc}").encode())
+
+    def _on_telemetry(self, key: str, payload: bytes) -> None:
+        try:
+            msg = Telemetry.decode(payload)
+            if keys.uid_from_key(key) != msg.uid:
+                raise WireError("uid_mismatch", f"telemetry.uid {msg.uid!r} does not match {key}")
+        except WireError as exc:
+            self.drops[exc.code] += 1
+            return
+        last = self._latest.get(msg.uid)
+        if last is None or msg.seq > last.seq:
+            self._latest[msg.uid] = msg
+        self.served["telemetry"] += 1
+
+    # --- area queries ----------------------------------------------------------------------
+
+    def _query(self, key: str, payload: bytes, timeout_s: float = AREA_TIMEOUT_S) -> Any:
+        return self.session.get(
+            key, payload=payload, target=zenoh.QueryTarget.ALL, timeout=timeout_s,
+            consolidation=zenoh.ConsolidationMode.NONE,
+        )  # fmt: skip
+
+    def _ask(
+        self,
+        key: str,
+        payload: bytes,
+        timeout_s: float = AREA_TIMEOUT_S,
+        done: Callable[[list[MemberReply]], bool] | None = None,
+    ) -> list[MemberReply]:
+        """Query every member behind ``key``; their decoded replies (errors raise the first)."""
+        return self._collect(self._query(key, payload, timeout_s), done)
+
+    def _collect(
+        self, handle: Any, done: Callable[[list[MemberReply]], bool] | None = None
+    ) -> list[MemberReply]:
+        """Replies until all are in, or until ``done(replies)`` plus a short grace.
+
+        The grace lets a backup's answer in, but a slow or frozen member
+        never holds the cluster up once the answers that matter are here:
+        the member still works through the query in its own time.
+        """
+        out: list[MemberReply] = []
+        error = None
+        done_at = None
+        while True:
+            try:
+                if done_at is None:
+                    reply = handle.recv()
+                else:
+                    reply = handle.try_recv()
+                    if reply is None:
+                        if time.monotonic() - done_at > BACKUP_GRACE_S:
+                            break
+                        time.sleep(0.002)
+                        continue
+            except zenoh.ZError:  # every matching member has answered
+                break
+            if reply.ok is not None:
+                try:
+                    out.append(MemberReply.decode(reply.ok.payload.to_bytes()))
+                except WireError as exc:
+                    log.warning("frontend %s: bad member reply: %s", self.node_id, exc)
+            else:
+                with contextlib.suppress(WireError):
+                    error = ErrorReply.decode(reply.err.payload.to_bytes())
+            if done_at is None and done is not None and done(out):
+                done_at = time.monotonic()
+        if not out and error is not None:
+            raise WireError(error.code, error.message)
+        return out
+
+    @staticmethod
+    def _best(replies: list[MemberReply]) -> MemberReply | None:
+        """The active member's reply (highest term), else any."""
+        if not replies:
+            return None
+        return max(replies, key=lambda r: (r.role == "active", r.term))
+
+    # --- environment and registration --------------------------------------------------------
+
+    def _on_env(self, payload: bytes) -> bytes:
+        req = EnvRequest.decode(payload)
+        if req.clock != "lockstep":
+            raise WireError(
+                "invalid",
+                "env.clock: cluster mode serves the lockstep clock (the real-time clock is "
+                "served by the dev node; see docs/cluster.md)",
+            )
+        epoch = int(time.time() * 1000)
+        replies = self._ask(keys.AREA_ENV_ALL, AreaEnv(req, epoch).encode(), 120.0)
+        answered = {r.area for r in replies}
+        missing = sorted(set(self.table.areas) - answered)
+        if missing:
+            raise WireError(
+                "unavailable", f"no member of area(s) {', '.join(missing)} loaded the environment"
+            )
+        self._epoch = epoch
+        self.served["environments"] += 1
+        name = EnvReply.decode(replies[0].body).name
+        return EnvReply(epoch, name, req.clock, self.node_id, 0).encode()
+
+    def _on_register(self, key: str, payload: bytes) -> bytes:
+        req = RegisterRequest.decode(payload)
+        if keys.uid_from_key(key) != req.uid:
+            raise WireError("uid_mismatch", f"register.uid {req.uid!r} does not match the key")
+        start = req.waypoints[0]
+        area = str(self.table.owners(start[:1], start[1:2])[0])
+        if area == NO_AREA:
+            cell = self.table.cell_of(float(start[0]), float(start[1]))
+            raise WireError(
+                "refused",
+                f"drone {req.uid!r}: start position ({start[0]:.6f}, {start[1]:.6f}) is in cell "
+                f"{cell}, which no area of this cluster owns",
+            )
+        replies = self._ask(keys.area_key(area, "register"), payload, 120.0, _has_active)
+        best = self._best(replies)
+        if best is None:
+            raise WireError("unavailable", f"no live backend for area {area}")
+        self.served["registrations"] += 1
+        return best.body
+
+    # --- lockstep ----------------------------------------------------------------------------
+
+    def _on_ingest(self, query: Any) -> None:
+        payload = query.payload.to_bytes() if query.payload is not None else b""
+        req = LockstepIngest.decode(payload)
+        if self._barrier is not None:
+            raise WireError("busy", "another lockstep ingest is still waiting for its telemetry")
+        self._barrier = (query, req, time.monotonic() + INGEST_DEADLINE_S)
+        self._check_barrier()
+
+    def _check_barrier(self) -> None:
+        if self._barrier is None:
+            return
+        query, req, deadline = self._barrier
+        latest = self._latest
+        missing = [u for u, s in req.expect if (m := latest.get(u)) is None or m.seq < s]
+        if missing and time.monotonic() < deadline:
+            return
+        self._barrier = None
+        with query:
+            try:
+                out = self._forward(req, set(missing))
+                query.reply(query.key_expr, out)
+            except Exception as exc:
+                self._reply_error(query, "ingest", exc)
+
+    def _forward(self, req: LockstepIngest, missing: set[str]) -> bytes:
+        started = time.monotonic()
+        if missing:
+            log.warning(
+                "frontend %s: ingest %g: %d expected report(s) did not arrive (e.g. %s)",
+                self.node_id, req.t, len(missing), sorted(missing)[:3],
+            )  # fmt: skip
+        rows = [self._latest[u] for u, _ in req.expect if u not in missing]
+        rejected = [(u, "telemetry did not arrive before the deadline") for u in sorted(missing)]
+        if not rows:
+            return IngestReply(req.t, 0, tuple(rejected)).encode()
+        pos = np.array([m.pos for m in rows], float)
+        owners = self.table.owners(pos[:, 0], pos[:, 1])
+        halos = self.table.halo_areas(pos[:, 0], pos[:, 1])
+        live = self._live_areas()
+        per_area: dict[str, list[int]] = {}
+        for i, (own, halo) in enumerate(zip(owners.tolist(), halos, strict=True)):
+            if own != NO_AREA:
+                per_area.setdefault(own, []).append(i)
+            for a in halo:
+                per_area.setdefault(a, []).append(i)
+        handles = []
+        for area, idx in per_area.items():
+            if area not in live:
+                continue
+            sel = [rows[i] for i in idx]
+            msg = AreaRows(
+                req.session, req.t, tuple(m.uid for m in sel),
+                np.array([m.seq for m in sel], np.int64), np.array([m.t for m in sel], float),
+                pos[idx], np.array([m.vel for m in sel], float), owners[idx] == area,
+                tuple(tuple(sorted(halos[i])) for i in idx),
+            )  # fmt: skip
+            handles.append((area, self._query(keys.area_key(area, "ingest"), msg.encode())))
+        accepted = 0
+        answered = set()
+        for area, replies in handles:
+            best = self._best(self._collect(replies, _has_active))
+            if best is None:
+                continue
+            answered.add(area)
+            rep = IngestReply.decode(best.body)
+            accepted += rep.accepted
+            rejected.extend(rep.rejected)
+        # Rows no live pair took: degraded; the tick answers them with HOLD.
+        accepted += sum(1 for own in owners.tolist() if own == NO_AREA or own not in answered)
+        self.served["ingests"] += 1
+        _log_slow("ingest", self.node_id, req.t, started, sorted(answered))
+        return IngestReply(req.t, accepted, tuple(rejected)).encode()
+
+    def _on_tick(self, payload: bytes) -> bytes:
+        started = time.monotonic()
+        req = LockstepTick.decode(payload)
+        tick = AreaTick(req.session, req.t).encode()
+        live = self._live_areas()
+        replies = self._ask(
+            keys.AREA_TICK_ALL,
+            tick,
+            done=lambda reps: live <= {r.area for r in reps if r.published},
+        )
+        by_area: dict[str, list[MemberReply]] = {}
+        for r in replies:
+            by_area.setdefault(r.area, []).append(r)
+        commanded: list[tuple[str, int]] = []
+        events: list[dict[str, Any]] = []
+        for area, reps in by_area.items():
+            pub = [r for r in reps if r.published]
+            if not pub:
+                # The active died during this tick: the backup commands now.
+                log.warning(
+                    "frontend %s: no member of area %s commanded tick %g (%s); asking for a "
+                    "takeover", self.node_id, area, req.t,
+                    ", ".join(f"{r.node} {r.role} term {r.term}" for r in reps),
+                )  # fmt: skip
+                takeover = self._ask(keys.area_key(area, "takeover"), tick, done=_has_published)
+                pub = [r for r in takeover if r.published]
+            best = self._best(pub or reps)
+            if best is None:
+                continue
+            rep = TickReply.decode(best.body)
+            if pub:
+                commanded.extend(rep.commanded)
+            events.extend(rep.events)
+        silent = live - set(by_area)
+        if silent:
+            log.warning(
+                "frontend %s: tick %g: no reply from area(s) %s", self.node_id, req.t,
+                ", ".join(sorted(silent)),
+            )  # fmt: skip
+        commanded.extend(self._hold_degraded(req, set(by_area)))
+        self.served["ticks"] += 1
+        _log_slow("tick", self.node_id, req.t, started, sorted(by_area))
+        return TickReply(req.t, tuple(commanded), events).encode()
+
+    def _hold_degraded(self, req: LockstepTick, answered: set[str]) -> list[tuple[str, int]]:
+        """HOLD every drone reporting this tick whose area has no live member, or no area."""
+        now = [m for m in self._latest.values() if m.t == req.t]
+        if not now:
+            return []
+        pos = np.array([m.pos for m in now], float)
+        owners = self.table.owners(pos[:, 0], pos[:, 1]).tolist()
+        seq = command_seq(req.t)
+        out = []
+        for m, own in zip(now, owners, strict=True):
+            if own in answered:
+                continue
+            if own == NO_AREA:
+                why = (
+                    f"position in cell {self.table.cell_of(m.pos[0], m.pos[1])}, "
+                    "which no area of this cluster owns: hover"
+                )
+            else:
+                why = f"no live backend for area {own}: hover (degraded mode)"
+            cmd = Command(
+                m.uid, seq, req.t, int(CommandKind.HOLD), (0.0, 0.0, 0.0), None, 0, why,
+                self.node_id, 0, req.session,
+            )  # fmt: skip
+            self._publish(m.uid, cmd.encode())
+            out.append((m.uid, seq))
+        if out:
+            self.served["degraded_holds"] += len(out)
+        return out
+
+    # --- fan-out -------------------------------------------------------------------------------
+
+    def _run_fanout(self) -> None:
+        while True:
+            data = self._fanout.get()
+            if data is None:
+                return
+            try:
+                self._fan_out(data)
+            except Exception:
+                log.exception("frontend %s: fan-out failed (still serving)", self.node_id)
+
+    def _fan_out(self, data: bytes) -> None:
+        try:
+            msg = CommandBatchMsg.decode(data)
+        except WireError as exc:
+            self.drops[exc.code] += 1
+            log.warning("frontend %s: command batch dropped: %s", self.node_id, exc.message)
+            return
+        with self._view_lock:
+            known = self._max_term.get(msg.area, 0)
+            if msg.term < known:
+                self.drops["stale_term"] += 1
+                log.warning(
+                    "frontend %s: dropped a batch of area %s from term %d (current %d)",
+                    self.node_id, msg.area, msg.term, known,
+                )  # fmt: skip
+                return
+            self._max_term[msg.area] = msg.term
+        vel = msg.vel.tolist()
+        wp = msg.next_waypoint
+        has_wp = np.isfinite(wp).all(axis=1).tolist()
+        wpl = wp.tolist()
+        for i, uid in enumerate(msg.uids):
+            if not self._fans_out(uid):
+                continue
+            cmd = Command(
+                uid, int(msg.seq[i]), msg.t, int(msg.kind[i]), tuple(vel[i]),
+                tuple(wpl[i]) if has_wp[i] else None, int(msg.waypoint_index[i]), msg.reason[i],
+                msg.node, msg.term, msg.epoch,
+            )  # fmt: skip
+            self._publish(uid, cmd.encode())
+        self.served["command_batches"] += 1
+
+    def _publish(self, uid: str, payload: bytes) -> None:
+        with self._pub_lock:
+            pub = self._publishers.get(uid)
+            if pub is None:
+                pub = self.session.declare_publisher(
+                    keys.drone_command(uid), congestion_control=zenoh.CongestionControl.BLOCK
+                )
+                self._publishers[uid] = pub
+        pub.put(payload)
+
+    def _status(self) -> StatusReply:
+        with self._view_lock:
+            members = {a: len(m) for a, m in self._members.items()}
+        return StatusReply(
+            self.node_id, 0, "lockstep", None, self._epoch, 0.0,
+            {f"area:{a}": n for a, n in sorted(members.items())},
+            dict(self.drops), {}, dict(self.served),
+        )  # fmt: skip
+
+
+def _has_active(replies: list[MemberReply]) -> bool:
+    return any(r.role == "active" for r in replies)
+
+
+def _has_published(replies: list[MemberReply]) -> bool:
+    return any(r.published for r in replies)
+
+
+#: A lockstep step slower than this is logged (a failover in progress, or overload).
+SLOW_S = 0.5
+
+
+def _log_slow(what: str, node: str, t: float, started: float, areas: list[str]) -> None:
+    took = time.monotonic() - started
+    if took > SLOW_S:
+        log.warning(
+            "frontend %s: %s %g took %.2f s (areas answering: %s)",
+            node, what, t, took, ", ".join(areas),
+        )  # fmt: skip

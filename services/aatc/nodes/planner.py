@@ -1,0 +1,273 @@
+"""The global planner replica: stateless routes on a Zenoh queryable, from a shared store.
+
+``aatc planner [--connect ENDPOINT...] [--store DIR] [--node NAME]`` joins the routers as a
+Zenoh client and answers ``aatc/planner/route`` (``docs/protocol.md``, "Global planner
+replicas"): a route request lists a start and goals; each leg is planned by
+``LongRangePlanner`` (directly when the ends are close, otherwise A* over the patch
+matrices of the store, loaded through an LRU cache) and the reply carries the whole route
+with altitudes, its length, the patches it crossed and the replica's name.
+
+Several replicas run at once over one store (SQLite, read-only here, many readers): each
+declares the queryable ``complete``, so a query (Zenoh's default target) reaches one of them,
+and another once that one dies.  A replica keeps nothing between queries but its cache, so
+any replica gives the same answer.
+
+A thin adapter: Zenoh's callback only queues the query; one worker thread owns the planner
+(no locks), validates with ``aatc.wire.messages``, and replies; a bad request gets an error
+reply naming the field, and the node keeps serving.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import queue
+import sys
+import threading
+import time
+from typing import Any
+
+import numpy as np
+import zenoh
+
+from aatc.nodes.config import ConfigError, zenoh_config
+from aatc.planning.longrange import DEFAULT_CACHE_PATCHES, DEFAULT_DIRECT_MAX_M, LongRangePlanner
+from aatc.planning.patches import sphere_distance_m
+from aatc.planning.store import PatchStore, StoreError
+from aatc.wire import keys
+from aatc.wire.messages import ErrorReply, RouteReply, RouteRequest, WireError
+
+__all__ = ["PlannerNode", "register"]
+
+log = logging.getLogger("aatc.nodes.planner")
+
+#: Environment variable naming the store when ``--store`` is not given.
+STORE_ENV = "AATC_STORE"
+
+
+def _with_altitude(route_ll: np.ndarray, alt0: float, alt1: float) -> np.ndarray:
+    """(K, 2) lng/lat -> (K, 3), altitude linear in the distance flown along the leg."""
+    if len(route_ll) < 2:
+        return np.column_stack([route_ll, np.full(len(route_ll), alt0)])
+    step = sphere_distance_m(route_ll[:-1, 0], route_ll[:-1, 1], route_ll[1:, 0], route_ll[1:, 1])
+    cum = np.concatenate([[0.0], np.cumsum(step)])
+    frac = cum / cum[-1] if cum[-1] > 0 else np.linspace(0.0, 1.0, len(cum))
+    return np.column_stack([route_ll, alt0 + frac * (alt1 - alt0)])
+
+
+class PlannerNode:
+    """Declare the route queryable and a liveliness token on ``session``; serve until close."""
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        store_dir: str | None,
+        node_id: str = "planner-1",
+        cache_patches: int = DEFAULT_CACHE_PATCHES,
+        direct_max_m: float = DEFAULT_DIRECT_MAX_M,
+    ) -> None:
+        """``store_dir`` None: a replica without a store, which refuses every route request
+        with ``no_store`` (so that a cluster started before its store exists says why)."""
+        self.session = session
+        self.node_id = node_id
+        self._cache_patches = cache_patches
+        self._direct_max_m = direct_max_m
+        self.store: PatchStore | None = None
+        self.planner: LongRangePlanner | None = None
+        self._nfz_hash: str | None = None
+        if store_dir is not None:
+            self.store = PatchStore.open_reader(store_dir)
+            self.planner = LongRangePlanner(self.store, cache_patches, direct_max_m)
+            self._nfz_hash = self.store.meta("nfz_hash")
+            # Load the compiled kernels now, not on the first drone's query.
+            self.planner.warm_up()
+        self.served = 0
+        self.errors = 0
+        self._inbox: queue.SimpleQueue[Any] = queue.SimpleQueue()
+        self._stop = threading.Event()
+        self._queryable = session.declare_queryable(
+            keys.PLANNER_ROUTE, self._inbox.put, complete=True
+        )
+        self._token = session.liveliness().declare_token(keys.alive_planner(node_id))
+        self._thread = threading.Thread(target=self._run, name=f"aatc-{node_id}", daemon=True)
+        self._thread.start()
+
+    def close(self, timeout_s: float = 5.0) -> None:
+        self._stop.set()
+        self._inbox.put(None)
+        self._thread.join(timeout_s)
+        self._queryable.undeclare()
+        self._token.undeclare()
+        if self.store is not None:
+            self.store.close()
+
+    def __enter__(self) -> PlannerNode:
+        return self
+
+    def __exit__(self, *_: object) -> None:
+        self.close()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            query = self._inbox.get()
+            if query is None:
+                return
+            with query:
+                try:
+                    payload = query.payload.to_bytes() if query.payload is not None else b""
+                    req = RouteRequest.decode(payload)
+                    query.reply(query.key_expr, self.plan(req).encode())
+                    self.served += 1
+                except WireError as exc:
+                    self.errors += 1
+                    log.warning("planner %s: bad route request: %s", self.node_id, exc.message)
+                    query.reply_err(ErrorReply.of(exc).encode())
+                except Exception as exc:  # never let one query stop the replica
+                    self.errors += 1
+                    log.exception("planner %s: internal error", self.node_id)
+                    query.reply_err(ErrorReply("internal", f"internal error: {exc}").encode())
+
+    def plan(self, req: RouteRequest) -> RouteReply:
+        """Every leg of the request, joined (pure apart from the store reads)."""
+        t0 = time.perf_counter()
+        if self.store is None or self.planner is None:
+            raise WireError(
+                "no_store",
+                f"planner {self.node_id} has no patch store: start it with --store DIR "
+                f"(or ${STORE_ENV}); aatc precompute builds one",
+            )
+        # A precompute with another NFZ set may have run since: then the cached patches and
+        # zones are stale; start afresh (one indexed read per request).
+        now = self.store.meta("nfz_hash")
+        if now != self._nfz_hash:
+            log.info("planner %s: the store's NFZ set changed; reloading", self.node_id)
+            self.planner = LongRangePlanner(self.store, self._cache_patches, self._direct_max_m)
+            self._nfz_hash = now
+        wps = np.asarray(req.waypoints, dtype=np.float64)
+        parts: list[np.ndarray] = []
+        patches: list[str] = []
+        methods: list[str] = []
+        length = 0.0
+        for i in range(len(wps) - 1):
+            a, b = wps[i], wps[i + 1]
+            try:
+                res = self.planner.route(a[:2], b[:2], req.mode)
+            except StoreError as exc:
+                raise WireError("store", str(exc)) from None
+            if not res.ok:
+                return RouteReply(
+                    str(res.status),
+                    f"leg {i}: {res.message}",
+                    np.zeros((0, 3)),
+                    0.0,
+                    (),
+                    res.method,
+                    self.node_id,
+                    1e3 * (time.perf_counter() - t0),
+                )
+            leg = _with_altitude(res.route, float(a[2]), float(b[2]))
+            parts.append(leg if i == 0 else leg[1:])
+            length += res.length_m
+            for p in res.patches:
+                if not patches or patches[-1] != p:
+                    patches.append(p)
+            if res.method not in methods:
+                methods.append(res.method)
+        return RouteReply(
+            "ok",
+            f"{len(wps) - 1} leg(s)",
+            np.concatenate(parts),
+            length,
+            tuple(patches),
+            "+".join(methods),
+            self.node_id,
+            1e3 * (time.perf_counter() - t0),
+        )
+
+
+# --- the command ---------------------------------------------------------------------------
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "planner", help="a global planner replica: routes on aatc/planner/route from a store"
+    )
+    p.add_argument(
+        "--connect",
+        action="append",
+        default=[],
+        help="router endpoint (repeat for every router; default tcp/127.0.0.1:7447)",
+    )
+    p.add_argument("--config", help="Zenoh json5 config file (default: $ZENOH_CONFIG)")
+    p.add_argument(
+        "--store",
+        help=f"patch store directory (default: ${STORE_ENV}; without one, requests are refused)",
+    )
+    p.add_argument("--node", help="replica name (default planner-<pid>)")
+    p.add_argument("--cache", type=int, default=DEFAULT_CACHE_PATCHES, help="LRU patches")
+    p.add_argument(
+        "--direct-max-m",
+        type=float,
+        default=DEFAULT_DIRECT_MAX_M,
+        help="plan legs up to this long directly (m)",
+    )
+    p.set_defaults(func=_cmd_planner)
+
+
+def _cmd_planner(args: argparse.Namespace) -> int:
+    from aatc.cli import InputError
+    from aatc.nodes.router import wait_for_signal
+
+    store_dir = args.store or os.environ.get(STORE_ENV) or None
+    if args.cache < 1:
+        raise InputError(f"--cache must be >= 1, got {args.cache}")
+    node = args.node or f"planner-{os.getpid()}"
+    try:
+        keys.uid_chunk(node)
+    except ValueError as exc:
+        raise InputError(f"--node: {exc}") from None
+    endpoints = args.connect or ["tcp/127.0.0.1:7447"]
+    try:
+        config = zenoh_config("client", connect=endpoints, config_file=args.config)
+    except ConfigError as exc:
+        raise InputError(str(exc)) from None
+    if store_dir is not None:
+        try:
+            # Open the store first: a wrong directory is a clear error before any networking.
+            PatchStore.open_reader(store_dir).close()
+        except StoreError as exc:
+            raise InputError(str(exc)) from None
+    else:
+        print(
+            f"aatc planner {node}: warning: no --store (nor ${STORE_ENV}): every route request "
+            "will be refused with no_store",
+            file=sys.stderr,
+            flush=True,
+        )
+    try:
+        session = zenoh.open(config)
+    except Exception as exc:  # zenoh's ZError: no router there
+        raise InputError(f"cannot reach a router at {', '.join(endpoints)}: {exc}") from None
+    try:
+        node_obj = PlannerNode(session, store_dir, node, args.cache, args.direct_max_m)
+    except StoreError as exc:
+        session.close()
+        raise InputError(str(exc)) from None
+    print(
+        f"aatc planner {node} ready: {keys.PLANNER_ROUTE} from store {store_dir or '(none)'} "
+        f"via {', '.join(endpoints)}",
+        flush=True,
+    )
+    try:
+        wait_for_signal()
+    finally:
+        node_obj.close()
+        session.close()
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    from aatc.cli import main
+
+    sys.exit(main(["planner", *sys.argv[1:]]))

@@ -1,0 +1,98 @@
+"""A whole cluster in one process, for fast tests: each node its own Zenoh session.
+
+The process-per-node cluster (``aatc cluster up``) is what the drills use;
+this one runs the same classes (router + assignment server, area members,
+frontends) on threads, so a test can look inside every member's ``Area``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import json5
+import zenoh
+
+from aatc.nodes.backend import AreaMember
+from aatc.nodes.cluster import AssignmentServer, ClusterConfig, fetch_table, member_extra
+from aatc.nodes.config import free_port, zenoh_config
+from aatc.nodes.frontend import Frontend
+from aatc.nodes.router import open_router
+
+LOCAL_CONFIG = Path(__file__).resolve().parents[2] / "deploy" / "cluster.local.json5"
+
+
+def local_areas() -> dict[str, Any]:
+    """The shipped local config's region and areas (its routers are replaced)."""
+    with open(LOCAL_CONFIG, encoding="utf-8") as fh:
+        doc = json5.load(fh)
+    return {k: doc[k] for k in ("precision", "bbox", "halo_m", "areas")}
+
+
+def write_config(path: Path, planners: int = 0, **over: Any) -> Path:
+    """A copy of the local config on free loopback ports, for one test."""
+    doc = {
+        **local_areas(),
+        "routers": [f"tcp/127.0.0.1:{free_port()}" for _ in range(2)],
+        "frontends": ["fe-1", "fe-2"],
+        "planners": [f"planner-{i + 1}" for i in range(planners)],
+        "lease_ms": 500,
+        **over,
+    }
+    path.write_text(json.dumps(doc, indent=1))
+    return path
+
+
+class InProcessCluster:
+    def __init__(self, frontends: int = 1, pairs: bool = True, doc: dict[str, Any] | None = None):
+        port = free_port()
+        self.endpoints = [f"tcp/127.0.0.1:{port}"]
+        body = dict(doc or local_areas())
+        self.config = ClusterConfig.from_dict(
+            {
+                **body,
+                "routers": self.endpoints,
+                "frontends": [f"fe-{i + 1}" for i in range(frontends)],
+            }
+        )
+        self.router = open_router(self.endpoints)
+        self.server = AssignmentServer(self.router, self.config.table)
+        self.sessions: list[zenoh.Session] = []
+        self.members: dict[str, AreaMember] = {}
+        self.frontends: dict[str, Frontend] = {}
+        for area in self.config.table.areas:
+            for role in ("active", "backup") if pairs else ("active",):
+                self.start_member(area, role)
+        for fe in self.config.frontends:
+            s = self._session()
+            self.frontends[fe] = Frontend(s, fetch_table(s), fe)
+
+    def _session(self) -> zenoh.Session:
+        conf = zenoh_config("client", connect=self.endpoints, extra=member_extra(500))
+        s = zenoh.open(conf)
+        self.sessions.append(s)
+        return s
+
+    def start_member(self, area: str, role: str, name: str | None = None) -> AreaMember:
+        name = name or f"{area}-{role[0]}"
+        s = self._session()
+        m = AreaMember(s, fetch_table(s), area, role, name)
+        self.members[name] = m
+        return m
+
+    def close(self) -> None:
+        for fe in self.frontends.values():
+            fe.close()
+        for m in self.members.values():
+            m.close()
+        for s in self.sessions:
+            s.close()
+        self.server.close()
+        self.router.close()
+
+    def __enter__(self) -> InProcessCluster:
+        return self
+
+    def __exit__(self, *_: object) -> None:
+        self.close()

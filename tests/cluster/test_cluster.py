@@ -1,0 +1,143 @@
+"""The sharded cluster: the suite flown through real processes, bad input, drills.
+
+``aatc cluster up`` starts 2 routers, 4 area pairs and 2 frontends as
+separate processes on free loopback ports; ``aatc run --connect`` flies the
+whole scenario suite through them, and every failover drill runs its fault.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from harness import InProcessCluster, write_config
+
+from aatc.client.core import Client, ServiceError
+from aatc.nodes.cluster import ClusterLauncher
+from aatc.nodes.drill import DRILLS, format_report, run_drill
+from aatc.scenario.io import load_scenario, scenario_to_json
+from aatc.service.types import CommandKind
+
+ROOT = Path(__file__).resolve().parents[2]
+SUITE = sorted((ROOT / "scenarios").glob("*.json"))
+
+
+def _aatc(*args: str, timeout_s: float = 1500.0) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "aatc.cli", *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=timeout_s,
+    )
+
+
+def test_the_suite_flies_clean_through_the_local_cluster(tmp_path: Path) -> None:
+    config = write_config(tmp_path / "cluster.json5")
+    up = _aatc("cluster", "up", "--config", str(config), "--logs", str(tmp_path / "logs"))
+    try:
+        assert up.returncode == 0, up.stderr
+        status = _aatc(
+            "cluster", "status", "--config", str(config), "--logs", str(tmp_path / "logs")
+        )
+        assert status.returncode == 0 and status.stdout.count(" up") == 12, status.stdout
+        routers = json.loads(config.read_text())["routers"]
+        connect = [a for r in routers for a in ("--connect", r)]
+        out = tmp_path / "out"
+        run = _aatc("run", *map(str, SUITE), *connect, "--out", str(out))
+        assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    finally:
+        _aatc("cluster", "down", "--config", str(config), "--logs", str(tmp_path / "logs"))
+    report = json.loads((out / "report.json").read_text())
+    crossed = 0
+    for sc in report["scenarios"]:
+        assert sc["losses_of_separation"] == 0, sc["name"]
+        assert sc["nfz_intrusions"] == 0, sc["name"]
+        assert sc["missed_commands"] == 0, sc["name"]
+        for d in sc["drones"]:
+            assert d["reached"] or d["route_status"] != "ok", (sc["name"], d["uid"])
+    events = json.loads((out / "events.json").read_text())
+    for sc in events["scenarios"]:
+        crossed += sum(1 for e in sc["events"] if e["type"] == "handover_in")
+    # The areas are small enough that drones do cross borders, many times.
+    assert crossed >= 20
+
+
+def test_bad_cluster_input_gets_clear_answers(tmp_path: Path) -> None:
+    config = write_config(tmp_path / "c.json5")
+    doc = json.loads(config.read_text())
+    # A config that leaves a cell unassigned: refused at start-up, naming it.
+    broken = dict(doc, areas={**doc["areas"], "a4": doc["areas"]["a4"][1:]})
+    (tmp_path / "broken.json5").write_text(json.dumps(broken))
+    res = _aatc("frontend", "--config", str(tmp_path / "broken.json5"))
+    assert res.returncode == 2 and "assigned to no area" in res.stderr
+    twice = dict(doc, areas={**doc["areas"], "a5": [doc["areas"]["a1"][0]]})
+    (tmp_path / "twice.json5").write_text(json.dumps(twice))
+    res = _aatc("cluster", "up", "--config", str(tmp_path / "twice.json5"))
+    assert res.returncode == 2 and "assigned twice" in res.stderr
+    res = _aatc("backend", "--config", str(config), "--area", "nowhere", "--role", "active")
+    assert res.returncode == 2 and "--area nowhere: not an area" in res.stderr
+
+
+def test_positions_no_area_owns_get_a_clear_answer() -> None:
+    sc = load_scenario(ROOT / "scenarios" / "demo.json")
+    with InProcessCluster() as cluster, Client(cluster.endpoints) as client:
+        env = client.load_environment(scenario_to_json(sc))
+        start = sc.drones[0].waypoints
+        pts = np.array([[w.lng, w.lat, w.alt] for w in start])
+        # Registering from a point outside the cluster's region: refused, saying why.
+        outside = pts.copy()
+        outside[0, :2] = (2.35, 48.85)
+        with pytest.raises(ServiceError, match="which no area of this cluster owns"):
+            client.drone("far").register(outside, t=1.0)
+        # A registered drone reporting from outside every area: HOLD with the reason.
+        d = client.drone("d")
+        d.register(pts, t=1.0)
+        seq = d.send_telemetry((2.35, 48.85, 60.0), (0, 0, 0), t=1.0)
+        client.lockstep_ingest(env.session, 1.0, [("d", seq)])
+        tick = client.lockstep_tick(env.session, 1.0)
+        assert ("d", tick.commanded[0][1]) in tick.commanded
+        cmd = d.wait_command(1.0, 5.0)
+        assert cmd is not None and cmd.kind == CommandKind.HOLD
+        assert "no area of this cluster owns" in cmd.reason
+
+
+BEEHIVE = ROOT / "scenarios" / "great_london_beehive.json"
+
+
+def _store(tmp_path: Path) -> Path:
+    """A patch store over the beehive's no-fly zones, for the planner replicas."""
+    doc = json.loads(BEEHIVE.read_text())
+    nfz = tmp_path / "nfz.geojson"
+    nfz.write_text(json.dumps({"type": "FeatureCollection", "features": doc["noFlyZones"]}))
+    store = tmp_path / "store"
+    res = _aatc(
+        "precompute", "--bbox=-0.16,51.49,-0.10,51.53", "--nfz", str(nfz), "--store", str(store),
+        "--quiet",
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    return store
+
+
+@pytest.mark.parametrize("name", sorted(DRILLS))
+def test_failover_drill(name: str, tmp_path: Path) -> None:
+    if name == "kill-planner":
+        config = write_config(tmp_path / "cluster.json5", planners=2, store=str(_store(tmp_path)))
+    else:
+        config = write_config(tmp_path / "cluster.json5")
+    report = run_drill(name, str(config), str(BEEHIVE), tmp_path / "logs")
+    print(format_report(report))
+    assert report["fault"], "the fault never happened"
+    assert report["losses_of_separation"] == 0
+    assert report["longest_missed_run_ticks"] <= DRILLS[name].max_missed_run, format_report(report)
+    if name == "kill-planner":
+        routes = report["fault"]["routes"]
+        assert routes["failed"] == 0 and routes["after_fault"] > 0
+        # Both replicas answered: one before the kill, the other after it.
+        assert len(routes["by_node"]) == 2
+    assert report["passed"]
+    assert not ClusterLauncher(str(config), tmp_path / "logs").status()

@@ -1,0 +1,52 @@
+"""Smoke test of the real-time load test: 500 drones for 20 s against a dev node.
+
+Bounded (about 40 s with registration); asserts that every report got its
+command and no two drones lost separation.  Speed is not asserted: the
+machine may be shared.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_500_drones_for_20_s_miss_no_command(tmp_path: Path) -> None:
+    out = tmp_path / "lt"
+    proc = subprocess.run(
+        [sys.executable, "-m", "loadtest", "-n", "500", "--duration", "20", "--seed", "2",
+         "--box-km", "6", "--out", str(out), "--quiet"],
+        cwd=ROOT, capture_output=True, text=True, timeout=240,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "command latency" in proc.stdout and "within 1 s" in proc.stdout
+    result = json.loads((out / "loadtest.json").read_text())
+    s = result["summary"]
+    assert s["drones"] == 500 and s["registration_failures"] == {}
+    assert s["telemetry_sent"] >= 500 * 15
+    assert s["missed"] == 0
+    assert s["commands_answered"] == s["telemetry_sent"]
+    assert s["unmatched_commands"] == 0 and not s["client_drops"]
+    assert s["losses_of_separation"] == 0
+    assert {"loadgen", "devnode"} <= set(s["processes"])
+    assert s["memory"]["drones_tracked"] == 500
+    per = result["per_second"]
+    assert len(per) >= 19 and sum(r["sent"] for r in per) == s["telemetry_sent"]
+    assert (out / "loadtest.png").stat().st_size > 10_000
+
+
+def test_aatc_loadtest_rejects_bad_options_clearly(tmp_path: Path) -> None:
+    proc = subprocess.run(
+        [sys.executable, "-m", "aatc.cli", "loadtest", "--drones", "0"],
+        cwd=tmp_path, capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert proc.returncode == 2 and "--drones" in proc.stderr and "Traceback" not in proc.stderr
+    proc = subprocess.run(
+        [sys.executable, "-m", "aatc.cli", "loadtest", "--keep-env"],
+        cwd=tmp_path, capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert proc.returncode == 2 and "--connect" in proc.stderr
