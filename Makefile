@@ -5,7 +5,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: run test test-fast lint format bench clean
+.PHONY: run test test-fast lint format bench clean images compose-up compose-fly compose-viz compose-down
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -37,3 +37,28 @@ bench: $(STAMP)
 
 clean:
 	rm -rf $(VENV) out .pytest_cache .ruff_cache
+
+# The cluster in containers (docs/deploy.md).  `images` builds the one image offline
+# (a debootstrapped base, a host-downloaded wheelhouse); set BASE_IMAGE=python:3.11-slim
+# where a registry can be reached.  A second run takes seconds.
+COMPOSE ?= $(shell docker compose version >/dev/null 2>&1 && echo "docker compose" || echo docker-compose)
+AATC_ROUTER1_PORT ?= 7711
+AATC_ROUTER2_PORT ?= 7712
+COMPOSE_CONNECT := --connect tcp/127.0.0.1:$(AATC_ROUTER1_PORT) --connect tcp/127.0.0.1:$(AATC_ROUTER2_PORT)
+COMPOSE_SCENARIO ?= scenarios/great_london_beehive.json
+
+images: $(STAMP)
+	PYTHON=$(BIN)/python deploy/build-images.sh
+
+compose-up: images
+	$(COMPOSE) up -d
+	COMPOSE="$(COMPOSE)" deploy/compose-wait.sh 300
+
+compose-fly: $(STAMP)
+	$(BIN)/aatc run $(COMPOSE_SCENARIO) $(COMPOSE_CONNECT) --out out/compose
+
+compose-viz: $(STAMP)
+	$(BIN)/aatc viz out/compose
+
+compose-down:
+	$(COMPOSE) --profile bench down -v --remove-orphans

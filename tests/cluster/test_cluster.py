@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -134,6 +135,8 @@ def test_failover_drill(name: str, tmp_path: Path) -> None:
     assert report["fault"], "the fault never happened"
     assert report["losses_of_separation"] == 0
     assert report["longest_missed_run_ticks"] <= DRILLS[name].max_missed_run, format_report(report)
+    if name == "kill-active":
+        assert report["fault"]["rejoined_as"] == "backup"
     if name == "kill-planner":
         routes = report["fault"]["routes"]
         assert routes["failed"] == 0 and routes["after_fault"] > 0
@@ -141,3 +144,36 @@ def test_failover_drill(name: str, tmp_path: Path) -> None:
         assert len(routes["by_node"]) == 2
     assert report["passed"]
     assert not ClusterLauncher(str(config), tmp_path / "logs").status()
+
+
+def test_the_real_time_clock_answers_each_report_within_a_fraction_of_a_second() -> None:
+    sc = load_scenario(ROOT / "scenarios" / "great_london_beehive.json")
+    drones = sc.drones[:6]
+    with InProcessCluster(frontends=2) as cluster, Client(cluster.endpoints) as client:
+        client.load_environment(scenario_to_json(sc), clock="realtime")
+        handles = []
+        for d in drones:
+            pts = np.array([[w.lng, w.lat, w.alt] for w in d.waypoints])
+            h = client.drone(d.uid)
+            assert h.register(pts).status == "ok"
+            handles.append((h, pts[0]))
+        latencies = []
+        for _ in range(5):
+            sent = {}
+            for h, p in handles:
+                sent[h.uid] = (time.monotonic(), h.latest.order() if h.latest else None)
+                h.send_telemetry(tuple(p), (0.0, 0.0, 0.0), t=0.0)
+            for h, _ in handles:
+                t0, before = sent[h.uid]
+                deadline = t0 + 1.0
+                while time.monotonic() < deadline:
+                    cmd = h.latest
+                    if cmd is not None and (before is None or cmd.order() > before):
+                        latencies.append(time.monotonic() - t0)
+                        break
+                    time.sleep(0.005)
+            time.sleep(max(0.0, 1.0 - (time.monotonic() - min(t for t, _ in sent.values()))))
+        # Every report of every drone got its own command, well within its second.
+        assert len(latencies) == 5 * len(handles), latencies
+        assert all(cmd.kind == CommandKind.VELOCITY for cmd in (h.latest for h, _ in handles))
+        print("real-time command latencies (s):", sorted(round(x, 3) for x in latencies)[-5:])

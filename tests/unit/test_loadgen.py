@@ -136,3 +136,20 @@ def test_phases_spread_evenly_for_any_number_of_drones() -> None:
         counts = np.histogram(ph, bins=10, range=(0, 1))[0]
         assert counts.max() - counts.min() <= max(2, n // 50)
     assert np.array_equal(_van_der_corput(5, 10), _van_der_corput(15)[10:])
+
+
+def test_ledger_with_the_service_clock_anchors_a_late_first_command_on_its_report() -> None:
+    # Service clock = local time - 100 s.  The first report (service time 3.2, tick 3)
+    # is answered only after the second was sent: without the clock that first
+    # command would be taken for the second report's, and every later one too.
+    for offset, late, unmatched in ((100.0, 1, 0), (None, 0, 1)):
+        led = Ledger(1, service_offset_s=offset)
+        led.sent(np.array([0]), 103.2, 0)
+        led.sent(np.array([0]), 104.2, 1)
+        led.received(np.array([0]), np.array([104.5]), np.array([3.0]))
+        led.received(np.array([0]), np.array([104.6]), np.array([4.0]))
+        led.finish_second(0)
+        led.close_all()
+        assert led.seconds[0].late == late and led.unmatched == unmatched
+        assert led.seconds[0].missed == unmatched  # without the clock: report 0 looks missed
+        assert sum(len(led.seconds[s].latencies()) for s in led.seconds) == 2 - unmatched

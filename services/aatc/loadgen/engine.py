@@ -276,7 +276,7 @@ def _run(
     n0 = cfg.drones
     fleet = Fleet(client, tag, uids[:n0])
     sim = DroneSim(start_m[:n0])
-    ledger = Ledger(n0)
+    ledger = Ledger(n0, service_offset_s=_service_offset(client))
     phase = _van_der_corput(n0)
     registered = np.zeros(n0, bool)
 
@@ -420,6 +420,7 @@ def _run(
             last_now = now
             if sec > sec_shown:
                 sec_shown = sec
+                ledger.finish_second(sec - 3)
                 say(_progress_line(sec - 1, ledger, recv_count, n_by_sec, los_by_sec, poller))
                 if cfg.ramp:
                     verdict = _ramp_step(cfg, ledger, step_start, now, len(fleet))
@@ -490,6 +491,21 @@ def _run(
             "ramp_verdict": ramp_verdict,
         },
     )
+
+
+def _service_offset(client: Client, tries: int = 5) -> float | None:
+    """Local monotonic time minus the service clock, from the fastest of a few status queries."""
+    best: tuple[float, float] | None = None
+    for _ in range(tries):
+        t0 = time.monotonic()
+        try:
+            st = client.status(timeout_s=2.0)
+        except (ServiceError, TimeoutError):
+            continue
+        t1 = time.monotonic()
+        if best is None or t1 - t0 < best[0]:
+            best = (t1 - t0, (t0 + t1) / 2 - st.t)
+    return None if best is None else best[1]
 
 
 def _ramp_step(

@@ -53,15 +53,28 @@ class SecondStats:
     late: int = 0
     missed: int = 0
 
+    #: Latencies of the second once finished, as an array (a list of floats is 4 x bigger).
+    frozen_s: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
     def latencies(self) -> np.ndarray:
-        return np.asarray(self.latencies_s, dtype=np.float64)
+        if not self.latencies_s:
+            return self.frozen_s
+        return np.concatenate([self.frozen_s, np.asarray(self.latencies_s, dtype=np.float64)])
+
+    def freeze(self) -> None:
+        self.frozen_s = self.latencies()
+        self.latencies_s = []
 
 
 class Ledger:
     """Reports sent and commands received, per drone (see the module docstring)."""
 
-    def __init__(self, n: int = 0, late_after_s: float = TICK_S) -> None:
+    def __init__(
+        self, n: int = 0, late_after_s: float = TICK_S, service_offset_s: float | None = None
+    ) -> None:
         self.late_after_s = late_after_s
+        #: Local monotonic time minus the service clock, if known (see ``_anchor``).
+        self.service_offset_s = service_offset_s
         self._sent_t = np.zeros((0, RING))
         self._second = np.zeros((0, RING), np.int64)
         self._open = np.zeros((0, RING), bool)
@@ -133,9 +146,9 @@ class Ledger:
             k = int(self._anchor_rep[i]) + round((tick - self._anchor_tick[i]) / TICK_S)
         slot = k % RING
         if not anchored or not (latest - RING < k <= latest) or self._sent_t[i, slot] > recv:
-            # First command of the drone, or one the mapping cannot place: it answers
-            # the latest report, which becomes the anchor.
-            k, slot = latest, latest % RING
+            # First command of the drone, or one the mapping cannot place.
+            k = self._anchor(i, latest, recv, tick)
+            slot = k % RING
             self._anchor_rep[i], self._anchor_tick[i] = k, tick
         if not self._open[i, slot]:
             self.unmatched += 1
@@ -147,6 +160,28 @@ class Ledger:
         st.latencies_s.append(lat)
         if lat > self.late_after_s:
             st.late += 1
+
+    def _anchor(self, i: int, latest: int, recv: float, tick: float) -> int:
+        """The report a command that the tick mapping cannot place answers.
+
+        With the service clock known, the one whose arrival (taken as its
+        sending: loopback delays are milliseconds) lies within half a second
+        of the command's tick: a real-time AATC service labels a drone's first
+        report with the nearest whole second (docs/protocol.md, "Clocks").
+        Otherwise, or if none does, the latest report sent.
+        """
+        if self.service_offset_s is not None:
+            for k in range(latest, max(latest - RING, -1), -1):
+                sent = float(self._sent_t[i, k % RING])
+                if sent <= recv and abs(sent - self.service_offset_s - tick) <= 0.5:
+                    return k
+        return latest
+
+    def finish_second(self, second: int) -> None:
+        """A second whose reports are (nearly all) answered: keep its latencies compactly."""
+        st = self.seconds.get(second)
+        if st is not None:
+            st.freeze()
 
     def close_all(self) -> None:
         """The end: every report still without a command is missed."""

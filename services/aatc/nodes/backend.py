@@ -112,6 +112,8 @@ class AreaMember:
         self._area_core: Area | None = None
         self._env_req: EnvRequest | None = None
         self._epoch = 0
+        self._clock = "lockstep"
+        self._next_handover = 0.0
         self._seq = SeqFilter()
         self._last_tick = -np.inf
         self._last_batch: tuple[float, CommandBatch] | None = None
@@ -138,6 +140,9 @@ class AreaMember:
         self._entities = [
             session.declare_subscriber(
                 keys.area_key(area, "handover"), lambda s: put(("handover", s.payload.to_bytes()))
+            ),
+            session.declare_subscriber(
+                keys.area_key(area, "rows"), lambda s: put(("rows", s.payload.to_bytes()))
             ),
             *(
                 session.declare_queryable(
@@ -290,6 +295,9 @@ class AreaMember:
         if item[0] == "handover":
             self._on_handover(item[1])
             return
+        if item[0] == "rows":
+            self._on_rows(item[1])
+            return
         _, kind, query = item
         with query:
             payload = query.payload.to_bytes() if query.payload is not None else b""
@@ -349,6 +357,8 @@ class AreaMember:
             raise WireError("invalid", str(exc)) from None
         self._area_core = Area(env, constants=constants)
         self._env_req = req
+        self._clock = req.clock
+        self._next_handover = 0.0
         self._env_name = scenario.name
         self._epoch = epoch
         self._seq.clear()
@@ -378,6 +388,44 @@ class AreaMember:
     def _on_ingest(self, payload: bytes) -> bytes:
         msg = AreaRows.decode(payload)
         area = self._need(msg.epoch)
+        return self._ingest_rows(area, msg).encode()
+
+    def _on_rows(self, payload: bytes) -> None:
+        """Real time: take a frontend's batch and command its drones at once."""
+        try:
+            msg = AreaRows.decode(payload)
+            area = self._need(msg.epoch)
+            if self._clock != "realtime":
+                raise WireError("wrong_clock", f"area {self.area}: rows put outside real time")
+        except WireError as exc:
+            self.drops[exc.code] += 1
+            log.warning("area %s: real-time rows dropped: %s", self.area, exc.message)
+            return
+        rep = self._ingest_rows(area, msg)
+        refused = {u for u, _ in rep.rejected}
+        due = [
+            u
+            for u, own in zip(msg.uids, msg.owned.tolist(), strict=True)
+            if own and u not in refused
+        ]
+        now = max(msg.t, self._last_tick)
+        self._last_tick = now
+        cmds = area.tick(now, uids=due)
+        self._events.extend(area.drain_events())
+        self.served["rt_batches"] += 1
+        if self.role == "active":
+            if len(cmds):
+                self._publish(cmds)
+            # Records every half second are enough at 5 m/s against a 400 m halo.
+            if time.monotonic() >= self._next_handover:
+                self._next_handover = time.monotonic() + 0.5
+                self._send_handovers(area)
+        for ev in self._events:  # nobody collects events in real time: log them
+            log.info("area %s event: %s", self.area, ev)
+        self._events.clear()
+
+    def _ingest_rows(self, area: Area, msg: AreaRows) -> IngestReply:
+        """Ingest a frontend's rows (owned and halo); the owned rows' outcome."""
         fresh = np.array(
             [self._seq.check(u, int(s)) is None for u, s in zip(msg.uids, msg.seq, strict=True)],
             bool,
@@ -409,7 +457,7 @@ class AreaMember:
             (msg.uids[i], "replayed or out-of-order seq") for i in np.nonzero(~fresh & msg.owned)[0]
         ]
         self.served["rows"] += len(msg.uids)
-        return IngestReply(msg.t, len(owned) - len(rejected), tuple(rejected)).encode()
+        return IngestReply(msg.t, len(owned) - len(rejected), tuple(rejected))
 
     def _on_handover(self, payload: bytes) -> None:
         try:

@@ -21,6 +21,11 @@ def register(subparsers: Any) -> None:
     r = subparsers.add_parser("cluster-router", help="one router of the cluster (serves the table)")
     r.add_argument("--config", required=True)
     r.add_argument("--index", type=int, required=True, help="which of the config's routers")
+    r.add_argument(
+        "--listen",
+        help="endpoint to listen on instead of the config's (e.g. tcp/0.0.0.0:7447 in a container "
+        "whose name the config gives)",
+    )
     r.set_defaults(func=_cmd_router)
 
     f = subparsers.add_parser("frontend", help="a geo frontend of the cluster")
@@ -34,6 +39,15 @@ def register(subparsers: Any) -> None:
     b.add_argument("--role", choices=("active", "backup"), required=True)
     b.add_argument("--node", help="this member's name (default AREA-ROLE)")
     b.set_defaults(func=_cmd_backend)
+
+    h = subparsers.add_parser(
+        "probe", help="health check of one cluster node (exit 0: up; used by docker-compose.yml)"
+    )
+    h.add_argument("--config", required=True)
+    h.add_argument("role", choices=("router", "frontend", "backend", "planner"))
+    h.add_argument("node", help="router index, or the node's name (a backend's: its --node)")
+    h.add_argument("--timeout", type=float, default=3.0, help="seconds to wait for an answer")
+    h.set_defaults(func=_cmd_probe)
 
     d = subparsers.add_parser("drill", help="fly a scenario against the local cluster with a fault")
     d.add_argument("name", help="drill name (aatc drill list: all of them)")
@@ -69,6 +83,21 @@ def _client_session(cfg: Any):  # type: ignore[no-untyped-def]
 
     conf = zenoh_config("client", connect=list(cfg.routers), extra=member_extra(cfg.lease_ms))
     return zenoh.open(conf)
+
+
+def _join(cfg: Any):  # type: ignore[no-untyped-def]
+    """A session on the cluster's routers and the live assignment table read there."""
+    from aatc.cli import InputError
+    from aatc.nodes.cluster import fetch_table
+    from aatc.nodes.config import ConfigError
+
+    try:
+        session = _client_session(cfg)
+        return session, fetch_table(session)
+    except ConfigError as exc:
+        raise InputError(str(exc)) from None
+    except Exception as exc:  # zenoh's ZError: no router at those endpoints
+        raise InputError(f"cannot reach a router at {', '.join(cfg.routers)}: {exc}") from None
 
 
 def _cmd_cluster(args: argparse.Namespace) -> int:
@@ -113,13 +142,16 @@ def _cmd_router(args: argparse.Namespace) -> int:
         raise InputError(f"--index {args.index}: the config lists {len(cfg.routers)} routers")
     me = cfg.routers[args.index]
     others = [r for r in cfg.routers if r != me]
+    listen = args.listen or me
     try:
-        conf = zenoh_config("router", listen=[me], connect=others, extra=member_extra(cfg.lease_ms))
+        conf = zenoh_config(
+            "router", listen=[listen], connect=others, extra=member_extra(cfg.lease_ms)
+        )
         session = zenoh.open(conf)
     except (ConfigError, Exception) as exc:
-        raise InputError(f"cannot start a router on {me}: {exc}") from None
+        raise InputError(f"cannot start a router on {listen}: {exc}") from None
     server = AssignmentServer(session, cfg.table)
-    print(f"aatc cluster-router: listening on {me}; table {cfg.table.version}", flush=True)
+    print(f"aatc cluster-router: listening on {listen}; table {cfg.table.version}", flush=True)
     wait_for_signal()
     server.close()
     session.close()
@@ -127,21 +159,12 @@ def _cmd_router(args: argparse.Namespace) -> int:
 
 
 def _cmd_frontend(args: argparse.Namespace) -> int:
-    from aatc.cli import InputError
-    from aatc.nodes.cluster import fetch_table
-    from aatc.nodes.config import ConfigError
     from aatc.nodes.frontend import Frontend
     from aatc.nodes.router import wait_for_signal
 
     _logging()
     cfg = _load(args.config)
-    try:
-        session = _client_session(cfg)
-        table = fetch_table(session)
-    except ConfigError as exc:
-        raise InputError(str(exc)) from None
-    except Exception as exc:
-        raise InputError(f"cannot reach a router at {', '.join(cfg.routers)}: {exc}") from None
+    session, table = _join(cfg)
     fe = Frontend(session, table, args.node)
     print(f"aatc frontend {args.node}: serving {len(table.areas)} areas", flush=True)
     wait_for_signal()
@@ -153,8 +176,6 @@ def _cmd_frontend(args: argparse.Namespace) -> int:
 def _cmd_backend(args: argparse.Namespace) -> int:
     from aatc.cli import InputError
     from aatc.nodes.backend import AreaMember
-    from aatc.nodes.cluster import fetch_table
-    from aatc.nodes.config import ConfigError
     from aatc.nodes.router import wait_for_signal
 
     _logging()
@@ -164,13 +185,7 @@ def _cmd_backend(args: argparse.Namespace) -> int:
             f"--area {args.area}: not an area of {args.config} "
             f"(areas: {', '.join(cfg.table.areas)})"
         )
-    try:
-        session = _client_session(cfg)
-        table = fetch_table(session)
-    except ConfigError as exc:
-        raise InputError(str(exc)) from None
-    except Exception as exc:
-        raise InputError(f"cannot reach a router at {', '.join(cfg.routers)}: {exc}") from None
+    session, table = _join(cfg)
     try:
         member = AreaMember(
             session, table, args.area, args.role, args.node or f"{args.area}-{args.role}"
@@ -185,6 +200,40 @@ def _cmd_backend(args: argparse.Namespace) -> int:
     member.close()
     session.close()
     return 0
+
+
+def _cmd_probe(args: argparse.Namespace) -> int:
+    """Exit 0 when the node answers: a router serves the table on its own endpoint, any
+    other node's liveliness token is seen through the routers.  One line either way."""
+    import zenoh
+
+    from aatc.nodes.config import zenoh_config
+    from aatc.wire import keys
+
+    cfg = _load(args.config)
+    if args.role == "router":
+        if not args.node.isdigit() or int(args.node) >= len(cfg.routers):
+            print(f"probe: router index {args.node!r}: the config lists {len(cfg.routers)}")
+            return 2
+        # Inside the router's container its endpoint's port is listened on locally.
+        port = cfg.routers[int(args.node)].rsplit(":", 1)[-1]
+        connect, key = [f"tcp/127.0.0.1:{port}"], keys.ASSIGN_TABLE
+    else:
+        connect = list(cfg.routers)
+        key = {
+            "frontend": keys.alive_fe(args.node),
+            "planner": keys.alive_planner(args.node),
+            "backend": f"{keys.PREFIX}/alive/area/*/{keys.uid_chunk(args.node)}/**",
+        }[args.role]
+    try:
+        with zenoh.open(zenoh_config("client", connect=connect)) as session:
+            get = session.get if args.role == "router" else session.liveliness().get
+            ok = any(r.ok is not None for r in get(key, timeout=args.timeout))
+    except Exception as exc:  # zenoh's ZError: no router at those endpoints
+        print(f"probe {args.role} {args.node}: DOWN: cannot reach {', '.join(connect)}: {exc}")
+        return 1
+    print(f"probe {args.role} {args.node}: {'up' if ok else 'DOWN: no answer on ' + key}")
+    return 0 if ok else 1
 
 
 def _cmd_drill(args: argparse.Namespace) -> int:

@@ -23,6 +23,7 @@ import tempfile
 import threading
 import time
 from collections import defaultdict
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -37,7 +38,7 @@ from aatc.wire import keys
 from aatc.wire.cluster import CommandBatchMsg
 from aatc.wire.messages import WireError
 
-__all__ = ["DRILLS", "FAULT_TICK", "format_report", "run_drill"]
+__all__ = ["DRILLS", "FAULT_TICK", "Drill", "fly_with_fault", "format_report", "run_drill"]
 
 #: The fault happens once this many ticks have been commanded.
 FAULT_TICK = 40.0
@@ -164,6 +165,57 @@ def run_drill(
             routes.stop()
         watcher.close()
         launcher.down()
+
+
+def fly_with_fault(
+    name: str,
+    drill: Drill,
+    scenario_path: str,
+    endpoints: list[str],
+    action: Callable[[dict[str, Any]], None],
+    logs: str = "-",
+) -> dict[str, Any]:
+    """A drill against a cluster someone else runs (e.g. containers: ``tests/compose``).
+
+    Flies ``scenario_path`` through the routers at ``endpoints`` and, once
+    ``FAULT_TICK`` ticks are commanded, calls ``action(fault)`` with ``fault``
+    holding the busiest ``area`` and its current ``active`` and ``backup``
+    (from the live tokens); the action does the fault (``docker kill`` ...),
+    sets ``fault["target"]`` and returns.  The report is ``run_drill``'s.
+    """
+    scenario = load_scenario(scenario_path)
+    watcher = _Watcher(endpoints)
+    fault: dict[str, Any] = {}
+    try:
+        result: dict[str, Any] = {}
+
+        def fly() -> None:
+            try:
+                result["run"] = fly_zenoh(scenario, endpoints)
+            except Exception as exc:  # reported, not raised from a thread
+                result["error"] = f"{type(exc).__name__}: {exc}"
+
+        flight = threading.Thread(target=fly, name="drill-bench", daemon=True)
+        flight.start()
+        while flight.is_alive() and watcher.last_tick() < FAULT_TICK:
+            time.sleep(0.02)
+        if flight.is_alive():
+            area = watcher.busiest_area()
+            roles: dict[str, str] = {}
+            # The watcher sees only changes: ask for the tokens alive now.
+            for reply in watcher.session.liveliness().get(keys.alive_area_all(area), timeout=2.0):
+                parsed = keys.parse_alive_area(str(reply.ok.key_expr)) if reply.ok else None
+                if parsed:
+                    roles[parsed[2]] = parsed[1]
+            fault.update(area=area, at_tick=watcher.last_tick(), wall_s=watcher.now())
+            fault.update(active=roles.get("active", ""), backup=roles.get("backup", ""))
+            action(fault)
+        flight.join()
+        if "error" in result:
+            raise RuntimeError(f"drill {name}: the bench failed: {result['error']}")
+        return _report(name, drill, scenario_path, result["run"], fault, watcher, Path(logs))
+    finally:
+        watcher.close()
 
 
 def _do_fault(
@@ -336,10 +388,22 @@ def _report(
             alive = list(watcher.alive_events)
             batches = list(watcher.batches)
         deletes = [w for w, kind, _ in alive if kind == "DELETE" and w >= t_fault]
+        if "restarted_s" in fault:
+            # The restarted member must come back as a backup, not fight the new active.
+            back = [
+                parsed
+                for w, kind, key in alive
+                if kind == "PUT" and w >= fault["restarted_s"]
+                and (parsed := keys.parse_alive_area(key)) and parsed[1] == fault["target"]
+            ]  # fmt: skip
+            fault["rejoined_as"] = back[0][2] if back else None
         detected = round((deletes[0] - t_fault) * 1000, 1) if deletes else None
         area = fault.get("area")
         after = [b for b in batches if b[0] > t_fault]
-        if name in ("kill-active", "stop-active", "kill-backup-then-active"):
+        # An active's loss is over when its area's batches come at a new term.
+        if name in ("kill-active", "stop-active", "kill-backup-then-active") or fault.get(
+            "by_term"
+        ):
             old_term = max((b[2] for b in batches if b[1] == area and b[0] <= t_fault), default=0)
             new = [b for b in after if b[1] == area and b[2] > old_term]
             resumed = round((new[0][0] - t_fault) * 1000, 1) if new else None
@@ -347,6 +411,8 @@ def _report(
             resumed = round((after[0][0] - t_fault) * 1000, 1) if after else None
     losses = rep["losses_of_separation"]
     passed = losses == 0 and longest <= drill.max_missed_run and bool(fault)
+    if "restarted_s" in fault:
+        passed = passed and fault.get("rejoined_as") == "backup"
     if "routes" in fault:
         passed = passed and fault["routes"]["failed"] == 0 and fault["routes"]["after_fault"] > 0
     return {
@@ -405,6 +471,8 @@ def format_report(report: dict[str, Any]) -> str:
         f"losses of separation: {report['losses_of_separation']}; NFZ intrusions: "
         f"{report['nfz_intrusions']}; landed {report['drones_landed']}/{report['drones_total']}",
     ]
+    if "restarted_s" in f:
+        lines.append(f"restarted {f['target']}: rejoined as {f.get('rejoined_as')}")
     if "routes" in f:
         r = f["routes"]
         lines.append(

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import json
 import logging
 import queue
 import threading
@@ -40,6 +41,7 @@ import zenoh
 
 from aatc.geo.areas import NO_AREA, AssignmentTable
 from aatc.nodes.backend import command_seq
+from aatc.nodes.service import INGEST_DEADLINE_S, MAX_BACKLOG
 from aatc.service.types import CommandKind
 from aatc.wire import keys
 from aatc.wire.cluster import AreaEnv, AreaRows, AreaTick, CommandBatchMsg, MemberReply
@@ -62,13 +64,12 @@ __all__ = ["Frontend"]
 
 log = logging.getLogger("aatc.nodes.frontend")
 
-INGEST_DEADLINE_S = 2.0
 #: How long a frontend waits for the members of a pair to answer.
 AREA_TIMEOUT_S = 5.0
+#: Real time: how often a frontend sends the reports that came in to their areas.
+RT_FLUSH_S = 0.05
 #: How long, once the answers that matter are in, the other members may still answer.
 BACKUP_GRACE_S = 0.05
-#: Telemetry waiting beyond this is dropped (``overload``), as in the service node.
-MAX_BACKLOG = 200_000
 
 
 class Frontend:
@@ -83,8 +84,15 @@ class Frontend:
         self._latest: dict[str, Telemetry] = {}
         self._barrier: tuple[Any, LockstepIngest, float] | None = None
         self._epoch = 0
+        self._clock = "lockstep"
+        #: Real time: reports of the drones this frontend forwards, since the last flush.
+        self._rt_pending: dict[str, tuple[Telemetry, float]] = {}
+        self._next_flush = 0.0
+        self._rows_pubs: dict[str, zenoh.Publisher] = {}
         self._view_lock = threading.Lock()
         self._frontends: set[str] = {node_id}
+        #: uid -> whether this frontend serves it, for the current set of frontends.
+        self._serves: dict[str, bool] = {}
         #: area -> {member key: (node, role, term)}
         self._members: dict[str, dict[str, tuple[str, str, int]]] = {}
         self._max_term: dict[str, int] = {}
@@ -102,6 +110,9 @@ class Frontend:
             session.declare_subscriber(keys.DRONE_TELEMETRY_ALL, self._on_telemetry_sample),
             session.declare_subscriber(
                 keys.AREA_CMD_ALL, lambda s: self._fanout.put(s.payload.to_bytes())
+            ),
+            session.declare_subscriber(
+                keys.FE_SESSION, lambda s: put(("session", s.payload.to_bytes()))
             ),
             *(
                 session.declare_queryable(key, lambda q, k=kind: put(("q", k, q)), complete=True)
@@ -141,8 +152,10 @@ class Frontend:
         with self._view_lock:
             if sample.kind == zenoh.SampleKind.PUT:
                 self._frontends.add(node)
+                self._serves = {}
             elif node != self.node_id:
                 self._frontends.discard(node)
+                self._serves = {}
 
     def _on_area_alive(self, sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)
@@ -164,12 +177,22 @@ class Frontend:
             return {a for a, m in self._members.items() if m}
 
     def _fans_out(self, uid: str) -> bool:
-        """Rendezvous hashing: the live frontend with the highest score serves ``uid``."""
+        """Rendezvous hashing: the live frontend with the highest score serves ``uid``.
+
+        Answers are cached until the set of live frontends changes: the hash
+        runs once per drone and view, not once per message.
+        """
         with self._view_lock:
+            mine = self._serves.get(uid)
+            if mine is not None:
+                return mine
             fes = sorted(self._frontends)
         best = max(
             fes, key=lambda fe: hashlib.blake2b(f"{fe}|{uid}".encode(), digest_size=8).digest()
         )
+        with self._view_lock:
+            if fes == sorted(self._frontends):
+                self._serves[uid] = best == self.node_id
         return best == self.node_id
 
     def _on_telemetry_sample(self, sample: zenoh.Sample) -> None:
@@ -185,6 +208,8 @@ class Frontend:
             wait = 0.5
             if self._barrier is not None:
                 wait = min(wait, max(self._barrier[2] - time.monotonic(), 0.0))
+            if self._clock == "realtime":
+                wait = min(wait, max(self._next_flush - time.monotonic(), 0.0))
             try:
                 item = self._inbox.get(timeout=wait)
             except queue.Empty:
@@ -193,12 +218,18 @@ class Frontend:
                 if item is not None:
                     self._handle(item)
                 self._check_barrier()
+                if self._clock == "realtime" and time.monotonic() >= self._next_flush:
+                    self._next_flush = time.monotonic() + RT_FLUSH_S
+                    self._flush_realtime()
             except Exception:
                 log.exception("frontend %s: internal error (still serving)", self.node_id)
 
     def _handle(self, item: tuple[Any, ...]) -> None:
         if item[0] == "tel":
             self._on_telemetry(item[1], item[2])
+            return
+        if item[0] == "session":
+            self._on_session(item[1])
             return
         _, kind, query = item
         if kind == "ingest":
@@ -243,7 +274,65 @@ class Frontend:
         last = self._latest.get(msg.uid)
         if last is None or msg.seq > last.seq:
             self._latest[msg.uid] = msg
+            if self._clock == "realtime" and self._fans_out(msg.uid):
+                # Stamped on the service clock at arrival, like the dev node does.
+                self._rt_pending[msg.uid] = (msg, self._service_time())
         self.served["telemetry"] += 1
+
+    def _service_time(self) -> float:
+        """Real time: seconds since the cluster session began (wall clock, shared)."""
+        return time.time() - self._epoch / 1000.0
+
+    def _flush_realtime(self) -> None:
+        """Send the reports that came in since the last flush to their areas."""
+        if not self._rt_pending or not self._epoch:
+            return
+        rows = list(self._rt_pending.values())
+        self._rt_pending = {}
+        now = self._service_time()
+        msgs = [m for m, _ in rows]
+        pos = np.array([m.pos for m in msgs], float)
+        per_area, owners, halos = self._route_rows(pos)
+        live = self._live_areas()
+        for area, idx in per_area.items():
+            if area not in live:
+                continue
+            sel = [msgs[i] for i in idx]
+            batch = AreaRows(
+                self._epoch, now, tuple(m.uid for m in sel),
+                np.array([m.seq for m in sel], np.int64),
+                np.array([rows[i][1] for i in idx], float), pos[idx],
+                np.array([m.vel for m in sel], float), owners[idx] == area,
+                tuple(tuple(sorted(halos[i])) for i in idx),
+            )  # fmt: skip
+            pub = self._rows_pubs.get(area)
+            if pub is None:
+                pub = self._rows_pubs[area] = self.session.declare_publisher(
+                    keys.area_key(area, "rows"), congestion_control=zenoh.CongestionControl.BLOCK
+                )
+            pub.put(batch.encode())
+        held = [
+            (m, str(own))
+            for m, own in zip(msgs, owners.tolist(), strict=True)
+            if own == NO_AREA or own not in live
+        ]
+        for m, own in held:
+            self._publish_hold(m, own, now, command_seq(now))
+        self.served["rt_flushes"] += 1
+
+    def _route_rows(
+        self, pos: np.ndarray
+    ) -> tuple[dict[str, list[int]], np.ndarray, list[set[str]]]:
+        """Rows per area (owned or halo), the owner of each row and its halo areas."""
+        owners = self.table.owners(pos[:, 0], pos[:, 1])
+        halos = self.table.halo_areas(pos[:, 0], pos[:, 1])
+        per_area: dict[str, list[int]] = {}
+        for i, (own, halo) in enumerate(zip(owners.tolist(), halos, strict=True)):
+            if own != NO_AREA:
+                per_area.setdefault(own, []).append(i)
+            for a in halo:
+                per_area.setdefault(a, []).append(i)
+        return per_area, owners, halos
 
     # --- area queries ----------------------------------------------------------------------
 
@@ -313,12 +402,6 @@ class Frontend:
 
     def _on_env(self, payload: bytes) -> bytes:
         req = EnvRequest.decode(payload)
-        if req.clock != "lockstep":
-            raise WireError(
-                "invalid",
-                "env.clock: cluster mode serves the lockstep clock (the real-time clock is "
-                "served by the dev node; see docs/cluster.md)",
-            )
         epoch = int(time.time() * 1000)
         replies = self._ask(keys.AREA_ENV_ALL, AreaEnv(req, epoch).encode(), 120.0)
         answered = {r.area for r in replies}
@@ -327,10 +410,27 @@ class Frontend:
             raise WireError(
                 "unavailable", f"no member of area(s) {', '.join(missing)} loaded the environment"
             )
-        self._epoch = epoch
+        self._set_session(epoch, req.clock)
+        # The other frontends learn the session from the members' replies too.
+        self.session.put(keys.FE_SESSION, json.dumps({"ep": epoch, "clock": req.clock}).encode())
         self.served["environments"] += 1
         name = EnvReply.decode(replies[0].body).name
         return EnvReply(epoch, name, req.clock, self.node_id, 0).encode()
+
+    def _set_session(self, epoch: int, clock: str) -> None:
+        if epoch >= self._epoch:
+            self._epoch, self._clock = epoch, clock
+            self._rt_pending = {}
+
+    def _on_session(self, payload: bytes) -> None:
+        try:
+            doc = json.loads(payload)
+            epoch, clock = int(doc["ep"]), str(doc["clock"])
+        except (ValueError, KeyError, TypeError):
+            self.drops["bad_session"] += 1
+            return
+        if clock in ("lockstep", "realtime"):
+            self._set_session(epoch, clock)
 
     def _on_register(self, key: str, payload: bytes) -> bytes:
         req = RegisterRequest.decode(payload)
@@ -390,15 +490,8 @@ class Frontend:
         if not rows:
             return IngestReply(req.t, 0, tuple(rejected)).encode()
         pos = np.array([m.pos for m in rows], float)
-        owners = self.table.owners(pos[:, 0], pos[:, 1])
-        halos = self.table.halo_areas(pos[:, 0], pos[:, 1])
+        per_area, owners, halos = self._route_rows(pos)
         live = self._live_areas()
-        per_area: dict[str, list[int]] = {}
-        for i, (own, halo) in enumerate(zip(owners.tolist(), halos, strict=True)):
-            if own != NO_AREA:
-                per_area.setdefault(own, []).append(i)
-            for a in halo:
-                per_area.setdefault(a, []).append(i)
         handles = []
         for area, idx in per_area.items():
             if area not in live:
@@ -483,22 +576,25 @@ class Frontend:
         for m, own in zip(now, owners, strict=True):
             if own in answered:
                 continue
-            if own == NO_AREA:
-                why = (
-                    f"position in cell {self.table.cell_of(m.pos[0], m.pos[1])}, "
-                    "which no area of this cluster owns: hover"
-                )
-            else:
-                why = f"no live backend for area {own}: hover (degraded mode)"
-            cmd = Command(
-                m.uid, seq, req.t, int(CommandKind.HOLD), (0.0, 0.0, 0.0), None, 0, why,
-                self.node_id, 0, req.session,
-            )  # fmt: skip
-            self._publish(m.uid, cmd.encode())
+            self._publish_hold(m, own, req.t, seq)
             out.append((m.uid, seq))
-        if out:
-            self.served["degraded_holds"] += len(out)
         return out
+
+    def _publish_hold(self, m: Telemetry, owner: str, t: float, seq: int) -> None:
+        """HOLD, with the reason, for a drone no live area can command (degraded mode)."""
+        if owner == NO_AREA:
+            why = (
+                f"position in cell {self.table.cell_of(m.pos[0], m.pos[1])}, "
+                "which no area of this cluster owns: hover"
+            )
+        else:
+            why = f"no live backend for area {owner}: hover (degraded mode)"
+        cmd = Command(
+            m.uid, seq, t, int(CommandKind.HOLD), (0.0, 0.0, 0.0), None, 0, why,
+            self.node_id, 0, self._epoch,
+        )  # fmt: skip
+        self._publish(m.uid, cmd.encode())
+        self.served["degraded_holds"] += 1
 
     # --- fan-out -------------------------------------------------------------------------------
 
@@ -558,7 +654,7 @@ class Frontend:
         with self._view_lock:
             members = {a: len(m) for a, m in self._members.items()}
         return StatusReply(
-            self.node_id, 0, "lockstep", None, self._epoch, 0.0,
+            self.node_id, 0, self._clock, None, self._epoch, 0.0,
             {f"area:{a}": n for a, n in sorted(members.items())},
             dict(self.drops), {}, dict(self.served),
         )  # fmt: skip

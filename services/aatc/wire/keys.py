@@ -19,6 +19,7 @@ Cluster mode (``docs/cluster.md``) adds, between its own nodes::
     aatc/area/<area>/env           query     frontend -> both members of the pair
     aatc/area/<area>/register      query     frontend -> both members: plan a drone's route
     aatc/area/<area>/ingest        query     frontend -> both members: a telemetry batch
+    aatc/area/<area>/rows          put       frontend -> both members: a batch (real-time clock)
     aatc/area/<area>/tick          query     frontend -> every member (``aatc/area/*/tick``)
     aatc/area/<area>/takeover      query     frontend -> backup: the active is gone, command now
     aatc/area/<area>/snapshot      query     member -> active: the whole state, to catch up
@@ -26,6 +27,7 @@ Cluster mode (``docs/cluster.md``) adds, between its own nodes::
     aatc/area/<area>/handover      put       neighbour's active -> both members: route records
     aatc/alive/area/<area>/<node>/<role>/<term>   liveliness token of an area member
     aatc/alive/fe/<node>           liveliness token of a frontend
+    aatc/fe/session                put       frontend -> frontends: a new session (epoch, clock)
 
 A drone's uid may hold any characters (scenario uids are free-form), but a
 key chunk may not hold ``/ * $ ? #``: the uid is percent-encoded into its
@@ -124,11 +126,15 @@ def uid_from_key(key: str) -> str | None:
 ASSIGN_TABLE = f"{PREFIX}/assign/table"
 _AREA = f"{PREFIX}/area"
 #: What an area pair serves or receives: ``area_key(area, kind)``.
-AREA_KINDS = ("env", "register", "ingest", "tick", "takeover", "snapshot", "cmd", "handover")
+AREA_KINDS = (
+    "env", "register", "ingest", "rows", "tick", "takeover", "snapshot", "cmd", "handover",
+)  # fmt: skip
 AREA_TICK_ALL = f"{_AREA}/*/tick"
 AREA_ENV_ALL = f"{_AREA}/*/env"
 AREA_CMD_ALL = f"{_AREA}/*/cmd"
 ALIVE_FE_ALL = f"{PREFIX}/alive/fe/*"
+#: Frontend -> frontends: a new cluster session (its epoch and clock).
+FE_SESSION = f"{PREFIX}/fe/session"
 #: Roles of the two members of an area pair.
 ROLES = ("active", "backup")
 
