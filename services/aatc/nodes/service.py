@@ -14,7 +14,7 @@ owns the ``Area`` (so it needs no locks), validates every message with
 * lockstep clock: ``aatc/svc/lockstep/ingest`` waits until the telemetry the
   bench lists has arrived and ingests it as one batch; ``.../tick`` runs one
   tick and publishes every command;
-* real-time clock: every ``RT_BATCH_S`` (50 ms) of wall time the node takes
+* real-time clock: every ``RT_BATCH_S`` (100 ms) of wall time the node takes
   the telemetry that has arrived and commands the drones whose reports are
   new, each on its own phase of the second (at most one command per drone
   per tick period, ``tick`` a whole second), from the latest state of all
