@@ -19,11 +19,13 @@ x-node: &node
     - ./deploy/cluster.compose.json5:/etc/aatc/cluster.json5:ro
   networks: [aatc]
 
+# The probe is `aatc probe` without the import of every other command (fast in a
+# fresh container); the slack is for a loaded machine, where a start takes a while.
 x-health: &health
   interval: 5s
-  timeout: 10s
-  retries: 3
-  start_period: 60s
+  timeout: 20s
+  retries: 5
+  start_period: 120s
 
 services:
   router-1:
@@ -32,7 +34,7 @@ services:
     ports: ["127.0.0.1:${AATC_ROUTER1_PORT:-7711}:7447"]
     healthcheck:
       <<: *health
-      test: [CMD, aatc, probe, --config, /etc/aatc/cluster.json5, router, "0"]
+      test: [CMD, python3, -m, aatc.nodes.cluster_commands, probe, --config, /etc/aatc/cluster.json5, router, "0"]
 
   router-2:
     <<: *node
@@ -40,7 +42,7 @@ services:
     ports: ["127.0.0.1:${AATC_ROUTER2_PORT:-7712}:7447"]
     healthcheck:
       <<: *health
-      test: [CMD, aatc, probe, --config, /etc/aatc/cluster.json5, router, "1"]
+      test: [CMD, python3, -m, aatc.nodes.cluster_commands, probe, --config, /etc/aatc/cluster.json5, router, "1"]
 
   # Both members of a pair see every input; the active is started first so that its
   # backup finds it and starts as backup.
@@ -50,7 +52,7 @@ services:
     depends_on: {router-1: {condition: service_healthy}, router-2: {condition: service_healthy}}
     healthcheck:
       <<: *health
-      test: [CMD, aatc, probe, --config, /etc/aatc/cluster.json5, backend, a1-a]
+      test: [CMD, python3, -m, aatc.nodes.cluster_commands, probe, --config, /etc/aatc/cluster.json5, backend, a1-a]
 
   a1-b:
     <<: *node
@@ -58,7 +60,7 @@ services:
     depends_on: {a1-a: {condition: service_healthy}}
     healthcheck:
       <<: *health
-      test: [CMD, aatc, probe, --config, /etc/aatc/cluster.json5, backend, a1-b]
+      test: [CMD, python3, -m, aatc.nodes.cluster_commands, probe, --config, /etc/aatc/cluster.json5, backend, a1-b]
 
   a2-a:
     <<: *node
@@ -66,7 +68,7 @@ services:
     depends_on: {router-1: {condition: service_healthy}, router-2: {condition: service_healthy}}
     healthcheck:
       <<: *health
-      test: [CMD, aatc, probe, --config, /etc/aatc/cluster.json5, backend, a2-a]
+      test: [CMD, python3, -m, aatc.nodes.cluster_commands, probe, --config, /etc/aatc/cluster.json5, backend, a2-a]
 
   a2-b:
     <<: *node
@@ -74,7 +76,7 @@ services:
     depends_on: {a2-a: {condition: service_healthy}}
     healthcheck:
       <<: *health
-      test: [CMD, aatc, probe, --config, /etc/aatc/cluster.json5, backend, a2-b]
+      test: [CMD, python3, -m, aatc.nodes.cluster_commands, probe, --config, /etc/aatc/cluster.json5, backend, a2-b]
 
   fe-1:
     <<: *node
@@ -82,7 +84,7 @@ services:
     depends_on: {a1-a: {condition: service_healthy}, a2-a: {condition: service_healthy}}
     healthcheck:
       <<: *health
-      test: [CMD, aatc, probe, --config, /etc/aatc/cluster.json5, frontend, fe-1]
+      test: [CMD, python3, -m, aatc.nodes.cluster_commands, probe, --config, /etc/aatc/cluster.json5, frontend, fe-1]
 
   fe-2:
     <<: *node
@@ -90,7 +92,7 @@ services:
     depends_on: {a1-a: {condition: service_healthy}, a2-a: {condition: service_healthy}}
     healthcheck:
       <<: *health
-      test: [CMD, aatc, probe, --config, /etc/aatc/cluster.json5, frontend, fe-2]
+      test: [CMD, python3, -m, aatc.nodes.cluster_commands, probe, --config, /etc/aatc/cluster.json5, frontend, fe-2]
 
   # One-shot: fills the shared patch store (resumable: a re-run keeps finished patches).
   precompute:
@@ -124,7 +126,7 @@ services:
       router-2: {condition: service_healthy}
     healthcheck:
       <<: *health
-      test: [CMD, aatc, probe, --config, /etc/aatc/cluster.json5, planner, planner-1]
+      test: [CMD, python3, -m, aatc.nodes.cluster_commands, probe, --config, /etc/aatc/cluster.json5, planner, planner-1]
 
   planner-2:
     <<: *node
@@ -140,7 +142,7 @@ services:
       router-2: {condition: service_healthy}
     healthcheck:
       <<: *health
-      test: [CMD, aatc, probe, --config, /etc/aatc/cluster.json5, planner, planner-2]
+      test: [CMD, python3, -m, aatc.nodes.cluster_commands, probe, --config, /etc/aatc/cluster.json5, planner, planner-2]
 
   # `docker-compose --profile bench run --rm bench`: flies a scenario through the
   # cluster from inside the compose network and prints the report's summary.

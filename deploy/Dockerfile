@@ -22,7 +22,9 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
 COPY deps/ /tmp/wheels/
 RUN python3 -m venv /opt/aatc \
  && /opt/aatc/bin/pip install --no-index --find-links /tmp/wheels /tmp/wheels/*.whl \
- && rm -rf /tmp/wheels
+ && rm -rf /tmp/wheels \
+ # Lean: the libraries' own test suites (about 70 MB) are never imported here.
+ && find /opt/aatc/lib/python3*/site-packages -depth -type d -name tests -prune -exec rm -rf {} +
 
 COPY aatc/ /tmp/aatc-wheel/
 RUN /opt/aatc/bin/pip install --no-index --no-deps /tmp/aatc-wheel/*.whl \

@@ -133,8 +133,10 @@ def test_two_browsers_watch_one_hijack_steer_release_and_nobody_is_hurt(
     details = b.d.find_element("id", "details").text
     assert f"by {me_a}" in details and "hijacked" in details
     assert "by you" in a.d.find_element("id", "details").text
+    # Off the route it was flying when hijacked (the service may since have
+    # replanned it from where the rogue drone is now).
     route, p = b.js(
-        f"const s = window.aatcViz.sim; return [s.routeAt({i}, s.T - 1), s.dronePos({i}, s.T - 1)]"
+        f"const s = window.aatcViz.sim; return [s.routeAt({i}, {f0} - 1), s.dronePos({i}, s.T - 1)]"
     )
     assert _off_route(route, p) > 30.0, (p, route)
     v = b.js(f"return window.aatcViz.sim.droneVel({i}, window.aatcViz.sim.T - 1)")

@@ -44,7 +44,9 @@ def devnode():
 def test_suite_over_zenoh_lockstep_equals_in_process(devnode: DevNode, path: Path) -> None:
     sc = load_scenario(path)
     inproc = fly_inproc(sc, config=FAST)
-    zenoh = fly_zenoh(sc, devnode.endpoints, config=FAST)
+    # Equality is the point here, not speed: a generous deadline keeps a busy
+    # machine's slow tick from counting as a missed command.
+    zenoh = fly_zenoh(sc, devnode.endpoints, config=FAST, command_deadline_s=5.0)
     assert without_wall_time(zenoh.report) == without_wall_time(inproc.report)
     assert zenoh.events == inproc.events
     assert zenoh.report["missed_commands"] == 0

@@ -73,7 +73,9 @@ log = logging.getLogger("aatc.nodes.backend")
 
 #: How long a starting member looks for an active one before it serves alone.
 DISCOVER_S = 1.0
-SNAPSHOT_TIMEOUT_S = 10.0
+SNAPSHOT_TIMEOUT_S = 2.0
+#: A member without an environment asks the active for one at most this often.
+CATCH_UP_RETRY_S = 1.0
 
 
 def command_seq(t: float) -> int:
@@ -114,6 +116,7 @@ class AreaMember:
         self._epoch = 0
         self._clock = "lockstep"
         self._next_handover = 0.0
+        self._next_catch_up = 0.0
         self._seq = SeqFilter()
         self._last_tick = -np.inf
         self._last_batch: tuple[float, CommandBatch] | None = None
@@ -255,6 +258,13 @@ class AreaMember:
         other = self._active_other()
         with self._members_lock:
             highest = max(self._highest_term, self.term)
+        if self._area_core is None:
+            # Without an environment this member can serve nothing: it never takes
+            # over, and it catches up as soon as an active member can give it one.
+            if other is not None and time.monotonic() >= self._next_catch_up:
+                self._next_catch_up = time.monotonic() + CATCH_UP_RETRY_S
+                self._catch_up()
+            return
         if self.role == "backup" and other is None:
             self._set_role("active", highest + 1)
             with self._members_lock:
@@ -328,6 +338,8 @@ class AreaMember:
         return self._on_takeover(payload)
 
     def _need(self, epoch: int | None = None) -> Area:
+        if self._area_core is None:
+            self._check_roles()  # a member that started late: catch up now
         if self._area_core is None:
             raise WireError("not_ready", f"area {self.area}: no environment loaded")
         if epoch is not None and epoch != self._epoch:

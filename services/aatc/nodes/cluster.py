@@ -243,7 +243,9 @@ class ClusterLauncher:
         deadline = time.monotonic() + wait_s
         want = {f"fe:{fe}" for fe in self.config.frontends}
         want |= {f"planner:{pl}" for pl in self.config.planners}
-        want |= {f"area:{a}" for a in self.config.table.areas}
+        # Every member of every pair, not just the actives: an environment loaded
+        # before a backup is up would reach the active alone.
+        want |= {f"member:{p.name}" for p in self.plan() if p.role.startswith("backend:")}
         config = zenoh_config("client", connect=list(self.config.routers))
         missing = want
         session = None
@@ -267,8 +269,8 @@ class ClusterLauncher:
                     if key.startswith(keys.PREFIX + "/alive/planner/"):
                         seen.add("planner:" + key.rsplit("/", 1)[-1])
                     member = keys.parse_alive_area(key)
-                    if member and member[2] == "active":
-                        seen.add(f"area:{member[0]}")
+                    if member:
+                        seen.add(f"member:{member[1]}")
                 missing = want - seen
                 if not missing:
                     return

@@ -252,3 +252,21 @@ def _cmd_drill(args: argparse.Namespace) -> int:
         with open(args.json, "w", encoding="utf-8") as fh:
             json.dump(report, fh, indent=1)
     return 0 if report["passed"] else 1
+
+
+if __name__ == "__main__":
+    # `python -m aatc.nodes.cluster_commands probe ...`: the containers' healthchecks.
+    # `aatc` itself imports every command module first (seconds of numba set-up in a
+    # fresh container); this parser has only the cluster's commands.
+    import sys
+
+    from aatc.cli import InputError
+
+    parser = argparse.ArgumentParser(prog="aatc")
+    register(parser.add_subparsers(dest="command", required=True))
+    ns = parser.parse_args()
+    try:
+        sys.exit(ns.func(ns))
+    except InputError as exc:
+        print(f"aatc: error: {exc}", file=sys.stderr)
+        sys.exit(2)

@@ -317,7 +317,7 @@ class Frontend:
             if own == NO_AREA or own not in live
         ]
         for m, own in held:
-            self._publish_hold(m, own, now, command_seq(now))
+            self._publish_hold(m, own, now, command_seq(now), self._epoch)
         self.served["rt_flushes"] += 1
 
     def _route_rows(
@@ -576,11 +576,11 @@ class Frontend:
         for m, own in zip(now, owners, strict=True):
             if own in answered:
                 continue
-            self._publish_hold(m, own, req.t, seq)
+            self._publish_hold(m, own, req.t, seq, req.session)
             out.append((m.uid, seq))
         return out
 
-    def _publish_hold(self, m: Telemetry, owner: str, t: float, seq: int) -> None:
+    def _publish_hold(self, m: Telemetry, owner: str, t: float, seq: int, session: int) -> None:
         """HOLD, with the reason, for a drone no live area can command (degraded mode)."""
         if owner == NO_AREA:
             why = (
@@ -591,7 +591,7 @@ class Frontend:
             why = f"no live backend for area {owner}: hover (degraded mode)"
         cmd = Command(
             m.uid, seq, t, int(CommandKind.HOLD), (0.0, 0.0, 0.0), None, 0, why,
-            self.node_id, 0, self._epoch,
+            self.node_id, 0, session,
         )  # fmt: skip
         self._publish(m.uid, cmd.encode())
         self.served["degraded_holds"] += 1
