@@ -74,6 +74,8 @@ log = logging.getLogger("aatc.nodes.backend")
 #: How long a starting member looks for an active one before it serves alone.
 DISCOVER_S = 1.0
 SNAPSHOT_TIMEOUT_S = 2.0
+#: Real time: how often a backup runs a whole tick to keep its model's progress.
+BACKUP_TICK_S = 1.0
 #: A member without an environment asks the active for one at most this often.
 CATCH_UP_RETRY_S = 1.0
 
@@ -414,6 +416,16 @@ class AreaMember:
             log.warning("area %s: real-time rows dropped: %s", self.area, exc.message)
             return
         rep = self._ingest_rows(area, msg)
+        self.served["rt_batches"] += 1
+        if self.role != "active":
+            # A backup only keeps its model: it ingests every batch, and advances
+            # waypoints and rogue state with one whole tick a second instead of
+            # computing commands nobody will receive (half of a pair's CPU).
+            if msg.t >= self._last_tick + BACKUP_TICK_S:
+                self._last_tick = msg.t
+                area.tick(msg.t)
+                area.drain_events()
+            return
         refused = {u for u, _ in rep.rejected}
         due = [
             u
@@ -424,14 +436,12 @@ class AreaMember:
         self._last_tick = now
         cmds = area.tick(now, uids=due)
         self._events.extend(area.drain_events())
-        self.served["rt_batches"] += 1
-        if self.role == "active":
-            if len(cmds):
-                self._publish(cmds)
-            # Records every half second are enough at 5 m/s against a 400 m halo.
-            if time.monotonic() >= self._next_handover:
-                self._next_handover = time.monotonic() + 0.5
-                self._send_handovers(area)
+        if len(cmds):
+            self._publish(cmds)
+        # Records every half second are enough at 5 m/s against a 400 m halo.
+        if time.monotonic() >= self._next_handover:
+            self._next_handover = time.monotonic() + 0.5
+            self._send_handovers(area)
         for ev in self._events:  # nobody collects events in real time: log them
             log.info("area %s event: %s", self.area, ev)
         self._events.clear()

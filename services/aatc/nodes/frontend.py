@@ -67,7 +67,7 @@ log = logging.getLogger("aatc.nodes.frontend")
 #: How long a frontend waits for the members of a pair to answer.
 AREA_TIMEOUT_S = 5.0
 #: Real time: how often a frontend sends the reports that came in to their areas.
-RT_FLUSH_S = 0.05
+RT_FLUSH_S = 0.1
 #: How long, once the answers that matter are in, the other members may still answer.
 BACKUP_GRACE_S = 0.05
 
