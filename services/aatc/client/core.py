@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from aatc.nodes.config import ConfigError, zenoh_config
+from aatc.nodes.config import ConfigError, zenoh_config, zenoh_reason
 from aatc.wire import keys
 from aatc.wire.messages import (
     Command,
@@ -96,7 +96,9 @@ class Client:
         except ConfigError as exc:
             raise ConnectError(str(exc)) from None
         except Exception as exc:  # zenoh's ZError: nothing listening there
-            raise ConnectError(f"cannot reach a router at {', '.join(endpoints)}: {exc}") from None
+            raise ConnectError(
+                f"cannot reach a router at {', '.join(endpoints)}: {zenoh_reason(exc)}"
+            ) from None
         self.endpoints = list(endpoints)
         #: Commands dropped by this client, by reason (invalid, stale...).
         self.drops: Counter[str] = Counter()

@@ -89,7 +89,7 @@ def _join(cfg: Any):  # type: ignore[no-untyped-def]
     """A session on the cluster's routers and the live assignment table read there."""
     from aatc.cli import InputError
     from aatc.nodes.cluster import fetch_table
-    from aatc.nodes.config import ConfigError
+    from aatc.nodes.config import ConfigError, zenoh_reason
 
     try:
         session = _client_session(cfg)
@@ -97,7 +97,9 @@ def _join(cfg: Any):  # type: ignore[no-untyped-def]
     except ConfigError as exc:
         raise InputError(str(exc)) from None
     except Exception as exc:  # zenoh's ZError: no router at those endpoints
-        raise InputError(f"cannot reach a router at {', '.join(cfg.routers)}: {exc}") from None
+        raise InputError(
+            f"cannot reach a router at {', '.join(cfg.routers)}: {zenoh_reason(exc)}"
+        ) from None
 
 
 def _cmd_cluster(args: argparse.Namespace) -> int:
@@ -134,7 +136,7 @@ def _cmd_router(args: argparse.Namespace) -> int:
 
     from aatc.cli import InputError
     from aatc.nodes.cluster import AssignmentServer, member_extra
-    from aatc.nodes.config import ConfigError, zenoh_config
+    from aatc.nodes.config import ConfigError, zenoh_config, zenoh_reason
     from aatc.nodes.router import wait_for_signal
 
     cfg = _load(args.config)
@@ -149,7 +151,7 @@ def _cmd_router(args: argparse.Namespace) -> int:
         )
         session = zenoh.open(conf)
     except (ConfigError, Exception) as exc:
-        raise InputError(f"cannot start a router on {listen}: {exc}") from None
+        raise InputError(f"cannot start a router on {listen}: {zenoh_reason(exc)}") from None
     server = AssignmentServer(session, cfg.table)
     print(f"aatc cluster-router: listening on {listen}; table {cfg.table.version}", flush=True)
     wait_for_signal()
@@ -207,7 +209,7 @@ def _cmd_probe(args: argparse.Namespace) -> int:
     other node's liveliness token is seen through the routers.  One line either way."""
     import zenoh
 
-    from aatc.nodes.config import zenoh_config
+    from aatc.nodes.config import zenoh_config, zenoh_reason
     from aatc.wire import keys
 
     cfg = _load(args.config)
@@ -230,7 +232,8 @@ def _cmd_probe(args: argparse.Namespace) -> int:
             get = session.get if args.role == "router" else session.liveliness().get
             ok = any(r.ok is not None for r in get(key, timeout=args.timeout))
     except Exception as exc:  # zenoh's ZError: no router at those endpoints
-        print(f"probe {args.role} {args.node}: DOWN: cannot reach {', '.join(connect)}: {exc}")
+        where = ", ".join(connect)
+        print(f"probe {args.role} {args.node}: DOWN: cannot reach {where}: {zenoh_reason(exc)}")
         return 1
     print(f"probe {args.role} {args.node}: {'up' if ok else 'DOWN: no answer on ' + key}")
     return 0 if ok else 1

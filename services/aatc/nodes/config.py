@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import socket
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -25,7 +26,7 @@ from typing import Any
 import json5
 import zenoh
 
-__all__ = ["ConfigError", "free_port", "load_config_file", "zenoh_config"]
+__all__ = ["ConfigError", "free_port", "load_config_file", "zenoh_config", "zenoh_reason"]
 
 #: The mode-independent defaults (layer 1).
 DEFAULTS: dict[str, Any] = {"scouting": {"multicast": {"enabled": False}}}
@@ -33,6 +34,16 @@ DEFAULTS: dict[str, Any] = {"scouting": {"multicast": {"enabled": False}}}
 
 class ConfigError(ValueError):
     """A configuration file or flag is wrong; the message says which and why."""
+
+
+#: Zenoh's errors end with the Rust source location they were raised at, which means
+#: nothing to an operator reading a container's one-line exit reason.
+_RUST_LOCATION = re.compile(r"\s+at\s+\S+\.rs:\d+\.?")
+
+
+def zenoh_reason(exc: BaseException) -> str:
+    """The text of a Zenoh error without its Rust source locations."""
+    return _RUST_LOCATION.sub("", str(exc)).strip()
 
 
 def load_config_file(path: str | os.PathLike[str]) -> dict[str, Any]:
@@ -85,7 +96,7 @@ def zenoh_config(
     try:
         return zenoh.Config.from_json5(json.dumps(layers))
     except Exception as exc:  # zenoh reports config errors as a generic ZError
-        raise ConfigError(f"invalid Zenoh configuration: {exc}") from None
+        raise ConfigError(f"invalid Zenoh configuration: {zenoh_reason(exc)}") from None
 
 
 def free_port() -> int:

@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from aatc.nodes.config import ConfigError, zenoh_config
+from aatc.nodes.config import ConfigError, zenoh_config, zenoh_reason
 from aatc.planning.longrange import DEFAULT_CACHE_PATCHES, DEFAULT_DIRECT_MAX_M, LongRangePlanner
 from aatc.planning.patches import sphere_distance_m
 from aatc.planning.store import PatchStore, StoreError
@@ -248,7 +248,9 @@ def _cmd_planner(args: argparse.Namespace) -> int:
     try:
         session = zenoh.open(config)
     except Exception as exc:  # zenoh's ZError: no router there
-        raise InputError(f"cannot reach a router at {', '.join(endpoints)}: {exc}") from None
+        raise InputError(
+            f"cannot reach a router at {', '.join(endpoints)}: {zenoh_reason(exc)}"
+        ) from None
     try:
         node_obj = PlannerNode(session, store_dir, node, args.cache, args.direct_max_m)
     except StoreError as exc:

@@ -15,7 +15,7 @@ from collections.abc import Sequence
 
 import zenoh
 
-from aatc.nodes.config import ConfigError, zenoh_config
+from aatc.nodes.config import ConfigError, zenoh_config, zenoh_reason
 
 __all__ = ["DEFAULT_LISTEN", "main", "open_router"]
 
@@ -32,7 +32,9 @@ def open_router(
     try:
         return zenoh.open(config)
     except Exception as exc:  # zenoh raises a generic ZError, e.g. for a port in use
-        raise ConfigError(f"cannot start a router on {', '.join(listen)}: {exc}") from None
+        raise ConfigError(
+            f"cannot start a router on {', '.join(listen)}: {zenoh_reason(exc)}"
+        ) from None
 
 
 def wait_for_signal() -> None:
