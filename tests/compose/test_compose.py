@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import socket
 import subprocess
 import sys
@@ -26,124 +25,31 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import json5
 import pytest
+from composectl import ROOT, SCENARIO, Cluster, installed_tools, skip_reason
 
 from aatc.nodes.drill import Drill, fly_with_fault, format_report
 
-ROOT = Path(__file__).resolve().parents[2]
-SCENARIO = ROOT / "scenarios" / "great_london_beehive.json"
 PROJECT = f"aatctest{os.getpid()}"
 #: How long a fault lasts before it is undone (pause, disconnect).
 FAULT_S = 5.0
 
 
-def _compose_cmd() -> list[str] | None:
-    if shutil.which("docker") is None:
-        return None
-    v2 = subprocess.run(["docker", "compose", "version"], capture_output=True, check=False)
-    if v2.returncode == 0:
-        return ["docker", "compose"]
-    return ["docker-compose"] if shutil.which("docker-compose") else None
-
-
-def _skip_reason() -> str | None:
-    if shutil.which("docker") is None:
-        return "no docker command on this machine (the compose tests need a Docker engine)"
-    info = subprocess.run(["docker", "info"], capture_output=True, text=True, check=False)
-    if info.returncode != 0:
-        return f"no Docker engine answers `docker info`: {info.stderr.strip()[:200]}"
-    if _compose_cmd() is None:
-        return "neither `docker compose` nor `docker-compose` is installed"
-    base = os.environ.get("BASE_IMAGE")
-    has_base = (
-        subprocess.run(
-            ["docker", "image", "inspect", "aatc-base:bookworm"], capture_output=True, check=False
-        ).returncode
-        == 0
-    )
-    if not base and not has_base and shutil.which("debootstrap") is None:
-        return "no base image: install debootstrap (apt) or set BASE_IMAGE=python:3.11-slim"
-    return None
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-class Cluster:
-    """The compose project of this test run: its ports, containers and docker actions."""
-
-    def __init__(self) -> None:
-        self.compose = _compose_cmd() or []
-        self.ports = (_free_port(), _free_port())
-        self.env = {
-            **os.environ,
-            "COMPOSE_PROJECT_NAME": PROJECT,
-            "COMPOSE": " ".join(self.compose),
-            "AATC_ROUTER1_PORT": str(self.ports[0]),
-            "AATC_ROUTER2_PORT": str(self.ports[1]),
-        }
-        self.endpoints = [f"tcp/127.0.0.1:{p}" for p in self.ports]
-
-    def run(self, *argv: str, timeout_s: float = 900.0) -> subprocess.CompletedProcess[str]:
-        return subprocess.run(
-            list(argv), cwd=ROOT, env=self.env, capture_output=True, text=True, timeout=timeout_s
-        )
-
-    def up(self) -> None:
-        res = self.run(*self.compose, "up", "-d")
-        assert res.returncode == 0, res.stderr[-3000:]
-        self.wait_healthy()
-
-    def wait_healthy(self, timeout_s: float = 300.0) -> None:
-        res = self.run(str(ROOT / "deploy" / "compose-wait.sh"), str(int(timeout_s)))
-        assert res.returncode == 0, res.stdout + res.stderr[-3000:] + self.logs()
-
-    def container(self, service: str) -> str:
-        res = self.run(*self.compose, "ps", "-q", service)
-        cid = res.stdout.strip()
-        assert res.returncode == 0 and cid, f"no container for {service}: {res.stderr}"
-        return cid
-
-    def docker(self, *argv: str) -> float:
-        """Run ``docker ARGV``; how long the command took (ms), part of every drill's figures."""
-        t0 = time.monotonic()
-        res = self.run("docker", *argv, timeout_s=120.0)
-        assert res.returncode == 0, f"docker {' '.join(argv)}: {res.stderr}"
-        return round((time.monotonic() - t0) * 1000, 1)
-
-    def network(self, cid: str) -> str:
-        res = self.run("docker", "inspect", "-f", "{{json .NetworkSettings.Networks}}", cid)
-        return next(iter(json.loads(res.stdout)))
-
-    def logs(self) -> str:
-        return self.run(*self.compose, "logs", "--tail", "15").stdout[-6000:]
-
-    def leftovers(self) -> list[str]:
-        label = f"label=com.docker.compose.project={PROJECT}"
-        found = []
-        for kind in (["ps", "-aq"], ["volume", "ls", "-q"], ["network", "ls", "-q"]):
-            res = self.run("docker", *kind, "--filter", label)
-            found += [f"{kind[0]} {x}" for x in res.stdout.split()]
-        return found
-
-
 @pytest.fixture(scope="module")
 def cluster() -> Iterator[Cluster]:
-    reason = _skip_reason()
+    reason = skip_reason()
     if reason:
         pytest.skip(reason)
-    c = Cluster()
-    images = c.run("make", "images", timeout_s=1800.0)
-    assert images.returncode == 0, images.stdout[-2000:] + images.stderr[-3000:]
+    tool, compose = installed_tools()[0]
+    print(f"compose tool: {tool}")
+    c = Cluster(compose, PROJECT)
+    c.build_images()
     try:
         c.up()
         yield c
     finally:
-        down = c.run(*c.compose, "--profile", "bench", "down", "-v", "--remove-orphans")
-        print(down.stderr[-2000:])
+        print(c.down())
     assert c.leftovers() == [], "down -v left these behind"
 
 
@@ -195,6 +101,66 @@ def test_a_bad_config_makes_the_container_exit_with_one_line(
     assert res.returncode != 0
     err = res.stderr.strip().splitlines()
     assert len(err) == 1 and "/etc/aatc/cluster.json5" in err[0] and "json5" in err[0], err
+
+
+BAD_INPUT = ROOT / "tests" / "compose" / "bad-input.compose.yml"
+_BAD_SERVICES = ("fe-wrong-router", "router-port-taken", "router-host-port-taken")
+
+
+def test_bad_input_a_wrong_router_address_or_a_taken_port_exits_with_one_line(
+    cluster: Cluster, tmp_path: Path
+) -> None:
+    """The issue's bad-input cases beside the malformed config: each container exits
+    with a one-line reason in its log and ``ps`` shows which one did."""
+    doc = json5.loads((ROOT / "deploy" / "cluster.compose.json5").read_text())
+    doc["routers"] = ["tcp/no-such-router:7447"]
+    bad = tmp_path / "wrong-router.json5"
+    bad.write_text(json.dumps(doc))
+    bad.chmod(0o644)
+    files = ["-f", str(ROOT / "docker-compose.yml"), "-f", str(BAD_INPUT)]
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        env = {
+            "AATC_BAD_CONFIG": str(bad),
+            "AATC_CLUSTER_CONFIG": str(ROOT / "deploy" / "cluster.compose.json5"),
+            "AATC_TAKEN_PORT": str(taken.getsockname()[1]),
+        }
+
+        def compose(*argv: str) -> subprocess.CompletedProcess[str]:
+            return cluster.run(*cluster.compose, *files, "--profile", "bad-input", *argv, env=env)
+
+        try:
+            res = compose("up", "-d", "--no-deps", "fe-wrong-router", "router-port-taken")
+            assert res.returncode == 0, res.stderr[-2000:]
+            expected = {
+                "fe-wrong-router": "cannot reach a router at tcp/no-such-router:7447",
+                "router-port-taken": "Address already in use",
+            }
+            for service, reason in expected.items():
+                cid = compose("ps", "-aq", service).stdout.strip()
+                assert cid, f"no container for {service}"
+                assert cluster.wait_exited(cid) == 2, service
+                log = cluster.run("docker", "logs", cid).stderr.strip().splitlines()
+                print(f"{service}: {log}")
+                assert len(log) == 1 and reason in log[0], (service, log)
+            # Docker itself refuses to start a container whose host port is taken: `up`
+            # fails naming the port, and the container never runs.
+            res = compose("up", "-d", "--no-deps", "router-host-port-taken")
+            print(res.stderr.strip().splitlines()[-1:])
+            assert res.returncode != 0
+            assert env["AATC_TAKEN_PORT"] in res.stderr, res.stderr[-2000:]
+            ps = compose("ps", "-a").stdout
+            print(ps)
+            rows = {s: [ln for ln in ps.splitlines() if s in ln] for s in _BAD_SERVICES}
+            for service in expected:
+                assert any(("Exit 2" in ln or "Exited (2)" in ln) for ln in rows[service]), ps
+            assert rows["router-host-port-taken"], ps
+            assert not any(" Up " in f" {ln} " for ln in rows["router-host-port-taken"]), ps
+        finally:
+            compose("rm", "-sf", *_BAD_SERVICES)
+    # The cluster itself never noticed.
+    cluster.wait_healthy()
 
 
 def _drill(
