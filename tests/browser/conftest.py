@@ -27,19 +27,12 @@ import pytest
 from aatc.bench.inproc import fly_inproc
 from aatc.bench.report import write_outputs
 from aatc.scenario.io import load_scenario
+from aatc.viz.browser import BrowserUnavailableError, open_chromium
 from aatc.viz.compact import encode_compact
 from aatc.viz.server import VizServer, missing_libraries
+from aatc.viz.synthetic import big_log
 
 ROOT = Path(__file__).resolve().parents[2]
-CHROMIUM = Path(os.environ.get("AATC_CHROMIUM", "/usr/bin/chromium"))
-CHROMEDRIVER = Path(os.environ.get("AATC_CHROMEDRIVER", "/usr/bin/chromedriver"))
-#: The flags the project runs Chromium with, plus a window size and the
-#: software WebGL that headless Chromium without a GPU needs for the 3D view.
-CHROME_FLAGS = (
-    "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-    "--disable-component-update", "--disable-sync", "--no-first-run",
-    "--enable-unsafe-swiftshader", "--window-size=1400,860",
-)  # fmt: skip
 #: The whole suite: "aatc viz plays every log the suite produces".
 SCENARIOS = sorted(p.name for p in (ROOT / "scenarios").glob("*.json"))
 #: Per test, unless its module sets ``TEST_TIMEOUT_S`` (live mode runs a scenario).
@@ -110,8 +103,6 @@ def bad_dir(tmp_path_factory: pytest.TempPathFactory, suite_dir: Path) -> Path:
 @pytest.fixture(scope="session")
 def big_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A compact log of 1,000 drones over 1,000 ticks (synthetic motion)."""
-    from biglog import big_log
-
     d = tmp_path_factory.mktemp("big")
     (d / "events.aatcviz").write_bytes(encode_compact([big_log(1000, 1000)]))
     return d
@@ -127,31 +118,16 @@ def server(suite_dir: Path, bad_dir: Path, big_dir: Path) -> Iterator[VizServer]
 
 def new_driver() -> Any:
     """A headless Chromium (skips, saying why, when this machine lacks one)."""
-    if not CHROMIUM.exists() or not CHROMEDRIVER.exists():
-        pytest.skip(
-            f"needs Debian's chromium and chromium-driver ({CHROMIUM}, {CHROMEDRIVER}): "
-            "apt-get install chromium chromium-driver"
-        )
     missing = missing_libraries()
-    if missing:
-        pytest.skip(
-            "needs the JavaScript libraries: apt-get install "
-            + " ".join(m.package for m in missing)
-        )
     try:
-        from selenium import webdriver
-        from selenium.webdriver.chrome.service import Service
-    except ImportError:
-        pytest.skip("needs selenium: pip install -e '.[test]'")
-    opts = webdriver.ChromeOptions()
-    opts.binary_location = str(CHROMIUM)
-    for flag in CHROME_FLAGS:
-        opts.add_argument(flag)
-    opts.set_capability("goog:loggingPrefs", {"browser": "ALL"})
-    drv = webdriver.Chrome(service=Service(str(CHROMEDRIVER)), options=opts)
-    drv.set_page_load_timeout(WAIT_S)
-    drv.set_script_timeout(WAIT_S)
-    return drv
+        if missing:
+            raise BrowserUnavailableError(
+                "needs the JavaScript libraries: apt-get install "
+                + " ".join(m.package for m in missing)
+            )
+        return open_chromium(WAIT_S)
+    except BrowserUnavailableError as exc:
+        pytest.skip(str(exc))
 
 
 @pytest.fixture(scope="session")

@@ -39,6 +39,10 @@ def register(subparsers: Any) -> None:
     p.add_argument("--bind", default="127.0.0.1", help="address to listen on")
     p.set_defaults(func=_cmd_viz)
 
+    from aatc.viz import bench
+
+    bench.register(subparsers)
+
     lv = subparsers.add_parser(
         "live",
         help="fly a scenario in real time and serve the visualiser in live mode "

@@ -1,10 +1,11 @@
-"""A large event log for the visualiser's scale test, built directly.
+"""A large synthetic event log for the visualiser's scale test and benchmark.
 
 Flying 1,000 drones for 1,000 ticks through the bench would take minutes;
-the scale test is about loading and drawing, so this builds a log of the
-same shape as ``events.json`` (every field the visualiser reads) with simple
-motion: drones on a 10 km grid, departing over the first 100 ticks, flying
-straight at 5 m/s toward a goal 3 km away, landing when there.
+loading and drawing need only a log of the same shape as ``events.json``
+(every field the visualiser reads), so ``big_log`` builds one directly with
+simple motion: drones on a 10 km grid, departing over the first 100 ticks,
+flying straight at 5 m/s toward a goal 3 km away, landing when there.  Used
+by ``tests/browser`` and ``aatc viz-bench``.
 """
 
 from __future__ import annotations
@@ -13,6 +14,8 @@ import math
 from typing import Any
 
 import numpy as np
+
+__all__ = ["big_log"]
 
 STATE_NAMES = ["pending", "flying", "landed", "dead", "stuck", "unrouted"]
 LNG0, LAT0 = -0.12, 51.50
