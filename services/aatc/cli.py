@@ -59,6 +59,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "aatc.nodes.cluster_commands",
     "aatc.scenario.commands",
     "aatc.loadgen.commands",
+    "aatc.security.commands",
 )
 
 
@@ -97,7 +98,8 @@ def _parser() -> argparse.ArgumentParser:
         "--listen",
         action="append",
         metavar="ENDPOINT",
-        help="router endpoint to listen on (repeatable; default tcp/0.0.0.0:7447)",
+        help="router endpoint to listen on (repeatable; default tcp/127.0.0.1:7447: "
+        "dev mode is open, so by default it stays on this machine)",
     )
     serve.add_argument(
         "--connect",

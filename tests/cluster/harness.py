@@ -44,6 +44,27 @@ def write_config(path: Path, planners: int = 0, **over: Any) -> Path:
     return path
 
 
+def write_secured_config(path: Path, **over: Any) -> Path:
+    """``write_config`` with mutual TLS and the ACL: ``certs/`` beside it (``aatc certs``)."""
+    from aatc.security.bundle import write_bundle
+    from aatc.security.identities import Deployment
+
+    write_config(path, **over)
+    doc = json.loads(path.read_text())
+    doc["routers"] = [r.replace("tcp/", "tls/", 1) for r in doc["routers"]]
+    doc["security"] = {"certs": "certs"}
+    path.write_text(json.dumps(doc, indent=1))
+    cfg = ClusterConfig.load(path)
+    dep = Deployment.build(
+        {cfg.router_name(i): [] for i in range(len(cfg.routers))},
+        cfg.frontends,
+        cfg.backend_names(),
+        cfg.planners,
+    )
+    write_bundle(path.parent / "certs", dep, cfg.routers)
+    return path
+
+
 class InProcessCluster:
     def __init__(self, frontends: int = 1, pairs: bool = True, doc: dict[str, Any] | None = None):
         port = free_port()

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from harness import InProcessCluster, write_config
+from harness import InProcessCluster, write_config, write_secured_config
 
 from aatc.client.core import Client, ServiceError
 from aatc.nodes.cluster import ClusterLauncher
@@ -66,6 +66,38 @@ def test_the_suite_flies_clean_through_the_local_cluster(tmp_path: Path) -> None
         crossed += sum(1 for e in sc["events"] if e["type"] == "handover_in")
     # The areas are small enough that drones do cross borders, many times.
     assert crossed >= 20
+
+
+def test_a_secured_cluster_flies_and_refuses_strangers(tmp_path: Path) -> None:
+    """Mutual TLS + ACL (``docs/security.md``): the operator's identity flies a scenario."""
+    pytest.importorskip("cryptography", reason="aatc certs needs the cryptography package")
+    config = write_secured_config(tmp_path / "cluster.json5")
+    logs = str(tmp_path / "logs")
+    up = _aatc("cluster", "up", "--config", str(config), "--logs", logs)
+    try:
+        assert up.returncode == 0, up.stderr
+        assert "--connect tls/" in up.stdout
+        routers = json.loads(config.read_text())["routers"]
+        assert all(r.startswith("tls/") for r in routers)
+        connect = [a for r in routers for a in ("--connect", r)]
+        operator = str(tmp_path / "certs" / "zenoh" / "operator.json5")
+        out = tmp_path / "out"
+        run = _aatc("run", str(ROOT / "scenarios" / "demo.json"), *connect, "--config", operator,
+                    "--out", str(out), timeout_s=300.0)  # fmt: skip
+        assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+        # Without a certificate nobody gets in, not even with the right endpoints.
+        stranger = _aatc("run", str(ROOT / "scenarios" / "demo.json"), *connect,
+                         "--out", str(tmp_path / "out2"), timeout_s=120.0)  # fmt: skip
+        assert stranger.returncode != 0 and "cannot reach a router" in stranger.stderr
+        log = (tmp_path / "logs" / "router-1.log").read_text()
+        assert "mutual TLS + ACL" in log
+    finally:
+        _aatc("cluster", "down", "--config", str(config), "--logs", logs)
+    report = json.loads((out / "report.json").read_text())
+    for sc in report["scenarios"]:
+        assert sc["losses_of_separation"] == 0, sc["name"]
+        assert sc["missed_commands"] == 0, sc["name"]
+        assert all(d["reached"] for d in sc["drones"]), sc["name"]
 
 
 def test_bad_cluster_input_gets_clear_answers(tmp_path: Path) -> None:

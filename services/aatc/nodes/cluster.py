@@ -11,7 +11,13 @@ A cluster config (``deploy/cluster.local.json5``; ``docs/cluster.md``)::
       bbox: [W, S, E, N],       // the served region: every cell in it is assigned once
       halo_m: 400,              // how far beyond its border an area sees traffic
       areas: { a1: ["gcpuu", ...], ... },
+      security: { certs: "certs" },   // optional: mutual TLS + ACL (docs/security.md)
     }
+
+With ``security`` (the folder of ``aatc certs``, relative to the config file)
+every router listens on ``tls/`` (a ``tcp/`` endpoint of ``routers`` is taken as
+``tls/`` on the same address) with its certificate and the ACL, and every node
+connects with its own identity.
 
 The routers serve the assignment table on ``aatc/assign/table``; every other
 node fetches it from there (``fetch_table``).  ``ClusterLauncher`` starts
@@ -37,7 +43,9 @@ import json5
 import zenoh
 
 from aatc.geo.areas import AssignmentError, AssignmentTable
-from aatc.nodes.config import ConfigError
+from aatc.nodes.config import ConfigError, merge_maps, zenoh_config
+from aatc.security.runtime import ClusterSecurity
+from aatc.security.zconfig import tls_endpoint
 from aatc.wire import keys
 
 __all__ = [
@@ -51,6 +59,7 @@ __all__ = [
 DEFAULT_CONFIG = "deploy/cluster.local.json5"
 _KEYS = {
     "routers", "frontends", "planners", "store", "lease_ms", "precision", "bbox", "halo_m", "areas",
+    "security",
 }  # fmt: skip
 
 
@@ -64,6 +73,45 @@ class ClusterConfig:
     table: AssignmentTable
     #: The planners' patch store (``aatc precompute``), if any.
     store: str | None = None
+    #: Mutual TLS and access control (``security: {certs: DIR}``), if any.
+    security: ClusterSecurity | None = None
+
+    def router_name(self, index: int) -> str:
+        """Router ``index``'s name: its identity, log and process name."""
+        return f"router-{index + 1}"
+
+    def backend_names(self) -> list[str]:
+        """Every area member's name, as the launcher and compose name them."""
+        return [f"{a}-{s}" for a in self.table.areas for s in ("a", "b")]
+
+    def client_extra(self, role: str, name: str) -> dict[str, Any]:
+        """The Zenoh ``extra`` layer of node ``name``: its lease and, if secured, its identity."""
+        sec = self.security.client_extra(role, name) if self.security else None
+        return merge_maps(member_extra(self.lease_ms), sec)
+
+    def router_extra(self, index: int) -> dict[str, Any]:
+        sec = self.security.router_extra(self.router_name(index)) if self.security else None
+        return merge_maps(member_extra(self.lease_ms), sec)
+
+    def operator_config(self) -> Any:
+        """A Zenoh client config for the cluster tools (an operator identity if secured)."""
+        extra = self.security.operator_extra() if self.security else None
+        return zenoh_config("client", connect=list(self.routers), extra=extra)
+
+    def check_identities(self) -> None:
+        """Raise (naming the first missing one) unless every node has its identity."""
+        if self.security is None:
+            return
+        for i in range(len(self.routers)):
+            self.security.identity("router", self.router_name(i))
+        for role, names in (
+            ("frontend", self.frontends),
+            ("backend", self.backend_names()),
+            ("planner", self.planners),
+        ):
+            for name in names:
+                self.security.identity(role, name)
+        self.security.operator()
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> ClusterConfig:
@@ -75,10 +123,13 @@ class ClusterConfig:
             raise ConfigError(f"{where}: cannot read the cluster config: {exc.strerror}") from None
         except ValueError as exc:
             raise ConfigError(f"{where}: invalid json5: {exc}") from None
-        return cls.from_dict(doc, where)
+        return cls.from_dict(doc, where, Path(path).resolve().parent)
 
     @classmethod
-    def from_dict(cls, doc: Any, where: str = "cluster config") -> ClusterConfig:
+    def from_dict(
+        cls, doc: Any, where: str = "cluster config", base_dir: Path | None = None
+    ) -> ClusterConfig:
+        """``base_dir``: what a relative ``security.certs`` is relative to (default: cwd)."""
         if not isinstance(doc, Mapping):
             raise ConfigError(f"{where}: must hold an object")
         unknown = sorted(set(doc) - _KEYS)
@@ -111,6 +162,19 @@ class ClusterConfig:
         store = doc.get("store")
         if store is not None and (not isinstance(store, str) or not store):
             raise ConfigError(f"{where}: store must be a directory path, got {store!r}")
+        security = _security(doc.get("security"), where, base_dir)
+        if security is not None:
+            try:
+                routers = tuple(tls_endpoint(r) for r in routers)
+            except ValueError as exc:
+                raise ConfigError(f"{where}: routers: {exc}") from None
+        else:
+            bad = [r for r in routers if r.startswith("tls/")]
+            if bad:
+                raise ConfigError(
+                    f"{where}: routers {', '.join(bad)} are tls/ but the config has no "
+                    "security: {certs: DIR} (aatc certs makes DIR)"
+                )
         return cls(
             where,
             routers,
@@ -119,7 +183,22 @@ class ClusterConfig:
             lease,
             table,
             store,
+            security,
         )
+
+
+def _security(value: Any, where: str, base_dir: Path | None) -> ClusterSecurity | None:
+    if value is None:
+        return None
+    if not isinstance(value, Mapping) or set(value) != {"certs"}:
+        raise ConfigError(f"{where}: security must be {{certs: DIR}}, got {value!r}")
+    certs = value["certs"]
+    if not isinstance(certs, str) or not certs:
+        raise ConfigError(f"{where}: security.certs must be a directory path, got {certs!r}")
+    path = Path(certs)
+    if not path.is_absolute():
+        path = (base_dir or Path.cwd()) / path
+    return ClusterSecurity(path.resolve())
 
 
 def member_extra(lease_ms: int) -> dict[str, Any]:
@@ -202,8 +281,15 @@ class ClusterLauncher:
             procs.append(Proc(fe, "frontend", [*aatc, "frontend", *cfg, "--node", fe]))
         store = ["--store", self.config.store] if self.config.store else []
         for pl in self.config.planners:
+            sec = self.config.security
+            # The planner reads a plain Zenoh config: its identity's ready file.
+            zconf = ["--config", str(sec.zenoh_file("planner", pl))] if sec else []
             procs.append(
-                Proc(pl, "planner", [*aatc, "planner", *self._connect_args(), *store, "--node", pl])
+                Proc(
+                    pl,
+                    "planner",
+                    [*aatc, "planner", *self._connect_args(), *zconf, *store, "--node", pl],
+                )
             )
         return procs
 
@@ -218,6 +304,7 @@ class ClusterLauncher:
             raise ConfigError(
                 f"a cluster is already running from {self.state_file}: `aatc cluster down` first"
             )
+        self.config.check_identities()
         self.logs.mkdir(parents=True, exist_ok=True)
         procs = self.plan()
         env = {**os.environ, "PYTHONUNBUFFERED": "1"}
@@ -238,15 +325,13 @@ class ClusterLauncher:
 
     def wait_ready(self, wait_s: float) -> None:
         """Until every node's liveliness token is up (or raise, naming the missing ones)."""
-        from aatc.nodes.config import zenoh_config
-
         deadline = time.monotonic() + wait_s
         want = {f"fe:{fe}" for fe in self.config.frontends}
         want |= {f"planner:{pl}" for pl in self.config.planners}
         # Every member of every pair, not just the actives: an environment loaded
         # before a backup is up would reach the active alone.
         want |= {f"member:{p.name}" for p in self.plan() if p.role.startswith("backend:")}
-        config = zenoh_config("client", connect=list(self.config.routers))
+        config = self.config.operator_config()
         missing = want
         session = None
         while session is None:

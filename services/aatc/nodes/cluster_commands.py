@@ -75,24 +75,24 @@ def _logging() -> None:
     )
 
 
-def _client_session(cfg: Any):  # type: ignore[no-untyped-def]
+def _client_session(cfg: Any, role: str, name: str):  # type: ignore[no-untyped-def]
+    """A client session of node ``name`` (its own identity if the cluster is secured)."""
     import zenoh
 
-    from aatc.nodes.cluster import member_extra
     from aatc.nodes.config import zenoh_config
 
-    conf = zenoh_config("client", connect=list(cfg.routers), extra=member_extra(cfg.lease_ms))
+    conf = zenoh_config("client", connect=list(cfg.routers), extra=cfg.client_extra(role, name))
     return zenoh.open(conf)
 
 
-def _join(cfg: Any):  # type: ignore[no-untyped-def]
+def _join(cfg: Any, role: str, name: str):  # type: ignore[no-untyped-def]
     """A session on the cluster's routers and the live assignment table read there."""
     from aatc.cli import InputError
     from aatc.nodes.cluster import fetch_table
     from aatc.nodes.config import ConfigError, zenoh_reason
 
     try:
-        session = _client_session(cfg)
+        session = _client_session(cfg, role, name)
         return session, fetch_table(session)
     except ConfigError as exc:
         raise InputError(str(exc)) from None
@@ -113,6 +113,9 @@ def _cmd_cluster(args: argparse.Namespace) -> int:
             procs = launcher.up()
             print(f"aatc cluster: {len(procs)} processes up; logs in {args.logs}")
             connect = " ".join(f"--connect {r}" for r in launcher.config.routers)
+            sec = launcher.config.security
+            if sec is not None:  # mutual TLS: the bench needs an operator's identity
+                connect += f" --config {sec.zenoh_file('operator', sec.operator().name)}"
             print(f"  fly against it: aatc run SCENARIO {connect}")
         elif args.action == "down":
             n = launcher.down()
@@ -135,9 +138,10 @@ def _cmd_router(args: argparse.Namespace) -> int:
     import zenoh
 
     from aatc.cli import InputError
-    from aatc.nodes.cluster import AssignmentServer, member_extra
+    from aatc.nodes.cluster import AssignmentServer
     from aatc.nodes.config import ConfigError, zenoh_config, zenoh_reason
-    from aatc.nodes.router import wait_for_signal
+    from aatc.nodes.router import announce_dev_mode, wait_for_signal
+    from aatc.security.zconfig import tls_endpoint
 
     cfg = _load(args.config)
     if not 0 <= args.index < len(cfg.routers):
@@ -146,14 +150,21 @@ def _cmd_router(args: argparse.Namespace) -> int:
     others = [r for r in cfg.routers if r != me]
     listen = args.listen or me
     try:
-        conf = zenoh_config(
-            "router", listen=[listen], connect=others, extra=member_extra(cfg.lease_ms)
-        )
+        if cfg.security is not None:
+            listen = tls_endpoint(listen)  # a secured router listens on TLS only
+        extra = cfg.router_extra(args.index)
+        conf = zenoh_config("router", listen=[listen], connect=others, extra=extra)
         session = zenoh.open(conf)
     except (ConfigError, Exception) as exc:
         raise InputError(f"cannot start a router on {listen}: {zenoh_reason(exc)}") from None
+    if cfg.security is None:
+        announce_dev_mode({"listen": {"endpoints": [listen]}})
     server = AssignmentServer(session, cfg.table)
-    print(f"aatc cluster-router: listening on {listen}; table {cfg.table.version}", flush=True)
+    mode = "mutual TLS + ACL" if cfg.security else "OPEN (no security in the config)"
+    print(
+        f"aatc cluster-router: listening on {listen} ({mode}); table {cfg.table.version}",
+        flush=True,
+    )
     wait_for_signal()
     server.close()
     session.close()
@@ -166,7 +177,7 @@ def _cmd_frontend(args: argparse.Namespace) -> int:
 
     _logging()
     cfg = _load(args.config)
-    session, table = _join(cfg)
+    session, table = _join(cfg, "frontend", args.node)
     fe = Frontend(session, table, args.node)
     print(f"aatc frontend {args.node}: serving {len(table.areas)} areas", flush=True)
     wait_for_signal()
@@ -187,11 +198,10 @@ def _cmd_backend(args: argparse.Namespace) -> int:
             f"--area {args.area}: not an area of {args.config} "
             f"(areas: {', '.join(cfg.table.areas)})"
         )
-    session, table = _join(cfg)
+    name = args.node or f"{args.area}-{args.role}"
+    session, table = _join(cfg, "backend", name)
     try:
-        member = AreaMember(
-            session, table, args.area, args.role, args.node or f"{args.area}-{args.role}"
-        )
+        member = AreaMember(session, table, args.area, args.role, name)
     except ValueError as exc:
         raise InputError(str(exc)) from None
     print(
@@ -218,8 +228,11 @@ def _cmd_probe(args: argparse.Namespace) -> int:
             print(f"probe: router index {args.node!r}: the config lists {len(cfg.routers)}")
             return 2
         # Inside the router's container its endpoint's port is listened on locally.
-        port = cfg.routers[int(args.node)].rsplit(":", 1)[-1]
-        connect, key = [f"tcp/127.0.0.1:{port}"], keys.ASSIGN_TABLE
+        index = int(args.node)
+        proto, _, rest = cfg.routers[index].partition("/")
+        port = rest.rsplit(":", 1)[-1]
+        connect, key = [f"{proto}/127.0.0.1:{port}"], keys.ASSIGN_TABLE
+        role, name = "router", cfg.router_name(index)
     else:
         connect = list(cfg.routers)
         key = {
@@ -227,8 +240,11 @@ def _cmd_probe(args: argparse.Namespace) -> int:
             "planner": keys.alive_planner(args.node),
             "backend": f"{keys.PREFIX}/alive/area/*/{keys.uid_chunk(args.node)}/**",
         }[args.role]
+        role, name = args.role, args.node
     try:
-        with zenoh.open(zenoh_config("client", connect=connect)) as session:
+        # The probe runs in the node's own container: with the node's own identity.
+        extra = cfg.security.client_extra(role, name) if cfg.security else None
+        with zenoh.open(zenoh_config("client", connect=connect, extra=extra)) as session:
             get = session.get if args.role == "router" else session.liveliness().get
             ok = any(r.ok is not None for r in get(key, timeout=args.timeout))
     except Exception as exc:  # zenoh's ZError: no router at those endpoints

@@ -26,7 +26,10 @@ from typing import Any
 import json5
 import zenoh
 
-__all__ = ["ConfigError", "free_port", "load_config_file", "zenoh_config", "zenoh_reason"]
+__all__ = [
+    "ConfigError", "free_port", "is_secured", "load_config_file", "merge_maps", "merged_layers",
+    "zenoh_config", "zenoh_reason",
+]  # fmt: skip
 
 #: The mode-independent defaults (layer 1).
 DEFAULTS: dict[str, Any] = {"scouting": {"multicast": {"enabled": False}}}
@@ -66,6 +69,22 @@ def _merge(base: dict[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
+def merge_maps(*layers: Mapping[str, Any] | None) -> dict[str, Any]:
+    """The layers merged as maps, each overriding the ones before (for ``extra``)."""
+    out: dict[str, Any] = {}
+    for layer in layers:
+        if layer:
+            out = _merge(out, layer)
+    return out
+
+
+def is_secured(config: Mapping[str, Any]) -> bool:
+    """Whether a merged config authenticates its links and enforces access control."""
+    acl = config.get("access_control")
+    tls = (config.get("transport") or {}).get("link", {}).get("tls", {}) or {}
+    return bool(isinstance(acl, Mapping) and acl.get("enabled") and tls.get("enable_mtls"))
+
+
 def zenoh_config(
     mode: str,
     listen: Sequence[str] = (),
@@ -77,6 +96,17 @@ def zenoh_config(
 
     ``extra`` is merged last, e.g. a short lease for a watched cluster member.
     """
+    return _to_zenoh(merged_layers(mode, listen, connect, config_file, extra))
+
+
+def merged_layers(
+    mode: str,
+    listen: Sequence[str] = (),
+    connect: Sequence[str] = (),
+    config_file: str | None = None,
+    extra: Mapping[str, Any] | None = None,
+) -> dict[str, Any]:
+    """The merged map ``zenoh_config`` hands to Zenoh (to inspect it, e.g. ``is_secured``)."""
     if mode not in ("router", "peer", "client"):
         raise ConfigError(f"mode must be router, peer or client, got {mode!r}")
     layers: dict[str, Any] = _merge({}, DEFAULTS)
@@ -93,6 +123,10 @@ def zenoh_config(
     layers = _merge(layers, flags)
     if extra:
         layers = _merge(layers, extra)
+    return layers
+
+
+def _to_zenoh(layers: Mapping[str, Any]) -> zenoh.Config:
     try:
         return zenoh.Config.from_json5(json.dumps(layers))
     except Exception as exc:  # zenoh reports config errors as a generic ZError

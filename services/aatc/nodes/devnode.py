@@ -3,6 +3,10 @@
 ``aatc serve`` runs one until interrupted; ``aatc run`` (the embedded
 default) starts one on a free loopback port, flies the bench against it over
 real Zenoh TCP links, and stops it.
+
+Dev mode is open: no authentication, no access control (``docs/security.md``).
+``DevNode.local`` listens on 127.0.0.1 only, and the router logs one line at
+start saying so (``aatc.nodes.router.announce_dev_mode``).
 """
 
 from __future__ import annotations

@@ -73,8 +73,8 @@ DRILLS: dict[str, Drill] = {
 class _Watcher:
     """Wall-clock times of liveliness changes and command batches, per area."""
 
-    def __init__(self, endpoints: list[str]) -> None:
-        self.session = zenoh.open(zenoh_config("client", connect=endpoints))
+    def __init__(self, endpoints: list[str], config: zenoh.Config | None = None) -> None:
+        self.session = zenoh.open(config or zenoh_config("client", connect=endpoints))
         self.t0 = time.monotonic()
         self.lock = threading.Lock()
         self.alive_events: list[tuple[float, str, str]] = []  # (wall, PUT/DELETE, key)
@@ -134,17 +134,19 @@ def run_drill(
         )
     scenario = load_scenario(scenario_path)
     launcher.up()
-    routes = (
-        _RouteStream(list(launcher.config.routers), scenario) if name == "kill-planner" else None
-    )
-    watcher = _Watcher(list(launcher.config.routers))
+    routers = list(launcher.config.routers)
+    # A secured cluster (``security`` in its config) admits the drill as its operator.
+    sec = launcher.config.security
+    op_file = str(sec.zenoh_file("operator", sec.operator().name)) if sec else None
+    routes = _RouteStream(routers, scenario, op_file) if name == "kill-planner" else None
+    watcher = _Watcher(routers, launcher.config.operator_config())
     fault: dict[str, Any] = {}
     try:
         result: dict[str, Any] = {}
 
         def fly() -> None:
             try:
-                result["run"] = fly_zenoh(scenario, list(launcher.config.routers))
+                result["run"] = fly_zenoh(scenario, routers, config_file=op_file)
             except Exception as exc:  # reported, not raised from a thread
                 result["error"] = f"{type(exc).__name__}: {exc}"
 
@@ -174,6 +176,7 @@ def fly_with_fault(
     endpoints: list[str],
     action: Callable[[dict[str, Any]], None],
     logs: str = "-",
+    config_file: str | None = None,
 ) -> dict[str, Any]:
     """A drill against a cluster someone else runs (e.g. containers: ``tests/compose``).
 
@@ -182,16 +185,20 @@ def fly_with_fault(
     holding the busiest ``area`` and its current ``active`` and ``backup``
     (from the live tokens); the action does the fault (``docker kill`` ...),
     sets ``fault["target"]`` and returns.  The report is ``run_drill``'s.
+    ``config_file``: the Zenoh config of both sessions (an operator's identity on a
+    secured cluster).
     """
     scenario = load_scenario(scenario_path)
-    watcher = _Watcher(endpoints)
+    watcher = _Watcher(
+        endpoints, zenoh_config("client", connect=endpoints, config_file=config_file)
+    )
     fault: dict[str, Any] = {}
     try:
         result: dict[str, Any] = {}
 
         def fly() -> None:
             try:
-                result["run"] = fly_zenoh(scenario, endpoints)
+                result["run"] = fly_zenoh(scenario, endpoints, config_file=config_file)
             except Exception as exc:  # reported, not raised from a thread
                 result["error"] = f"{type(exc).__name__}: {exc}"
 
@@ -276,10 +283,10 @@ def _do_fault(
 class _RouteStream:
     """Drones asking the planner replicas for their routes, one after another, until stopped."""
 
-    def __init__(self, endpoints: list[str], scenario: Any) -> None:
+    def __init__(self, endpoints: list[str], scenario: Any, config_file: str | None) -> None:
         from aatc.client.core import Client
 
-        self.client = Client(endpoints)
+        self.client = Client(endpoints, config_file)
         self.missions = [[(w.lng, w.lat, w.alt) for w in d.waypoints] for d in scenario.drones]
         self.lock = threading.Lock()
         self.answered = 0

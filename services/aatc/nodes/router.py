@@ -3,11 +3,17 @@
 Every other AATC process is a Zenoh client that lists every router's
 endpoint.  ``python -m aatc.nodes.router --listen tcp/0.0.0.0:7447`` runs one
 alone; ``aatc serve`` runs one with the service in the same process.
+
+A router whose config has no mutual TLS and access control (dev mode: ``aatc
+serve``, the embedded node of ``aatc run``) says so in one log line at start;
+by default it listens on 127.0.0.1 only.  A cluster's routers are secured by
+``aatc certs`` (``docs/security.md``).
 """
 
 from __future__ import annotations
 
 import argparse
+import logging
 import signal
 import sys
 import threading
@@ -15,11 +21,14 @@ from collections.abc import Sequence
 
 import zenoh
 
-from aatc.nodes.config import ConfigError, zenoh_config, zenoh_reason
+from aatc.nodes.config import ConfigError, is_secured, merged_layers, zenoh_config, zenoh_reason
 
 __all__ = ["DEFAULT_LISTEN", "main", "open_router"]
 
-DEFAULT_LISTEN = "tcp/0.0.0.0:7447"
+#: Dev mode is open (no authentication): by default only this machine may connect.
+DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
+_LOOPBACK = ("127.", "localhost", "[::1]")
+log = logging.getLogger("aatc.router")
 
 
 def open_router(
@@ -29,12 +38,26 @@ def open_router(
 ) -> zenoh.Session:
     """Open a router session listening on ``listen`` (and joining routers in ``connect``)."""
     config = zenoh_config("router", listen=listen, connect=connect, config_file=config_file)
+    layers = merged_layers("router", listen=listen, connect=connect, config_file=config_file)
     try:
-        return zenoh.open(config)
+        session = zenoh.open(config)
     except Exception as exc:  # zenoh raises a generic ZError, e.g. for a port in use
         raise ConfigError(
             f"cannot start a router on {', '.join(listen)}: {zenoh_reason(exc)}"
         ) from None
+    announce_dev_mode(layers)
+    return session
+
+
+def announce_dev_mode(layers: dict[str, object]) -> None:
+    """The one start-up line of an open (unauthenticated) router, saying who can reach it."""
+    if is_secured(layers):  # type: ignore[arg-type]
+        return
+    endpoints = (layers.get("listen") or {}).get("endpoints", [])  # type: ignore[union-attr]
+    hosts = [str(e).partition("/")[2] for e in endpoints]
+    local = bool(hosts) and all(h.startswith(_LOOPBACK) for h in hosts)
+    where = "127.0.0.1 only" if local else "ALL interfaces given: " + ", ".join(endpoints)
+    log.warning("dev mode: no authentication, no access control; listening on %s", where)
 
 
 def wait_for_signal() -> None:
