@@ -470,3 +470,28 @@ def test_a_secured_cluster_config_names_what_is_missing(tmp_path: Path) -> None:
         ClusterConfig.from_dict({**base, "routers": ["tls/127.0.0.1:7611"]}, "c.json5")
     with pytest.raises(ConfigError, match="security must be"):
         ClusterConfig.from_dict({**doc, "security": {"cert": "x"}}, "c.json5")
+
+
+def test_cluster_up_issues_the_first_certificates_of_a_secured_config_once(
+    tmp_path: Path,
+) -> None:
+    """``aatc cluster up`` on the shipped (secured) config of a fresh checkout: the empty
+    folder gets every node's identity; a folder that holds a deployment is left alone."""
+    import json5
+
+    from aatc.nodes.cluster import ClusterConfig
+    from aatc.nodes.cluster_commands import _issue_first_certificates
+
+    local = Path(__file__).resolve().parents[2] / "deploy" / "cluster.local.json5"
+    doc = json5.loads(local.read_text())
+    assert doc["security"] == {"certs": "certs-local"}, "the shipped local cluster is secured"
+    doc["security"] = {"certs": "fresh"}
+    cfg = ClusterConfig.from_dict(doc, "local.json5", tmp_path)
+    _issue_first_certificates(cfg)
+    cfg.check_identities()  # every router, frontend, member, planner and the operator
+    manifest = tmp_path / "fresh" / "identities.json"
+    before = manifest.read_bytes()
+    key = tmp_path / "fresh" / "keys" / "fe-1.key"
+    key_before = key.read_bytes()
+    _issue_first_certificates(cfg)
+    assert manifest.read_bytes() == before and key.read_bytes() == key_before

@@ -31,6 +31,7 @@ import contextlib
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -316,12 +317,33 @@ class ClusterLauncher:
             log.close()
             p.pid = child.pid
             if p.role == "router" and i == len(self.config.routers) - 1:
-                time.sleep(0.5)  # let the routers listen before the clients connect
+                # Clients give up at once on a router that is not there yet (exit on
+                # failure), and a router's start (TLS, a large ACL) takes a while on a
+                # loaded machine: wait until every router accepts connections.
+                self._wait_routers_listening(procs[: i + 1], wait_s)
             if p.role.endswith(":active"):
                 time.sleep(0.3)  # the active first, so that its pair's backup finds it
         self._save(procs)
         self.wait_ready(wait_s)
         return procs
+
+    def _wait_routers_listening(self, routers: list[Proc], wait_s: float) -> None:
+        deadline = time.monotonic() + wait_s
+        for proc, endpoint in zip(routers, self.config.routers, strict=True):
+            host, _, port = endpoint.partition("/")[2].rpartition(":")
+            while True:
+                try:
+                    with socket.create_connection((host.strip("[]"), int(port)), timeout=0.5):
+                        break
+                except OSError:
+                    pass
+                if not _alive(proc.pid):
+                    raise ConfigError(
+                        f"router {proc.name} exited at start (see {self.logs / proc.name}.log)"
+                    )
+                if time.monotonic() > deadline:
+                    raise ConfigError(f"router {proc.name} does not listen on {endpoint}")
+                time.sleep(0.1)
 
     def wait_ready(self, wait_s: float) -> None:
         """Until every node's liveliness token is up (or raise, naming the missing ones)."""

@@ -102,6 +102,26 @@ def _join(cfg: Any, role: str, name: str):  # type: ignore[no-untyped-def]
         ) from None
 
 
+def _issue_first_certificates(cfg: Any) -> None:
+    """A secured config whose certificate folder is still empty gets its identities
+    (``aatc certs --cluster CONFIG``), so ``aatc cluster up`` works on a fresh checkout.
+    A folder that holds a deployment is never changed here: that is ``aatc certs``'s."""
+    from pathlib import Path
+
+    from aatc.security.bundle import write_bundle
+    from aatc.security.commands import cluster_deployment
+
+    sec = cfg.security
+    if sec is None or Path(sec.paths.manifest).exists():
+        return
+    deployment, connect = cluster_deployment(cfg)
+    report = write_bundle(sec.certs, deployment, connect)
+    print(
+        f"aatc cluster: no certificates in {sec.certs} yet: issued {len(report.issued)} "
+        "identities and the ACL (aatc certs adds drones, fleets, operators)"
+    )
+
+
 def _cmd_cluster(args: argparse.Namespace) -> int:
     from aatc.cli import InputError
     from aatc.nodes.cluster import ClusterLauncher
@@ -110,6 +130,7 @@ def _cmd_cluster(args: argparse.Namespace) -> int:
     try:
         launcher = ClusterLauncher(args.config, args.logs)
         if args.action == "up":
+            _issue_first_certificates(launcher.config)
             procs = launcher.up()
             print(f"aatc cluster: {len(procs)} processes up; logs in {args.logs}")
             connect = " ".join(f"--connect {r}" for r in launcher.config.routers)

@@ -12,9 +12,10 @@ existing key and certificate, adds new identities and writes the ACL anew.
 from __future__ import annotations
 
 import argparse
+from collections.abc import Sequence
 from typing import Any
 
-__all__ = ["COMPOSE_CLUSTER", "register"]
+__all__ = ["COMPOSE_CLUSTER", "cluster_deployment", "register"]
 
 #: The cluster config of docker-compose.yml: its routers are router-1 and router-2.
 COMPOSE_CLUSTER = "deploy/cluster.compose.json5"
@@ -71,7 +72,7 @@ def _cmd_certs(args: argparse.Namespace) -> int:
     from aatc.nodes.config import ConfigError
     from aatc.scenario.io import ScenarioError, load_scenarios
     from aatc.security.bundle import BundleError, write_bundle
-    from aatc.security.identities import Deployment, IdentityError
+    from aatc.security.identities import IdentityError
 
     uids: list[str] = list(args.drone)
     for path in args.drones:
@@ -85,26 +86,15 @@ def _cmd_certs(args: argparse.Namespace) -> int:
         if name in fleets:
             raise InputError(f"--fleet {spec}: fleet {name!r} given twice")
         fleets[name] = prefix
-    routers: dict[str, list[str]] = {}
-    frontends: list[str] = []
-    backends: list[str] = []
-    planners: list[str] = []
-    connect: list[str] = []
+    cfg = None
     cluster = COMPOSE_CLUSTER if args.compose else args.cluster
     if cluster:
         try:
             cfg = _cluster(cluster)
         except ConfigError as exc:
             raise InputError(str(exc)) from None
-        for i, endpoint in enumerate(cfg.routers):
-            host = endpoint.partition("/")[2].rsplit(":", 1)[0].strip("[]")
-            routers[cfg.router_name(i)] = [host] if host else []
-        frontends, backends, planners = list(cfg.frontends), cfg.backend_names(), list(cfg.planners)
-        connect = list(cfg.routers)
     try:
-        deployment = Deployment.build(
-            routers, frontends, backends, planners, args.operator or ["operator"], fleets, uids
-        )
+        deployment, connect = cluster_deployment(cfg, args.operator or ["operator"], fleets, uids)
         report = write_bundle(
             args.out, deployment, connect, args.mount, args.revoke, embed=args.embed
         )
@@ -124,6 +114,33 @@ def _cmd_certs(args: argparse.Namespace) -> int:
     if len(report.issued) > 20:
         print(f"  ... and {len(report.issued) - 20} more")
     return 0
+
+
+def cluster_deployment(
+    cfg: Any,
+    operators: Sequence[str] = ("operator",),
+    fleets: dict[str, str] | None = None,
+    uids: Sequence[str] = (),
+) -> tuple[Any, list[str]]:
+    """The identities of cluster config ``cfg`` (None: none of its nodes) plus the
+    operators, fleets and drones given; and the routers' endpoints for client configs."""
+    from aatc.security.identities import Deployment
+
+    routers: dict[str, list[str]] = {}
+    frontends: list[str] = []
+    backends: list[str] = []
+    planners: list[str] = []
+    connect: list[str] = []
+    if cfg is not None:
+        for i, endpoint in enumerate(cfg.routers):
+            host = endpoint.partition("/")[2].rsplit(":", 1)[0].strip("[]")
+            routers[cfg.router_name(i)] = [host] if host else []
+        frontends, backends, planners = list(cfg.frontends), cfg.backend_names(), list(cfg.planners)
+        connect = list(cfg.routers)
+    deployment = Deployment.build(
+        routers, frontends, backends, planners, operators, fleets or {}, uids
+    )
+    return deployment, connect
 
 
 def _cluster(path: str):  # type: ignore[no-untyped-def]
