@@ -5,7 +5,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: run test test-fast lint format bench clean images compose-up compose-fly compose-viz compose-down
+.PHONY: run test test-fast lint format bench clean images compose-certs compose-up compose-fly compose-viz compose-down
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -44,14 +44,21 @@ clean:
 COMPOSE ?= $(shell docker compose version >/dev/null 2>&1 && echo "docker compose" || echo docker-compose)
 AATC_ROUTER1_PORT ?= 7711
 AATC_ROUTER2_PORT ?= 7712
-COMPOSE_CONNECT := --connect tcp/127.0.0.1:$(AATC_ROUTER1_PORT) --connect tcp/127.0.0.1:$(AATC_ROUTER2_PORT)
+# Mutual TLS (docs/security.md): the host flies as the deployment's operator.
+COMPOSE_CERTS ?= deploy/certs
+COMPOSE_CONNECT := --connect tls/127.0.0.1:$(AATC_ROUTER1_PORT) --connect tls/127.0.0.1:$(AATC_ROUTER2_PORT) \
+	--config $(COMPOSE_CERTS)/zenoh/operator.json5
 COMPOSE_SCENARIO ?= scenarios/great_london_beehive.json
 
 images: $(STAMP)
 	PYTHON=$(BIN)/python deploy/build-images.sh
 
-compose-up: images
-	$(COMPOSE) up -d
+# The deployment's CA and identities (kept when present; a re-run adds what is new).
+compose-certs: $(STAMP)
+	$(BIN)/aatc certs --out $(COMPOSE_CERTS) --compose --embed
+
+compose-up: images compose-certs
+	AATC_CERTS_DIR=$(abspath $(COMPOSE_CERTS)) $(COMPOSE) up -d
 	COMPOSE="$(COMPOSE)" deploy/compose-wait.sh 300
 
 compose-fly: $(STAMP)

@@ -8,6 +8,9 @@
 #   make compose-down                     # stop and remove everything (volumes too)
 #
 # Only the routers publish ports, on 127.0.0.1: drones and the bench talk to them.
+# Every connection to a router is mutual TLS under the routers' ACL (docs/security.md):
+# `make compose-certs` (`aatc certs --out deploy/certs --compose --embed`) issues the
+# identities on the host; the one-shot `certs` service installs them into a volume.
 
 x-node: &node
   image: ${AATC_IMAGE:-aatc:latest}
@@ -17,6 +20,7 @@ x-node: &node
   tmpfs: [/tmp]
   volumes:
     - ./deploy/cluster.compose.json5:/etc/aatc/cluster.json5:ro
+    - certs:/etc/aatc/certs:ro
   networks: [aatc]
 
 # The probe is `aatc probe` without the import of every other command (fast in a
@@ -28,18 +32,42 @@ x-health: &health
   start_period: 120s
 
 services:
+  # One-shot: copies the host's certificate folder (not the CA's key: no node issues
+  # identities) into the `certs` volume, owned by the nodes' user with private keys
+  # 0600, whatever the host's owner of the files was.
+  certs:
+    image: ${AATC_IMAGE:-aatc:latest}
+    restart: "no"
+    user: "0:0"
+    read_only: true
+    network_mode: none
+    entrypoint: [/bin/sh, -c]
+    command:
+      - >-
+        test -s /src/identities.json
+        || { echo "certs: no identities in ./deploy/certs (run: make compose-certs)"; exit 2; };
+        find /etc/aatc/certs -mindepth 1 -delete
+        && tar -C /src --exclude=./ca.key -cf - . | tar -C /etc/aatc/certs -xf -
+        && chown -R 7447:7447 /etc/aatc/certs && chmod -R go-rwx /etc/aatc/certs
+        && echo "certs: installed $$(ls /etc/aatc/certs/certs | wc -l) certificates"
+    volumes:
+      - ${AATC_CERTS_DIR:-./deploy/certs}:/src:ro
+      - certs:/etc/aatc/certs
+
   router-1:
     <<: *node
-    command: [cluster-router, --config, /etc/aatc/cluster.json5, --index, "0", --listen, tcp/0.0.0.0:7447]
+    command: [cluster-router, --config, /etc/aatc/cluster.json5, --index, "0", --listen, tls/0.0.0.0:7447]
     ports: ["127.0.0.1:${AATC_ROUTER1_PORT:-7711}:7447"]
+    depends_on: {certs: {condition: service_completed_successfully}}
     healthcheck:
       <<: *health
       test: [CMD, python3, -m, aatc.nodes.cluster_commands, probe, --config, /etc/aatc/cluster.json5, router, "0"]
 
   router-2:
     <<: *node
-    command: [cluster-router, --config, /etc/aatc/cluster.json5, --index, "1", --listen, tcp/0.0.0.0:7447]
+    command: [cluster-router, --config, /etc/aatc/cluster.json5, --index, "1", --listen, tls/0.0.0.0:7447]
     ports: ["127.0.0.1:${AATC_ROUTER2_PORT:-7712}:7447"]
+    depends_on: {certs: {condition: service_completed_successfully}}
     healthcheck:
       <<: *health
       test: [CMD, python3, -m, aatc.nodes.cluster_commands, probe, --config, /etc/aatc/cluster.json5, router, "1"]
@@ -115,10 +143,12 @@ services:
   planner-1:
     <<: *node
     command:
-      [planner, --connect, tcp/router-1:7447, --connect, tcp/router-2:7447,
+      [planner, --connect, tls/router-1:7447, --connect, tls/router-2:7447,
+       --config, /etc/aatc/certs/zenoh/planner-1.json5,
        --store, /var/lib/aatc/store, --node, planner-1]
     volumes:
       - ./deploy/cluster.compose.json5:/etc/aatc/cluster.json5:ro
+      - certs:/etc/aatc/certs:ro
       - store:/var/lib/aatc/store:ro
     depends_on:
       precompute: {condition: service_completed_successfully}
@@ -131,10 +161,12 @@ services:
   planner-2:
     <<: *node
     command:
-      [planner, --connect, tcp/router-1:7447, --connect, tcp/router-2:7447,
+      [planner, --connect, tls/router-1:7447, --connect, tls/router-2:7447,
+       --config, /etc/aatc/certs/zenoh/planner-2.json5,
        --store, /var/lib/aatc/store, --node, planner-2]
     volumes:
       - ./deploy/cluster.compose.json5:/etc/aatc/cluster.json5:ro
+      - certs:/etc/aatc/certs:ro
       - store:/var/lib/aatc/store:ro
     depends_on:
       precompute: {condition: service_completed_successfully}
@@ -151,16 +183,19 @@ services:
     profiles: [bench]
     restart: "no"
     command:
-      [run, /scenarios/great_london_beehive.json, --connect, tcp/router-1:7447,
-       --connect, tcp/router-2:7447, --out, /tmp/bench, --quiet]
+      [run, /scenarios/great_london_beehive.json, --connect, tls/router-1:7447,
+       --connect, tls/router-2:7447, --config, /etc/aatc/certs/zenoh/operator.json5,
+       --out, /tmp/bench, --quiet]
     volumes:
       - ./scenarios:/scenarios:ro
+      - certs:/etc/aatc/certs:ro
     depends_on:
       fe-1: {condition: service_healthy}
       fe-2: {condition: service_healthy}
 
 volumes:
   store: {}
+  certs: {}
 
 networks:
   aatc: {}

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Waits until every long-running container of the compose project is healthy (the
-# one-shot `precompute` must have exited 0).  On a container that exits or stays
+# one-shots `certs` and `precompute` must have exited 0).  On a container that exits or stays
 # unhealthy it prints that container's last log lines and fails.
 #   deploy/compose-wait.sh [TIMEOUT_S]      (COMPOSE=docker-compose by default)
 set -euo pipefail
@@ -15,7 +15,7 @@ while :; do
   while read -r name state health code; do
     name=${name#/}
     case "$name" in
-      *precompute*)
+      *precompute*|*[-_]certs[-_]*)
         [ "$state" = exited ] && [ "$code" = 0 ] && continue
         [ "$state" = exited ] && failed+=("$name") || pending+=("$name") ;;
       *)

@@ -15,20 +15,26 @@ services:
   fe-wrong-router:
     <<: *bad
     networks: [aatc]
-    volumes: ["${AATC_BAD_CONFIG:?the test sets AATC_BAD_CONFIG}:/etc/aatc/cluster.json5:ro"]
+    volumes:
+      - "${AATC_BAD_CONFIG:?the test sets AATC_BAD_CONFIG}:/etc/aatc/cluster.json5:ro"
+      - certs:/etc/aatc/certs:ro
     command: [frontend, --config, /etc/aatc/cluster.json5, --node, fe-wrong-router]
 
   # A second router in router-1's network namespace, on the port router-1 already holds.
   router-port-taken:
     <<: *bad
     network_mode: "service:router-1"
-    volumes: ["${AATC_CLUSTER_CONFIG:?the test sets AATC_CLUSTER_CONFIG}:/etc/aatc/cluster.json5:ro"]
-    command: [cluster-router, --config, /etc/aatc/cluster.json5, --index, "0", --listen, tcp/0.0.0.0:7447]
+    volumes:
+      - "${AATC_CLUSTER_CONFIG:?the test sets AATC_CLUSTER_CONFIG}:/etc/aatc/cluster.json5:ro"
+      - certs:/etc/aatc/certs:ro
+    command: [cluster-router, --config, /etc/aatc/cluster.json5, --index, "0", --listen, tls/0.0.0.0:7447]
 
   # A router whose published host port another process already listens on.
   router-host-port-taken:
     <<: *bad
     networks: [aatc]
     ports: ["127.0.0.1:${AATC_TAKEN_PORT:?the test sets AATC_TAKEN_PORT}:7447"]
-    volumes: ["${AATC_CLUSTER_CONFIG:?the test sets AATC_CLUSTER_CONFIG}:/etc/aatc/cluster.json5:ro"]
-    command: [cluster-router, --config, /etc/aatc/cluster.json5, --index, "0", --listen, tcp/0.0.0.0:7447]
+    volumes:
+      - "${AATC_CLUSTER_CONFIG:?the test sets AATC_CLUSTER_CONFIG}:/etc/aatc/cluster.json5:ro"
+      - certs:/etc/aatc/certs:ro
+    command: [cluster-router, --config, /etc/aatc/cluster.json5, --index, "0", --listen, tls/0.0.0.0:7447]

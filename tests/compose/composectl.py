@@ -13,6 +13,7 @@ import os
 import shutil
 import socket
 import subprocess
+import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -67,18 +68,31 @@ def free_port() -> int:
 class Cluster:
     """One compose project (its own name and loopback ports) and the docker actions on it."""
 
-    def __init__(self, compose: Sequence[str], project: str) -> None:
+    def __init__(self, compose: Sequence[str], project: str, certs: Path) -> None:
         self.compose = list(compose)
         self.project = project
         self.ports = (free_port(), free_port())
+        #: This run's certificate folder (``aatc certs --compose``), not the developer's.
+        self.certs = certs
         self.env = {
             **os.environ,
             "COMPOSE_PROJECT_NAME": project,
             "COMPOSE": " ".join(self.compose),
             "AATC_ROUTER1_PORT": str(self.ports[0]),
             "AATC_ROUTER2_PORT": str(self.ports[1]),
+            "AATC_CERTS_DIR": str(certs),
         }
-        self.endpoints = [f"tcp/127.0.0.1:{p}" for p in self.ports]
+        # Mutual TLS: the host flies as the deployment's operator.
+        self.endpoints = [f"tls/127.0.0.1:{p}" for p in self.ports]
+        self.operator_config = str(certs / "zenoh" / "operator.json5")
+
+    def connect_args(self) -> list[str]:
+        """``aatc run`` arguments that reach the cluster from the host."""
+        return [
+            *(a for e in self.endpoints for a in ("--connect", e)),
+            "--config",
+            self.operator_config,
+        ]
 
     def run(
         self, *argv: str, timeout_s: float = 900.0, env: dict[str, str] | None = None
@@ -95,6 +109,11 @@ class Cluster:
     def build_images(self) -> None:
         res = self.run("make", "images", timeout_s=1800.0)
         assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-3000:]
+
+    def make_certs(self) -> None:
+        argv = ["certs", "--out", str(self.certs), "--compose", "--embed"]
+        res = self.run(sys.executable, "-m", "aatc.cli", *argv, timeout_s=300.0)
+        assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
 
     def up(self) -> None:
         res = self.run(*self.compose, "up", "-d")

@@ -37,14 +37,15 @@ FAULT_S = 5.0
 
 
 @pytest.fixture(scope="module")
-def cluster() -> Iterator[Cluster]:
+def cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Cluster]:
     reason = skip_reason()
     if reason:
         pytest.skip(reason)
     tool, compose = installed_tools()[0]
     print(f"compose tool: {tool}")
-    c = Cluster(compose, PROJECT)
+    c = Cluster(compose, PROJECT, tmp_path_factory.mktemp("certs"))
     c.build_images()
+    c.make_certs()
     try:
         c.up()
         yield c
@@ -79,8 +80,7 @@ def test_every_container_is_healthy_and_only_the_routers_publish_ports(cluster: 
 def test_a_scenario_flies_through_the_containers_from_the_host(
     cluster: Cluster, tmp_path: Path
 ) -> None:
-    connect = [a for e in cluster.endpoints for a in ("--connect", e)]
-    run = _aatc("run", str(SCENARIO), *connect, "--out", str(tmp_path), "--quiet")
+    run = _aatc("run", str(SCENARIO), *cluster.connect_args(), "--out", str(tmp_path), "--quiet")
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
     report = json.loads((tmp_path / "report.json").read_text())
     sc = report["scenarios"][0]
@@ -103,6 +103,40 @@ def test_a_bad_config_makes_the_container_exit_with_one_line(
     assert len(err) == 1 and "/etc/aatc/cluster.json5" in err[0] and "json5" in err[0], err
 
 
+def test_the_routers_refuse_a_client_without_the_deployments_certificate(
+    cluster: Cluster,
+) -> None:
+    """Every connection to a router is mutual TLS: plain TCP, TLS without a client
+    certificate and TLS with another CA's all fail, while the operator's connects."""
+    import zenoh
+
+    from aatc.nodes.config import zenoh_config
+
+    port = cluster.ports[0]
+    ca = str(cluster.certs / "ca.pem")
+    attempts = {
+        "plain tcp": (f"tcp/127.0.0.1:{port}", None),
+        "tls, no client certificate": (
+            f"tls/127.0.0.1:{port}",
+            {"transport": {"link": {"tls": {"root_ca_certificate": ca}}}},
+        ),
+    }
+    for what, (endpoint, extra) in attempts.items():
+        conf = zenoh_config("client", connect=[endpoint], extra=extra)
+        with pytest.raises(Exception, match=r"(?i)unable to connect"):
+            zenoh.open(conf).close()
+        print(f"refused: {what}")
+    conf = zenoh_config("client", connect=[cluster.endpoints[0]],
+                        config_file=cluster.operator_config)  # fmt: skip
+    session = zenoh.open(conf)
+    try:
+        from aatc.nodes.cluster import fetch_table
+
+        assert fetch_table(session).areas, "the operator reads the assignment table"
+    finally:
+        session.close()
+
+
 BAD_INPUT = ROOT / "tests" / "compose" / "bad-input.compose.yml"
 _BAD_SERVICES = ("fe-wrong-router", "router-port-taken", "router-host-port-taken")
 
@@ -113,7 +147,7 @@ def test_bad_input_a_wrong_router_address_or_a_taken_port_exits_with_one_line(
     """The issue's bad-input cases beside the malformed config: each container exits
     with a one-line reason in its log and ``ps`` shows which one did."""
     doc = json5.loads((ROOT / "deploy" / "cluster.compose.json5").read_text())
-    doc["routers"] = ["tcp/no-such-router:7447"]
+    doc["routers"] = ["tls/no-such-router:7447"]
     bad = tmp_path / "wrong-router.json5"
     bad.write_text(json.dumps(doc))
     bad.chmod(0o644)
@@ -134,7 +168,7 @@ def test_bad_input_a_wrong_router_address_or_a_taken_port_exits_with_one_line(
             res = compose("up", "-d", "--no-deps", "fe-wrong-router", "router-port-taken")
             assert res.returncode == 0, res.stderr[-2000:]
             expected = {
-                "fe-wrong-router": "cannot reach a router at tcp/no-such-router:7447",
+                "fe-wrong-router": "cannot reach a router at tls/no-such-router:7447",
                 "router-port-taken": "Address already in use",
             }
             for service, reason in expected.items():
@@ -172,7 +206,10 @@ def _drill(
     time, ``fault["docker_ms"]``, is printed beside them).
     """
     try:
-        report = fly_with_fault(name, drill, str(SCENARIO), cluster.endpoints, action)
+        report = fly_with_fault(
+            name, drill, str(SCENARIO), cluster.endpoints, action,
+            config_file=cluster.operator_config,
+        )  # fmt: skip
     finally:
         if undo is not None:
             undo()

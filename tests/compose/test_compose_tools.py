@@ -30,12 +30,12 @@ def test_the_compose_file_also_flies_under_the_other_compose_tool(tmp_path: Path
         pytest.skip(f"only one compose tool is installed; missing: {', '.join(missing)}")
     tool, compose = tools[1]
     print(f"compose tool: {tool}")
-    cluster = Cluster(compose, f"aatctools{os.getpid()}")
+    cluster = Cluster(compose, f"aatctools{os.getpid()}", tmp_path / "certs")
     cluster.build_images()  # cached: seconds after test_compose.py
+    cluster.make_certs()
     try:
         cluster.up()
-        connect = [a for e in cluster.endpoints for a in ("--connect", e)]
-        argv = ["run", str(SCENARIO), *connect, "--out", str(tmp_path), "--quiet"]
+        argv = ["run", str(SCENARIO), *cluster.connect_args(), "--out", str(tmp_path), "--quiet"]
         run = subprocess.run(
             [sys.executable, "-m", "aatc.cli", *argv],
             cwd=ROOT,

@@ -64,6 +64,15 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
         help="the dev node's real-time batch period (default: the service's; 1 = the old "
         "one tick a second)",
     )
+    p.add_argument(
+        "--flood-hz",
+        type=float,
+        default=0.0,
+        metavar="HZ",
+        help="one more drone, registered, floods its own telemetry at HZ messages/s "
+        "(e.g. 10000); the summary's latencies are the other drones'",
+    )
+    p.add_argument("--flood-uid", default=None, help="the flooding drone's uid")
     p.add_argument("--out", default="out/loadtest", help="directory for loadtest.json and .png")
     p.add_argument("--quiet", action="store_true", help="no live progress line")
 
@@ -107,6 +116,8 @@ def _cmd(args: argparse.Namespace) -> int:
         raise _bad("--drones must be at least 1")
     if args.duration <= 0:
         raise _bad("--duration must be positive")
+    if args.flood_hz < 0 or args.flood_hz > 1e6:
+        raise _bad("--flood-hz must be in 0..1000000 messages/s")
     if args.keep_env and not args.connect:
         raise _bad("--keep-env needs --connect (a dev node starts with no environment)")
     if args.rt_batch_s is not None and args.connect:
@@ -141,6 +152,8 @@ def _cmd(args: argparse.Namespace) -> int:
         load_env=not args.keep_env,
         rt_batch_s=RT_BATCH_S if args.rt_batch_s is None else args.rt_batch_s,
         watch=watch,
+        flood_hz=args.flood_hz,
+        flood_uid=args.flood_uid,
         progress=None if args.quiet else (_live if not quiet else print),
     )
     try:

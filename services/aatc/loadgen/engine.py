@@ -30,8 +30,9 @@ from aatc.client.core import Client, ServiceError
 from aatc.client.fleet import Fleet
 from aatc.constants import TICK_S
 from aatc.geo import LocalFrame
+from aatc.loadgen.flood import Flooder
 from aatc.loadgen.ledger import Ledger, percentiles_ms
-from aatc.loadgen.missions import MissionSource
+from aatc.loadgen.missions import MissionError, MissionSource
 from aatc.loadgen.procstat import ProcWatch, read_rss_kb
 from aatc.loadgen.sim import DroneSim, SeparationMonitor
 from aatc.nodes.config import free_port
@@ -42,6 +43,8 @@ __all__ = ["LoadConfig", "LoadError", "run_load"]
 
 #: A registered drone takes off only when no airborne drone is this close (m).
 TAKEOFF_CLEAR_M = 30.0
+#: How long the dev node may take to say it is ready.
+DEVNODE_READY_S = 60.0
 
 
 class LoadError(RuntimeError):
@@ -75,6 +78,11 @@ class LoadConfig:
     #: Seconds at the start of a ramp step left out of its verdict (registration).
     settle_s: float = 8.0
     progress: Callable[[str], None] | None = None
+    #: Flood: one more drone, registered, publishing its own telemetry at this rate
+    #: (0: none), to show that the service's rate limit keeps it from slowing the others.
+    flood_hz: float = 0.0
+    #: The flooding drone's uid (default: ``<tag>flood``).
+    flood_uid: str | None = None
 
 
 def _van_der_corput(n: int, start: int = 0) -> np.ndarray:
@@ -104,18 +112,35 @@ class _DevNodeProcess:
                 cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
             )
             assert self.proc.stdout is not None
-            line = self.proc.stdout.readline()  # the ready line, or the error
-            if "ready" in line:
-                threading.Thread(target=self._drain, daemon=True).start()
-                return
-            last = line + self.proc.stdout.read()
+            # Its output, line by line (log lines may come before the ready line); the
+            # reader keeps the pipe from filling up for as long as the node runs.
+            self._lines: queue.Queue[str | None] = queue.Queue()
+            threading.Thread(target=self._drain, daemon=True).start()
+            seen = []
+            deadline = time.monotonic() + DEVNODE_READY_S
+            while time.monotonic() < deadline:
+                try:
+                    line = self._lines.get(timeout=max(deadline - time.monotonic(), 0.0))
+                except queue.Empty:
+                    break
+                if line is None:  # it exited
+                    break
+                seen.append(line)
+                if "ready" in line:
+                    self._lines = None  # type: ignore[assignment]
+                    return
+            last = "".join(seen)
             self.stop()
         raise LoadError(f"the dev node did not start:\n{last}")
 
     def _drain(self) -> None:
         assert self.proc.stdout is not None
-        for _ in self.proc.stdout:  # keep its pipe from filling up
-            pass
+        lines = self._lines
+        for line in self.proc.stdout:
+            if self._lines is not None:
+                lines.put(line)
+        if self._lines is not None:
+            lines.put(None)
 
     def stop(self) -> None:
         if self.proc.poll() is None:
@@ -231,7 +256,7 @@ def run_load(cfg: LoadConfig, source: MissionSource) -> dict[str, Any]:
             node.stop()
         raise
     try:
-        return _run(cfg, source, client, procs, where, say)
+        return _run(cfg, source, client, procs, where, say, endpoints)
     finally:
         client.close()
         if node is not None:
@@ -251,6 +276,7 @@ def _run(
     procs: dict[str, int],
     where: str,
     say: Callable[[str], None],
+    endpoints: list[str] | None = None,
 ) -> dict[str, Any]:
     say(f"service: {where}")
     if cfg.load_env:
@@ -266,7 +292,15 @@ def _run(
 
     n_max = cfg.ramp_max if cfg.ramp else cfg.drones
     say(f"missions: {source.description}; generating {n_max}")
-    missions = source.missions(n_max)
+    flood_mission = None
+    if cfg.flood_hz > 0:
+        try:  # a mission of its own, where there is one more
+            *missions, flood_mission = source.missions(n_max + 1)
+        except MissionError:
+            missions = source.missions(n_max)
+            flood_mission = missions[-1]
+    else:
+        missions = source.missions(n_max)
     tag = f"lt{int(time.time()) % 1_000_000:06d}-"
     uids = [f"{tag}{i}" for i in range(n_max)]
     frame = LocalFrame.around(float(missions[0][0, 0]), float(missions[0][0, 1]))
@@ -294,6 +328,17 @@ def _run(
     if not ok0.any():
         raise LoadError(f"no drone could register: {failures}")
     reg_rss_kb = read_rss_kb(svc_pid)[0] if svc_pid else None
+
+    flooder = None
+    if flood_mission is not None:
+        flooder = Flooder(
+            list(endpoints or []), cfg.config_file, cfg.flood_uid or f"{tag}flood",
+            flood_mission, cfg.flood_hz,
+        )  # fmt: skip
+        flooder.start()
+        if flooder.pid:
+            procs["flooder"] = flooder.pid
+        say(f"flood: {flooder.result['uid']} floods its telemetry at {cfg.flood_hz:g}/s")
 
     registrar = _Registrar(fleet, cfg.register_in_flight)
     registrar.failures = failures
@@ -453,6 +498,7 @@ def _run(
         registrar.jobs.put(None)
         poller.stop.set()
         poller.join(5.0)
+        flood_doc = flooder.stop() if flooder is not None else None
     ledger.close_all()
     final = poller.poll()
     end_rss_kb = read_rss_kb(svc_pid)[0] if svc_pid and "devnode" in poller.watch.procs else None
@@ -489,6 +535,8 @@ def _run(
             "memory": mem,
             "ramp_steps": steps,
             "ramp_verdict": ramp_verdict,
+            # The flooding drone is not in the fleet: every latency above is the others'.
+            "flood": flood_doc,
         },
     )
 
@@ -670,5 +718,6 @@ def _config_doc(cfg: LoadConfig) -> dict[str, Any]:
     keys_ = (
         "drones", "duration_s", "seed", "ramp", "ramp_step", "ramp_step_s", "ramp_max",
         "ramp_within_1s", "connect", "load_env", "rt_batch_s", "step_s", "sep_check_s",
+        "flood_hz", "flood_uid",
     )  # fmt: skip
     return {k: getattr(cfg, k) for k in keys_}

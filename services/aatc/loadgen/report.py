@@ -49,6 +49,18 @@ def format_summary(result: dict[str, Any]) -> str:
         ),
         ("generator loop lag, worst", _v(s["loop_lag_max_ms"], " ms")),
     ]
+    fl = s.get("flood")
+    if fl:
+        drops = s.get("service_drops") or {}
+        rows.append(
+            (
+                "flood (one drone)",
+                f"{fl.get('uid')}: {_v(fl.get('sent'))} reports at {_v(fl.get('rate_hz'))}/s "
+                f"(target {fl.get('hz_target'):g}/s); service dropped "
+                f"{_v(drops.get('rate_limited', 0))} as rate_limited"
+                + (f"; error: {fl['error']}" if fl.get("error") else ""),
+            )
+        )
     for name, p in s["processes"].items():
         rows.append(
             (

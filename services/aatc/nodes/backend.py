@@ -95,7 +95,10 @@ class AreaMember:
         area: str,
         role: str,
         node_id: str,
+        start_worker: bool = True,
     ) -> None:
+        """``start_worker`` False: no worker thread; the caller drives ``_handle`` itself
+        (the in-process fuzzers do)."""
         if area not in table.areas:
             raise ValueError(
                 f"area {area!r} is not in the assignment table (areas: {', '.join(table.areas)})"
@@ -157,13 +160,15 @@ class AreaMember:
             ),
         ]
         self._thread = threading.Thread(target=self._run, name=f"aatc-{node_id}", daemon=True)
-        self._thread.start()
+        if start_worker:
+            self._thread.start()
         log.info("area %s: member %s serving as %s, term %d", area, node_id, self.role, self.term)
 
     def close(self) -> None:
         self._stop.set()
         self._inbox.put(None)
-        self._thread.join(5.0)
+        if self._thread.is_alive():
+            self._thread.join(5.0)
         for ent in self._entities:
             ent.undeclare()
         self._token.undeclare()
@@ -327,6 +332,10 @@ class AreaMember:
                 self.drops[exc.code] += 1
                 log.warning("area %s: refused a %s query: %s", self.area, kind, exc.message)
                 query.reply_err(ErrorReply.of(exc).encode())
+            except Exception as exc:  # never leave a querier without an answer
+                self.drops["internal"] += 1
+                log.exception("area %s: internal error on a %s query", self.area, kind)
+                query.reply_err(ErrorReply("internal", f"internal error: {exc}").encode())
 
     def _answer(self, kind: str, payload: bytes) -> tuple[bytes, bool]:
         if kind == "env":
@@ -490,10 +499,18 @@ class AreaMember:
             log.warning("area %s: hand-over message dropped: %s", self.area, exc.message)
             return
         for rec in msg.records:
-            if not area.import_record(rec):
+            try:
+                taken = area.import_record(rec)
+            except Exception as exc:  # one bad record must not cost the others
+                self.drops["bad_record"] += 1
+                log.warning("area %s: bad hand-over record from %s: %r", self.area, msg.source,
+                            exc)  # fmt: skip
+                continue
+            if not taken:
                 log.debug(
-                    "area %s: record of %s from %s not taken", self.area, rec["uid"], msg.source
-                )
+                    "area %s: record of %s from %s not taken", self.area, rec.get("uid"),
+                    msg.source,
+                )  # fmt: skip
         self._events.extend(area.drain_events())
         self.served["handover_records"] += len(msg.records)
 

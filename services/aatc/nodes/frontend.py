@@ -21,6 +21,13 @@ answer any query and a frontend's death loses nothing:
 * command batches (``aatc/area/*/cmd``) are fanned out to the drones: each
   drone by one frontend, chosen by rendezvous hashing over the live
   frontends, so when a frontend dies the others take its drones over.
+
+Drone input passes the same ``aatc.wire.guard.DroneGuard`` rules as on the dev
+node (rate limits from the key, clock bound in real time, bounded state), with
+one difference: a frontend does not see the registrations other frontends
+answer, so it tracks a drone from its first valid report (untracked drones are
+decoded at a bounded shared rate) and forgets it after ``SILENT_EXPIRY_S`` of
+silence on the session clock (real time) or on the lockstep ticks.
 """
 
 from __future__ import annotations
@@ -45,6 +52,7 @@ from aatc.nodes.service import INGEST_DEADLINE_S, MAX_BACKLOG
 from aatc.service.types import CommandKind
 from aatc.wire import keys
 from aatc.wire.cluster import AreaEnv, AreaRows, AreaTick, CommandBatchMsg, MemberReply
+from aatc.wire.guard import DroneGuard, DropLog
 from aatc.wire.messages import (
     Command,
     EnvReply,
@@ -70,10 +78,23 @@ AREA_TIMEOUT_S = 5.0
 RT_FLUSH_S = 0.1
 #: How long, once the answers that matter are in, the other members may still answer.
 BACKUP_GRACE_S = 0.05
+#: How often silent drones are looked for.
+EXPIRY_CHECK_S = 1.0
+#: Largest epoch (wall-clock ms) a session announcement may carry: exact in a double.
+MAX_EPOCH_MS = 2**53
 
 
 class Frontend:
-    def __init__(self, session: zenoh.Session, table: AssignmentTable, node_id: str) -> None:
+    def __init__(
+        self,
+        session: zenoh.Session,
+        table: AssignmentTable,
+        node_id: str,
+        guard: DroneGuard | None = None,
+        start_worker: bool = True,
+    ) -> None:
+        """``start_worker`` False: no threads; the caller drives ``_handle``, ``_fan_out``
+        and ``_flush_realtime`` itself (the in-process fuzzers do)."""
         self.session = session
         self.table = table
         self.node_id = node_id
@@ -99,6 +120,16 @@ class Frontend:
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._pub_lock = threading.Lock()
         self._fanout: queue.SimpleQueue[bytes | None] = queue.SimpleQueue()
+        # Tracked drones and their buckets: shared with the Zenoh threads (telemetry is
+        # admitted there from its key), hence the lock.
+        self._guard = guard if guard is not None else DroneGuard()
+        self._guard_lock = threading.Lock()
+        self._early_drops: Counter[str] = Counter()
+        self._early_log = DropLog()
+        self._drop_log = DropLog()
+        #: Lockstep: the last tick's time, the clock of rate limits and expiry.
+        self._last_t = 0.0
+        self._next_expiry = 0.0
 
         put = self._inbox.put
         live = session.liveliness()
@@ -130,15 +161,17 @@ class Frontend:
             threading.Thread(target=self._run, name=f"aatc-{node_id}", daemon=True),
             threading.Thread(target=self._run_fanout, name=f"aatc-{node_id}-out", daemon=True),
         ]
-        for th in self._threads:
-            th.start()
+        if start_worker:
+            for th in self._threads:
+                th.start()
 
     def close(self) -> None:
         self._stop.set()
         self._inbox.put(None)
         self._fanout.put(None)
         for th in self._threads:
-            th.join(5.0)
+            if th.is_alive():
+                th.join(5.0)
         for ent in [*self._entities, *self._subs]:
             ent.undeclare()
         self._token.undeclare()
@@ -190,16 +223,91 @@ class Frontend:
         best = max(
             fes, key=lambda fe: hashlib.blake2b(f"{fe}|{uid}".encode(), digest_size=8).digest()
         )
+        # Cached for tracked drones only: made-up uids in a batch allocate nothing.
         with self._view_lock:
-            if fes == sorted(self._frontends):
+            if fes == sorted(self._frontends) and uid in self._guard:
                 self._serves[uid] = best == self.node_id
         return best == self.node_id
 
     def _on_telemetry_sample(self, sample: zenoh.Sample) -> None:
-        if self._inbox.qsize() >= MAX_BACKLOG:
-            self.drops["overload"] += 1
+        try:
+            key = str(sample.key_expr)
+            if not self._admit_telemetry(key):
+                return
+            if self._inbox.qsize() >= MAX_BACKLOG:
+                with self._guard_lock:
+                    self._early_drops["overload"] += 1
+                return
+            self._inbox.put(("tel", key, sample.payload.to_bytes()))
+        except Exception:  # never raise into Zenoh
+            log.exception("frontend %s: telemetry callback failed", self.node_id)
+
+    def _clock_s(self) -> float:
+        """The clock of rate limits and expiry: the session's in real time, else the ticks."""
+        return self._service_time() if self._clock == "realtime" else self._last_t
+
+    def _admit_telemetry(self, key: str) -> bool:
+        """From the key alone: is this report worth decoding? Counts the drop if not."""
+        uid = keys.uid_from_key(key)
+        now = self._clock_s()
+        with self._guard_lock:
+            # Rate limits in real time only: in lockstep the bench paces every drone.
+            why = self._guard.admit_telemetry(uid, now, new=True, limit=self._clock == "realtime")
+            if why is None:
+                return True
+            self._early_drops[why] += 1
+            n = self._early_log.note(why, time.monotonic())
+        if n is not None:
+            log.warning(
+                "frontend %s: telemetry dropped (%s): %d since the last line, e.g. from %r",
+                self.node_id, why, n, uid,
+            )  # fmt: skip
+        return False
+
+    def _drop(self, exc: WireError) -> None:
+        self.drops[exc.code] += 1
+        n = self._drop_log.note(exc.code, time.monotonic())
+        if n is not None:
+            log.warning(
+                "frontend %s: telemetry dropped (%s, %d since the last line): %s",
+                self.node_id, exc.code, n, exc.message,
+            )  # fmt: skip
+
+    def _expire(self) -> None:
+        """Forget the drones silent too long, and free all their state."""
+        now = self._clock_s()
+        with self._guard_lock:
+            gone = self._guard.expire(now)
+        if not gone:
             return
-        self._inbox.put(("tel", str(sample.key_expr), sample.payload.to_bytes()))
+        with self._view_lock:
+            for uid in gone:
+                self._serves.pop(uid, None)
+        with self._pub_lock:
+            pubs = [p for u in gone if (p := self._publishers.pop(u, None)) is not None]
+        for pub in pubs:
+            pub.undeclare()
+        for uid in gone:
+            self._latest.pop(uid, None)
+            self._rt_pending.pop(uid, None)
+        self.served["expired"] += len(gone)
+        log.warning(
+            "frontend %s: %d drone(s) silent for %g s forgotten: %s",
+            self.node_id, len(gone), self._guard.expiry_s,
+            ", ".join(repr(u) for u in gone[:5]) + (", ..." if len(gone) > 5 else ""),
+        )  # fmt: skip
+
+    def state_sizes(self) -> dict[str, int]:
+        """Sizes of every per-drone structure (bounded: the fuzzers check it)."""
+        with self._guard_lock:
+            sizes = self._guard.sizes()
+        with self._view_lock:
+            sizes.update(serves=len(self._serves), areas_seen=len(self._max_term))
+        sizes.update(
+            latest=len(self._latest), rt_pending=len(self._rt_pending),
+            publishers=len(self._publishers), inbox=self._inbox.qsize(),
+        )  # fmt: skip
+        return sizes
 
     # --- the worker ----------------------------------------------------------------------
 
@@ -221,6 +329,9 @@ class Frontend:
                 if self._clock == "realtime" and time.monotonic() >= self._next_flush:
                     self._next_flush = time.monotonic() + RT_FLUSH_S
                     self._flush_realtime()
+                if time.monotonic() >= self._next_expiry:
+                    self._next_expiry = time.monotonic() + EXPIRY_CHECK_S
+                    self._expire()
             except Exception:
                 log.exception("frontend %s: internal error (still serving)", self.node_id)
 
@@ -264,19 +375,37 @@ class Frontend:
             query.reply_err(ErrorReply("internal", f"internal error: {exc}").encode())
 
     def _on_telemetry(self, key: str, payload: bytes) -> None:
+        now = self._clock_s()
         try:
             msg = Telemetry.decode(payload)
             if keys.uid_from_key(key) != msg.uid:
                 raise WireError("uid_mismatch", f"telemetry.uid {msg.uid!r} does not match {key}")
+            with self._guard_lock:
+                if msg.uid not in self._guard and not self._guard.track(msg.uid, now, True):
+                    raise WireError(
+                        "full", f"telemetry from {msg.uid!r}: this frontend tracks its limit of "
+                        f"{self._guard.max_tracked} drones",
+                    )  # fmt: skip
+                late = (
+                    self._guard.check_time(msg.uid, msg.t, now)
+                    if self._clock == "realtime"
+                    else None
+                )
+            if late is not None:
+                raise WireError(*late)
         except WireError as exc:
-            self.drops[exc.code] += 1
+            self._drop(exc)
             return
         last = self._latest.get(msg.uid)
         if last is None or msg.seq > last.seq:
             self._latest[msg.uid] = msg
+            with self._guard_lock:
+                self._guard.seen(msg.uid, msg.t, now)
             if self._clock == "realtime" and self._fans_out(msg.uid):
                 # Stamped on the service clock at arrival, like the dev node does.
                 self._rt_pending[msg.uid] = (msg, self._service_time())
+        else:
+            self.drops["replayed_seq" if msg.seq == last.seq else "out_of_order_seq"] += 1
         self.served["telemetry"] += 1
 
     def _service_time(self) -> float:
@@ -385,6 +514,11 @@ class Frontend:
             else:
                 with contextlib.suppress(WireError):
                     error = ErrorReply.decode(reply.err.payload.to_bytes())
+                    # Other members' answers may hide it from the caller: keep it in the log.
+                    log.info(
+                        "frontend %s: a member refused: %s: %s",
+                        self.node_id, error.code, error.message,
+                    )  # fmt: skip
             if done_at is None and done is not None and done(out):
                 done_at = time.monotonic()
         if not out and error is not None:
@@ -418,6 +552,14 @@ class Frontend:
         return EnvReply(epoch, name, req.clock, self.node_id, 0).encode()
 
     def _set_session(self, epoch: int, clock: str) -> None:
+        if epoch > self._epoch:
+            # A new session: drones register again in it, so forget them all.
+            with self._guard_lock:
+                self._guard.clear()
+            self._latest.clear()
+            with self._view_lock:
+                self._serves = {}
+            self._last_t = 0.0
         if epoch >= self._epoch:
             self._epoch, self._clock = epoch, clock
             self._rt_pending = {}
@@ -425,14 +567,24 @@ class Frontend:
     def _on_session(self, payload: bytes) -> None:
         try:
             doc = json.loads(payload)
-            epoch, clock = int(doc["ep"]), str(doc["clock"])
-        except (ValueError, KeyError, TypeError):
+            epoch, clock = doc["ep"], doc["clock"]
+            if isinstance(epoch, bool) or not isinstance(epoch, int):
+                raise TypeError("ep must be an integer")
+            if not 0 < epoch < MAX_EPOCH_MS or clock not in ("lockstep", "realtime"):
+                raise ValueError("ep or clock out of range")
+        except Exception as exc:  # any payload at all: a bad one is dropped, never raised
             self.drops["bad_session"] += 1
+            log.warning("frontend %s: bad session announcement dropped: %s", self.node_id, exc)
             return
-        if clock in ("lockstep", "realtime"):
-            self._set_session(epoch, clock)
+        self._set_session(epoch, clock)
 
     def _on_register(self, key: str, payload: bytes) -> bytes:
+        with self._guard_lock:
+            why = self._guard.admit_register(
+                keys.uid_from_key(key), self._clock_s(), limit=self._clock == "realtime"
+            )
+        if why is not None:
+            raise WireError(*why)
         req = RegisterRequest.decode(payload)
         if keys.uid_from_key(key) != req.uid:
             raise WireError("uid_mismatch", f"register.uid {req.uid!r} does not match the key")
@@ -523,6 +675,7 @@ class Frontend:
     def _on_tick(self, payload: bytes) -> bytes:
         started = time.monotonic()
         req = LockstepTick.decode(payload)
+        self._last_t = max(self._last_t, float(req.t))
         tick = AreaTick(req.session, req.t).encode()
         live = self._live_areas()
         replies = self._ask(
@@ -615,6 +768,11 @@ class Frontend:
             self.drops[exc.code] += 1
             log.warning("frontend %s: command batch dropped: %s", self.node_id, exc.message)
             return
+        if msg.area not in self.table.areas:
+            self.drops["unknown_area"] += 1
+            log.warning("frontend %s: command batch of unknown area %r dropped", self.node_id,
+                        msg.area)  # fmt: skip
+            return
         with self._view_lock:
             known = self._max_term.get(msg.area, 0)
             if msg.term < known:
@@ -641,6 +799,12 @@ class Frontend:
         self.served["command_batches"] += 1
 
     def _publish(self, uid: str, payload: bytes) -> None:
+        if uid not in self._guard:
+            # Not (or no longer) tracked: a plain put, so no publisher is kept for it.
+            self.session.put(
+                keys.drone_command(uid), payload, congestion_control=zenoh.CongestionControl.BLOCK
+            )
+            return
         with self._pub_lock:
             pub = self._publishers.get(uid)
             if pub is None:
@@ -651,6 +815,9 @@ class Frontend:
         pub.put(payload)
 
     def _status(self) -> StatusReply:
+        with self._guard_lock:
+            self.drops.update(self._early_drops)
+            self._early_drops.clear()
         with self._view_lock:
             members = {a: len(m) for a, m in self._members.items()}
         return StatusReply(

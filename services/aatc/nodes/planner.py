@@ -66,6 +66,7 @@ class PlannerNode:
         node_id: str = "planner-1",
         cache_patches: int = DEFAULT_CACHE_PATCHES,
         direct_max_m: float = DEFAULT_DIRECT_MAX_M,
+        start_worker: bool = True,
     ) -> None:
         """``store_dir`` None: a replica without a store, which refuses every route request
         with ``no_store`` (so that a cluster started before its store exists says why)."""
@@ -91,12 +92,14 @@ class PlannerNode:
         )
         self._token = session.liveliness().declare_token(keys.alive_planner(node_id))
         self._thread = threading.Thread(target=self._run, name=f"aatc-{node_id}", daemon=True)
-        self._thread.start()
+        if start_worker:  # False: the caller drives ``serve`` (the in-process fuzzers do)
+            self._thread.start()
 
     def close(self, timeout_s: float = 5.0) -> None:
         self._stop.set()
         self._inbox.put(None)
-        self._thread.join(timeout_s)
+        if self._thread.is_alive():
+            self._thread.join(timeout_s)
         self._queryable.undeclare()
         self._token.undeclare()
         if self.store is not None:
@@ -113,20 +116,27 @@ class PlannerNode:
             query = self._inbox.get()
             if query is None:
                 return
-            with query:
-                try:
-                    payload = query.payload.to_bytes() if query.payload is not None else b""
-                    req = RouteRequest.decode(payload)
-                    query.reply(query.key_expr, self.plan(req).encode())
-                    self.served += 1
-                except WireError as exc:
-                    self.errors += 1
-                    log.warning("planner %s: bad route request: %s", self.node_id, exc.message)
-                    query.reply_err(ErrorReply.of(exc).encode())
-                except Exception as exc:  # never let one query stop the replica
-                    self.errors += 1
-                    log.exception("planner %s: internal error", self.node_id)
-                    query.reply_err(ErrorReply("internal", f"internal error: {exc}").encode())
+            try:
+                self.serve(query)
+            except Exception:  # a reply that could not be sent: the replica keeps serving
+                log.exception("planner %s: could not answer a query", self.node_id)
+
+    def serve(self, query: Any) -> None:
+        """Answer one route query: a route, or an error reply naming the problem."""
+        with query:
+            try:
+                payload = query.payload.to_bytes() if query.payload is not None else b""
+                req = RouteRequest.decode(payload)
+                query.reply(query.key_expr, self.plan(req).encode())
+                self.served += 1
+            except WireError as exc:
+                self.errors += 1
+                log.warning("planner %s: bad route request: %s", self.node_id, exc.message)
+                query.reply_err(ErrorReply.of(exc).encode())
+            except Exception as exc:  # never let one query stop the replica
+                self.errors += 1
+                log.exception("planner %s: internal error", self.node_id)
+                query.reply_err(ErrorReply("internal", f"internal error: {exc}").encode())
 
     def plan(self, req: RouteRequest) -> RouteReply:
         """Every leg of the request, joined (pure apart from the store reads)."""

@@ -23,7 +23,13 @@ owns the ``Area`` (so it needs no locks), validates every message with
 
 Bad input never stops the node and never touches the ``Area``: a query gets an
 error reply naming the problem; a publication is dropped, counted by reason
-(``StatusReply.drops``) and logged.
+(``StatusReply.drops``) and logged (at most once per reason every few seconds).
+What drones send passes ``aatc.wire.guard.DroneGuard`` first: telemetry of an
+unregistered drone, or beyond a drone's rate limit, is dropped on the Zenoh
+thread from its key alone (nothing decoded, nothing queued, nothing allocated);
+registrations are rate limited per uid and refused once the node tracks its
+maximum of drones; in real time, reports off the drone's clock are rejected
+and drones silent for ``SILENT_EXPIRY_S`` are forgotten.
 """
 
 from __future__ import annotations
@@ -45,6 +51,7 @@ from aatc.service.area import Area
 from aatc.service.environment import Environment
 from aatc.service.types import CommandBatch, Registration, TelemetryBatch
 from aatc.wire import keys
+from aatc.wire.guard import DroneGuard, DropLog
 from aatc.wire.messages import (
     ClockTick,
     Command,
@@ -69,8 +76,6 @@ log = logging.getLogger("aatc.nodes.service")
 
 #: How long a lockstep ingest waits for the telemetry it was told to expect.
 INGEST_DEADLINE_S = 2.0
-#: Drops of one reason logged in full before the log thins out to every 100th.
-_LOG_FIRST = 10
 #: Telemetry waiting for the worker beyond this is dropped (``overload``): a
 #: flood must not grow the node's memory without bound.  Queries are never
 #: dropped here (each one is bounded by its querier's timeout).
@@ -98,7 +103,11 @@ class ServiceNode:
         ingest_deadline_s: float = INGEST_DEADLINE_S,
         initial_env: EnvRequest | None = None,
         rt_batch_s: float = RT_BATCH_S,
+        guard: DroneGuard | None = None,
+        start_worker: bool = True,
     ) -> None:
+        """``start_worker`` False: no worker thread; the caller drives ``_handle`` and
+        ``_realtime_tick`` itself (the in-process fuzzers do)."""
         if not 0.0 < rt_batch_s <= TICK_S:
             raise ValueError(f"rt_batch_s must be in (0, {TICK_S:g}] s, got {rt_batch_s!r}")
         self.session = session
@@ -117,7 +126,18 @@ class ServiceNode:
         self._clock: str | None = None
         self._session_no = 0
         self._t0 = time.monotonic()
-        self._known: dict[str, None] = {}
+        #: The registered drones and their buckets; shared with the Zenoh threads
+        #: (telemetry is admitted there from its key), hence the lock.
+        self._guard = guard if guard is not None else DroneGuard()
+        self._guard_lock = threading.Lock()
+        #: A drone is forgotten no sooner than its core declares it lost: until then it
+        #: may come back, and the core would refuse it a new registration.
+        self._expiry_floor_s = self._guard.expiry_s
+        #: Drops decided on Zenoh threads (under the guard lock), merged into ``drops``.
+        self._early_drops: Counter[str] = Counter()
+        self._early_log = DropLog()
+        self._drop_log = DropLog()
+        self._next_expiry_s = 0.0
         self._seq = SeqFilter()
         self._pending: dict[str, tuple[Telemetry, float]] = {}
         self._barrier: tuple[Any, LockstepIngest, float] | None = None
@@ -164,15 +184,48 @@ class ServiceNode:
         ]
         self._token = session.liveliness().declare_token(keys.alive_svc(node_id))
         self._thread = threading.Thread(target=self._run, name=f"aatc-{node_id}", daemon=True)
-        self._thread.start()
+        if start_worker:
+            self._thread.start()
 
     def _on_telemetry_sample(self, sample: zenoh.Sample) -> None:
         # On a Zenoh thread: copy out and queue; never block, never call Zenoh.
-        if self._inbox.qsize() >= MAX_BACKLOG:
-            with self._overload_lock:
-                self._overload += 1
-            return
-        self._inbox.put(("tel", str(sample.key_expr), sample.payload.to_bytes(), time.monotonic()))
+        try:
+            key = str(sample.key_expr)
+            if not self._admit_telemetry(key):
+                return
+            if self._inbox.qsize() >= MAX_BACKLOG:
+                with self._overload_lock:
+                    self._overload += 1
+                return
+            self._inbox.put(("tel", key, sample.payload.to_bytes(), time.monotonic()))
+        except Exception:  # never raise into Zenoh
+            log.exception("service node %s: telemetry callback failed", self.node_id)
+
+    def _admit_telemetry(self, key: str) -> bool:
+        """From the key alone: is this report worth decoding? Counts the drop if not."""
+        if self._area is None:
+            return True  # the worker says why: no environment loaded
+        uid = keys.uid_from_key(key)
+        now = self._clock_s()
+        with self._guard_lock:
+            # Rate limits in real time only: in lockstep the bench paces every drone.
+            why = self._guard.admit_telemetry(uid, now, limit=self._clock == "realtime")
+            if why is None:
+                return True
+            self._early_drops[why] += 1
+            n = self._early_log.note(why, time.monotonic())
+        if n is not None:
+            log.warning(
+                "service node %s: telemetry dropped (%s): %d since the last line, e.g. from %r",
+                self.node_id, why, n, uid,
+            )  # fmt: skip
+        return False
+
+    def _clock_s(self) -> float:
+        """The service clock for rate limits: real time, else the last lockstep tick."""
+        if self._clock == "realtime":
+            return self._now()
+        return max(float(self._last_tick), 0.0)
 
     def close(self, timeout_s: float = 5.0) -> None:
         self._stop.set()
@@ -304,8 +357,11 @@ class ServiceNode:
             query.reply_err(ErrorReply("internal", f"internal error: {exc}").encode())
 
     def _log_bad(self, what: str, exc: WireError, count: int) -> None:
-        if count <= _LOG_FIRST or count % 100 == 0:
-            log.warning("%s (%s #%d): %s", what, exc.code, count, exc.message)
+        # Per reason: the first one, then at most one line every few seconds.
+        n = self._drop_log.note(f"{what}/{exc.code}", time.monotonic())
+        if n is not None:
+            log.warning("%s (%s #%d, %d since the last line): %s", what, exc.code, count, n,
+                        exc.message)  # fmt: skip
 
     def _need_area(self, clock: str | None = None) -> Area:
         if self._area is None:
@@ -355,6 +411,7 @@ class ServiceNode:
                     ).encode()
                 )
         self._area = Area(env, constants=constants)
+        self._guard.expiry_s = max(self._expiry_floor_s, self._area.config.lost_after_s)
         self._env_name = scenario.name
         self._clock = req.clock
         self._session_no += 1
@@ -366,7 +423,12 @@ class ServiceNode:
         self._rt_label.clear()
         self._rt_label_arr.clear()
         self._rt_due.clear()
-        self._known.clear()
+        with self._guard_lock:
+            self._guard.clear()
+        self._cmd_keys.clear()
+        # Forget command seqs too, but never let a drone's next one go back.
+        self._cmd_seq_base = max(self._cmd_seq_base, *self._cmd_seq.values(), 0)
+        self._cmd_seq.clear()
         self._seq.clear()
         self._pending.clear()
         self._events.clear()
@@ -383,8 +445,15 @@ class ServiceNode:
 
     def _on_register(self, key: str, payload: bytes) -> bytes:
         area = self._need_area()
-        req = RegisterRequest.decode(payload)
         key_uid = keys.uid_from_key(key)
+        # Rate limit and capacity first, from the key: a registration flood costs no decoding.
+        with self._guard_lock:
+            why = self._guard.admit_register(
+                key_uid, self._clock_s(), limit=self._clock == "realtime"
+            )
+        if why is not None:
+            raise WireError(*why)
+        req = RegisterRequest.decode(payload)
         if key_uid != req.uid:
             raise WireError(
                 "uid_mismatch", f"register.uid {req.uid!r} does not match the key's uid {key_uid!r}"
@@ -410,7 +479,10 @@ class ServiceNode:
             # The core's message names the drone and the problem; pass it on as it is,
             # so a bench over Zenoh reports exactly what one in process does.
             raise WireError("refused", res.message)
-        self._known[req.uid] = None
+        with self._guard_lock:
+            tracked = self._guard.track(req.uid, self._clock_s())
+        if not tracked:  # admit_register checked the room; only a race gets here
+            raise WireError("full", f"register from {req.uid!r}: this node tracks its limit")
         self._seq.reset(req.uid)
         self._pending.pop(req.uid, None)
         self.served["registrations"] += 1
@@ -436,7 +508,7 @@ class ServiceNode:
                 )
             if self._area is None:
                 raise WireError("not_ready", f"telemetry from {msg.uid!r}: no environment loaded")
-            if msg.uid not in self._known:
+            if msg.uid not in self._guard:
                 raise WireError("unknown_uid", f"telemetry from {msg.uid!r}: drone not registered")
             why = self._seq.check(msg.uid, msg.seq)
             if why is not None:
@@ -445,10 +517,17 @@ class ServiceNode:
                     f"telemetry from {msg.uid!r}: seq {msg.seq} is not above the last accepted "
                     f"{self._seq.last(msg.uid)}",
                 )
+            if self._clock == "realtime":
+                with self._guard_lock:
+                    late = self._guard.check_time(msg.uid, msg.t, arrived - self._t0)
+                if late is not None:
+                    raise WireError(*late)
         except WireError as exc:
             self._drop(exc)
             return
         self._seq.accept(msg.uid, msg.seq)
+        with self._guard_lock:
+            self._guard.seen(msg.uid, msg.t, arrived - self._t0)
         self.served["telemetry"] += 1
         # The latest report per drone is what the next tick uses.
         self._pending[msg.uid] = (msg, arrived - self._t0)
@@ -492,7 +571,7 @@ class ServiceNode:
         self._check_session(req.session)
         if self._barrier is not None:
             raise WireError("busy", "another lockstep ingest is still waiting for its telemetry")
-        unknown = [u for u, _ in req.expect if u not in self._known]
+        unknown = [u for u, _ in req.expect if u not in self._guard]
         if unknown:
             raise WireError("unknown_uid", f"lockstep_ingest.exp: not registered: {unknown[:5]}")
         self._barrier = (query, req, time.monotonic() + self.ingest_deadline_s)
@@ -553,7 +632,10 @@ class ServiceNode:
         kind = cmds.kind.tolist()
         wi = cmds.waypoint_index.tolist()
         for i, uid in enumerate(cmds.uids):  # one message per drone, by nature of the link
-            seq = self._cmd_seq.get(uid, self._cmd_seq_base) + 1
+            seq = self._cmd_seq.get(uid)
+            # A drone new to this node (or forgotten after a silence) starts at the wall
+            # clock in ms: above any seq it had before (far below 1000 commands a second).
+            seq = (max(self._cmd_seq_base, int(time.time() * 1000)) if seq is None else seq) + 1
             self._cmd_seq[uid] = seq
             msg = Command(
                 uid, seq, tick[i], int(kind[i]), tuple(vel[i]),
@@ -617,6 +699,9 @@ class ServiceNode:
         self.served["area_us"] += int((t1 - t0) * 1e6)
         self.served["batch_us"] += int((t2 - t0) * 1e6)
         self._rt_max_us = max(self._rt_max_us, int((t2 - t0) * 1e6))
+        if now >= self._next_expiry_s:
+            self._next_expiry_s = now + TICK_S
+            self._expire(now)
         whole = float(np.floor(now / TICK_S) * TICK_S)
         if whole > self._last_tick:
             self._last_tick = whole
@@ -627,6 +712,42 @@ class ServiceNode:
             log.info("event: %s", ev)
         self._events.clear()
 
+    def _expire(self, now: float) -> None:
+        """Real time: forget the drones silent too long, and free all their state."""
+        with self._guard_lock:
+            gone = self._guard.expire(now)
+        if not gone:
+            return
+        for uid in gone:
+            self._forget(uid)
+        self.served["expired"] += len(gone)
+        log.warning(
+            "service node %s: %d drone(s) silent for %g s forgotten (register again to fly): %s",
+            self.node_id, len(gone), self._guard.expiry_s,
+            ", ".join(repr(u) for u in gone[:5]) + (", ..." if len(gone) > 5 else ""),
+        )  # fmt: skip
+
+    def _forget(self, uid: str) -> None:
+        self._seq.reset(uid)
+        self._pending.pop(uid, None)
+        self._rt_phase.pop(uid, None)
+        self._rt_label.pop(uid, None)
+        self._rt_label_arr.pop(uid, None)
+        self._rt_due.pop(uid, None)
+        self._cmd_keys.pop(uid, None)
+        self._cmd_seq_base = max(self._cmd_seq_base, self._cmd_seq.pop(uid, 0))
+
+    def state_sizes(self) -> dict[str, int]:
+        """Sizes of every per-drone structure (bounded: the fuzzers check it)."""
+        with self._guard_lock:
+            sizes = self._guard.sizes()
+        sizes.update(
+            seq=len(self._seq), pending=len(self._pending), rt_phase=len(self._rt_phase),
+            rt_due=len(self._rt_due), cmd_keys=len(self._cmd_keys), cmd_seq=len(self._cmd_seq),
+            inbox=self._inbox.qsize(),
+        )  # fmt: skip
+        return sizes
+
     # --- status ------------------------------------------------------------------------------
 
     def _status(self) -> StatusReply:
@@ -634,10 +755,14 @@ class ServiceNode:
             if self._overload:
                 self.drops["overload"] += self._overload
                 self._overload = 0
+        with self._guard_lock:
+            self.drops.update(self._early_drops)
+            self._early_drops.clear()
+            tracked = tuple(self._guard.tracked())
         drones: dict[str, int] = {}
-        if self._area is not None and self._known:
+        if self._area is not None and tracked:
             # One array pass: a status query must not stall the real-time worker.
-            drones = self._area.status_counts(tuple(self._known))
+            drones = self._area.status_counts(tracked)
         t = self._now() if self._clock == "realtime" else float(max(self._last_tick, 0.0))
         self.served["status"] += 1
         if self._clock == "realtime":

@@ -29,6 +29,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
+import logging
 import math
 import threading
 import time
@@ -51,6 +52,8 @@ __all__ = [
     "Outgoing",
     "TokenBucket",
 ]
+
+log = logging.getLogger("aatc.viz.live")
 
 #: hijackInput messages a client may send per second (a held arrow key
 #: repeats at about 30/s; the bench only uses the latest one per tick) ...
@@ -186,6 +189,8 @@ class LiveHub:
             msg = json.loads(raw)
         except (ValueError, UnicodeDecodeError) as exc:
             return Outgoing([_error(None, f"malformed JSON: {exc}")])
+        except RecursionError:  # deeply nested arrays: within the size limit, still no message
+            return Outgoing([_error(None, "malformed JSON: nested too deeply")])
         if not isinstance(msg, dict):
             return Outgoing([_error(None, 'a message must be a JSON object with a "type"')])
         kind = msg.get("type")
@@ -575,7 +580,11 @@ class LiveServer:
         self._sockets[cid] = ws
         try:
             async for raw in ws:
-                out = self.hub.handle(cid, raw)
+                try:
+                    out = self.hub.handle(cid, raw)
+                except Exception as exc:  # one message must not cost the user the connection
+                    log.exception("live: internal error on a message from %s", cid)
+                    out = Outgoing([_error(None, f"internal error: {exc}")])
                 for m in out.reply:
                     await ws.send(dumps(m))
                 self._broadcast(out.broadcast)

@@ -37,3 +37,7 @@ class SeqFilter:
 
     def clear(self) -> None:
         self._last.clear()
+
+    def __len__(self) -> int:
+        """Drones with a counter: nodes bound it by forgetting gone drones (``reset``)."""
+        return len(self._last)

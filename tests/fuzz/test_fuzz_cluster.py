@@ -1,0 +1,295 @@
+"""Fuzz every endpoint of the cluster nodes in process, with real decoding.
+
+The frontend: its drone-facing endpoints (telemetry, register, env, lockstep
+ingest and tick, status) and what it receives from members and frontends
+(command batches, session announcements).  The area member: env, register,
+ingest, rows, tick, takeover, snapshot and hand-over.  Same checks as the
+service node's fuzzers: every query answered once and never ``internal``, no
+exception out of a handler, a valid drone still served, state bounded.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+from fuzzkit import (
+    BATCH,
+    CASES,
+    DRAWN,
+    batches,
+    check_answered,
+    derive,
+    fuzz_settings,
+    uid_of,
+)
+from hypothesis import given
+from hypothesis import strategies as st
+from nodes import (
+    AREA,
+    BOUND,
+    EPOCH,
+    WPS,
+    ask,
+    assert_frontend_bounded,
+    assert_frontend_serves,
+    assert_member_bounded,
+    assert_member_serves,
+    frontend,
+    member,
+    rows,
+    tel,
+    valid_batch,
+    valid_env,
+    valid_register,
+    valid_session,
+    valid_telemetry,
+)
+
+from aatc.wire import keys
+from aatc.wire.cluster import AreaEnv, AreaTick, HandoverMsg, MemberReply
+from aatc.wire.messages import (
+    EnvRequest,
+    ErrorReply,
+    LockstepIngest,
+    LockstepTick,
+    RegisterRequest,
+)
+
+
+def _count(label: str, node, n: int, started: float) -> None:
+    took = time.perf_counter() - started
+    print(f"{label}: {n} cases in {took:.1f} s; served {dict(node.served)}, "
+          f"drops {dict(node.drops)}")  # fmt: skip
+    assert n >= CASES
+
+
+# --- the frontend -------------------------------------------------------------------------
+
+
+def _fe_run(label: str, clock: str, valid: list[bytes], body, strategy=None) -> None:
+    fe, session = frontend(clock)
+    n = [0]
+    started = time.perf_counter()
+
+    @fuzz_settings()
+    @given(strategy if strategy is not None else batches(valid))
+    def run(batch: list[bytes]) -> None:
+        for payload in batch:
+            body(fe, payload, n[0])
+            n[0] += 1
+
+    run()
+    _count(f"frontend {label} ({clock})", fe, n[0], started)
+    assert_frontend_bounded(fe)
+    assert_frontend_serves(fe, session)
+    assert_frontend_bounded(fe)
+
+
+def _fe_query(kind: str, key: str | None = None):
+    def body(fe, payload: bytes, i: int) -> None:
+        k = key or keys.drone_register(uid_of(payload, "d1"))
+        q = ask(fe, kind, k, None if i % 97 == 0 else payload)
+        check_answered(q, ErrorReply.decode)
+
+    return body
+
+
+def test_fuzz_frontend_telemetry_lockstep() -> None:
+    def body(fe, payload: bytes, i: int) -> None:
+        uid = uid_of(payload, "d1") if i % 10 != 9 else f"made-up-{i}"
+        tel(fe, keys.drone_telemetry(uid), payload)
+
+    _fe_run("telemetry", "lockstep", valid_telemetry(), body)
+
+
+def test_fuzz_frontend_telemetry_realtime() -> None:
+    def body(fe, payload: bytes, i: int) -> None:
+        tel(fe, keys.drone_telemetry(uid_of(payload, "d1")), payload)
+        if i % 50 == 0:
+            fe._flush_realtime()
+
+    _fe_run("telemetry", "realtime", valid_telemetry(), body)
+
+
+def test_fuzz_frontend_register() -> None:
+    _fe_run("register", "lockstep", valid_register(), _fe_query("register"))
+
+
+def test_fuzz_frontend_env() -> None:
+    _fe_run("env", "lockstep", valid_env(), _fe_query("env", keys.ENV))
+
+
+def test_fuzz_frontend_lockstep_ingest() -> None:
+    valid = [
+        LockstepIngest(EPOCH, 1.0, (("d1", 1),)).encode(),
+        LockstepIngest(EPOCH, 2.0, ()).encode(),
+    ]
+
+    def body(fe, payload: bytes, i: int) -> None:
+        if i % 20 == 0:  # some drones whose reports the ingest can forward
+            tel(fe, keys.drone_telemetry("d1"), valid_telemetry()[0])
+        _fe_query("ingest", keys.LOCKSTEP_INGEST)(fe, payload, i)
+
+    _fe_run("lockstep ingest", "lockstep", valid, body)
+
+
+def test_fuzz_frontend_lockstep_tick() -> None:
+    valid = [LockstepTick(EPOCH, t).encode() for t in (1.0, 3.0)]
+    _fe_run("lockstep tick", "lockstep", valid, _fe_query("tick", keys.LOCKSTEP_TICK))
+
+
+def test_fuzz_frontend_status() -> None:
+    _fe_run("status", "realtime", [b""], _fe_query("status", keys.STATUS))
+
+
+def test_fuzz_frontend_command_batches() -> None:
+    def body(fe, payload: bytes, i: int) -> None:
+        fe._fan_out(payload)
+
+    _fe_run("command batch", "lockstep", [valid_batch(), valid_batch(("d1",), 3)], body)
+
+
+json_values = st.recursive(
+    st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=8),
+    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=6), inner,
+                                                                  max_size=4),
+    max_leaves=8,
+)  # fmt: skip
+
+
+@st.composite
+def _session_batches(draw: st.DrawFn) -> list[bytes]:
+    """JSON documents: random, valid ones with one field changed, and deep nesting."""
+    out = []
+    for _ in range(DRAWN):
+        doc = json.loads(draw(st.sampled_from(valid_session())))
+        how = draw(st.integers(0, 3))
+        if how == 0:
+            doc = draw(json_values)
+        elif how == 1:
+            doc[draw(st.sampled_from(["ep", "clock", "x"]))] = draw(json_values)
+        elif how == 2:
+            doc.pop(draw(st.sampled_from(["ep", "clock"])))
+        out.append(json.dumps(doc, allow_nan=True).encode())
+    import random
+
+    rng = random.Random(draw(st.integers(0, 2**32 - 1)))
+    for _ in range(BATCH - DRAWN):
+        r = rng.random()
+        if r < 0.1:
+            out.append(b"[" * rng.randint(1, 100_000))  # deep nesting
+        elif r < 0.5:
+            out.append(derive(rng, valid_session(), out))  # bytes-level mutations
+        else:
+            doc = json.loads(rng.choice(valid_session()))
+            doc[rng.choice(["ep", "clock"])] = rng.choice(
+                [None, -1, 0, 2**80, 1e308, float("inf"), "realtime", [], {}, True, "x"]
+            )
+            out.append(json.dumps(doc).encode())
+    return out
+
+
+def test_fuzz_frontend_session_announcements() -> None:
+    def body(fe, payload: bytes, i: int) -> None:
+        fe._on_session(payload)
+
+    _fe_run("session", "lockstep", valid_session(), body, _session_batches())
+
+
+# --- the area member -----------------------------------------------------------------------------
+
+
+def _m_run(label: str, valid: list[bytes], body, clock: str = "lockstep") -> None:
+    m, session = member(clock)
+    # A drone of the area, flying while the fuzzing goes on.
+    q = ask(m, "register", keys.area_key(AREA, "register"),
+            RegisterRequest("d1", WPS["d1"], 0.0).encode())  # fmt: skip
+    assert q.replies, [ErrorReply.decode(e) for e in q.errors]
+    n = [0]
+    started = time.perf_counter()
+
+    @fuzz_settings()
+    @given(batches(valid))
+    def run(batch: list[bytes]) -> None:
+        for payload in batch:
+            body(m, payload, n[0])
+            n[0] += 1
+
+    run()
+    _count(f"area member {label}", m, n[0], started)
+    registered = m.served.get("registrations", 0) + 2
+    assert_member_bounded(m, max(BOUND, registered))
+    assert_member_serves(m, session)
+
+
+def _m_query(kind: str):
+    def body(m, payload: bytes, i: int) -> None:
+        q = ask(m, kind, keys.area_key(AREA, kind), None if i % 97 == 0 else payload)
+        if kind == "snapshot":  # only an active member with an environment answers
+            assert q.answered <= 1
+            return
+        check_answered(q, ErrorReply.decode)
+        for r in q.replies:
+            assert MemberReply.decode(r).area == AREA
+
+    return body
+
+
+def test_fuzz_member_env() -> None:
+    valid = [AreaEnv(EnvRequest.decode(e), EPOCH).encode() for e in valid_env()]
+    _m_run("env", valid, _m_query("env"))
+
+
+def test_fuzz_member_register() -> None:
+    _m_run("register", [*valid_register(), *valid_register("d2")], _m_query("register"))
+
+
+def test_fuzz_member_ingest() -> None:
+    _m_run("ingest", [rows(("d1",), 1.0), rows(("d1", "d2"), 2.0, 5)], _m_query("ingest"))
+
+
+def test_fuzz_member_rows() -> None:
+    def body(m, payload: bytes, i: int) -> None:
+        m._handle(("rows", payload))
+
+    # Rows are the real-time clock's batches.
+    _m_run("rows", [rows(("d1",), 1.0), rows(("d1", "d2"), 2.0, 5)], body, "realtime")
+
+
+def test_fuzz_member_tick() -> None:
+    _m_run("tick", [AreaTick(EPOCH, t).encode() for t in (1.0, 2.0, 9.0)], _m_query("tick"))
+
+
+def test_fuzz_member_takeover() -> None:
+    _m_run("takeover", [AreaTick(EPOCH, t).encode() for t in (0.0, 1.0)], _m_query("takeover"))
+
+
+def test_fuzz_member_snapshot() -> None:
+    _m_run("snapshot", [b"", b"\x80"], _m_query("snapshot"))
+
+
+def _records() -> list[bytes]:
+    m, _ = member()
+    ask(m, "register", keys.area_key(AREA, "register"),
+        RegisterRequest("h1", WPS["d1"], 0.0).encode())  # fmt: skip
+    rec = m._area_core.handover_record("h1")
+    recs = [HandoverMsg("y", EPOCH, (rec,)).encode(), HandoverMsg("y", EPOCH, ()).encode()]
+    m.close()
+    return recs
+
+
+def test_fuzz_member_handover() -> None:
+    def body(m, payload: bytes, i: int) -> None:
+        m._handle(("handover", payload))
+
+    _m_run("handover", _records(), body)
+
+
+def test_member_survives_a_record_its_core_cannot_take() -> None:
+    m, _ = member()
+    rec = {"uid": "h2", "status": 1, "route": [[0.0, 0.0, 0.0]] * 2, "goal": [False, True],
+           "wp": 99_999, "ver": [1, 1], "last_replan": 0.0, "reason": ""}  # fmt: skip
+    m._handle(("handover", HandoverMsg("y", EPOCH, (rec, rec)).encode()))
+    assert np.isfinite(m._area_core._pos).all()
