@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -114,6 +115,26 @@ def test_bad_cluster_input_gets_clear_answers(tmp_path: Path) -> None:
     assert res.returncode == 2 and "assigned twice" in res.stderr
     res = _aatc("backend", "--config", str(config), "--area", "nowhere", "--role", "active")
     assert res.returncode == 2 and "--area nowhere: not an area" in res.stderr
+
+
+def test_an_area_that_missed_the_environment_is_asked_again_and_a_dead_one_named() -> None:
+    """The frontend asks an area that did not answer the environment again by its own
+    key (seen right after a cluster's start); an area with no member at all is named."""
+    sc = load_scenario(ROOT / "scenarios" / "demo.json")
+    with InProcessCluster(pairs=False) as cluster, Client(cluster.endpoints) as client:
+        late = sorted(cluster.config.table.areas)[-1]
+        cluster.members.pop(f"{late}-a").close()
+        with pytest.raises(ServiceError, match=f"no member of area[(]s[)] {late} loaded"):
+            client.load_environment(scenario_to_json(sc))
+        # Now its member comes back while the frontend waits between its attempts.
+        timer = threading.Timer(0.3, cluster.start_member, (late, "active"))
+        timer.start()
+        try:
+            env = client.load_environment(scenario_to_json(sc))
+        finally:
+            timer.join()
+        assert env.session > 0
+        assert cluster.members[f"{late}-a"].served["environments"] == 1
 
 
 def test_positions_no_area_owns_get_a_clear_answer() -> None:

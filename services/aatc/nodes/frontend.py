@@ -74,6 +74,11 @@ log = logging.getLogger("aatc.nodes.frontend")
 
 #: How long a frontend waits for the members of a pair to answer.
 AREA_TIMEOUT_S = 5.0
+#: Loading an environment (building an area's grid and indexes) may take long.
+ENV_TIMEOUT_S = 120.0
+#: Areas that did not answer an environment are asked again, this many times.
+ENV_RETRIES = 2
+ENV_RETRY_PAUSE_S = 1.0
 #: Real time: how often a frontend sends the reports that came in to their areas.
 RT_FLUSH_S = 0.1
 #: How long, once the answers that matter are in, the other members may still answer.
@@ -537,9 +542,25 @@ class Frontend:
     def _on_env(self, payload: bytes) -> bytes:
         req = EnvRequest.decode(payload)
         epoch = int(time.time() * 1000)
-        replies = self._ask(keys.AREA_ENV_ALL, AreaEnv(req, epoch).encode(), 120.0)
+        body = AreaEnv(req, epoch).encode()
+        replies = self._ask(keys.AREA_ENV_ALL, body, ENV_TIMEOUT_S)
         answered = {r.area for r in replies}
         missing = sorted(set(self.table.areas) - answered)
+        for _ in range(ENV_RETRIES):
+            if not missing:
+                break
+            # Seen right after a cluster's start: an area's members are up (their tokens
+            # are seen) but the wildcard query reached neither of them.  Ask that area by
+            # its own key again; loading the same session twice is harmless.
+            log.warning(
+                "frontend %s: no answer from area(s) %s to the environment; asking again",
+                self.node_id, ", ".join(missing),
+            )  # fmt: skip
+            time.sleep(ENV_RETRY_PAUSE_S)
+            for area in missing:
+                replies += self._ask(keys.area_key(area, "env"), body, ENV_TIMEOUT_S)
+            answered = {r.area for r in replies}
+            missing = sorted(set(self.table.areas) - answered)
         if missing:
             raise WireError(
                 "unavailable", f"no member of area(s) {', '.join(missing)} loaded the environment"
