@@ -18,7 +18,7 @@ services:
     volumes:
       - "${AATC_BAD_CONFIG:?the test sets AATC_BAD_CONFIG}:/etc/aatc/cluster.json5:ro"
       - certs:/etc/aatc/certs:ro
-    command: [frontend, --config, /etc/aatc/cluster.json5, --node, fe-wrong-router]
+    command: [frontend, --config, /etc/aatc/cluster.json5, --node, fe-1]
 
   # A second router in router-1's network namespace, on the port router-1 already holds.
   router-port-taken:
