@@ -101,6 +101,12 @@ def test_a_bad_config_makes_the_container_exit_with_one_line(
     assert res.returncode != 0
     err = res.stderr.strip().splitlines()
     assert len(err) == 1 and "/etc/aatc/cluster.json5" in err[0] and "json5" in err[0], err
+    # A config file that is not there at all.
+    res = cluster.run("docker", "run", "--rm", "--network", "none", "aatc:latest",
+                      "frontend", "--config", "/etc/aatc/missing.json5")  # fmt: skip
+    assert res.returncode == 2
+    err = res.stderr.strip().splitlines()
+    assert len(err) == 1 and "/etc/aatc/missing.json5: cannot read" in err[0], err
 
 
 def test_the_routers_refuse_a_client_without_the_deployments_certificate(
