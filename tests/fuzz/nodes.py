@@ -167,7 +167,10 @@ def assert_service_bounded(node: ServiceNode) -> None:
 
 def frontend(clock: str = "lockstep") -> tuple[Frontend, FakeSession]:
     session = FakeSession()
-    fe = Frontend(session, TABLE, "fe-1", guard=permissive_guard(), start_worker=False)
+    # No member answers here: asking the areas again would only sleep between attempts.
+    fe = Frontend(
+        session, TABLE, "fe-1", guard=permissive_guard(), start_worker=False, env_retries=0
+    )
     fe._on_session(json.dumps({"ep": EPOCH, "clock": clock}).encode())
     return fe, session
 

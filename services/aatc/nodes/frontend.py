@@ -97,10 +97,13 @@ class Frontend:
         node_id: str,
         guard: DroneGuard | None = None,
         start_worker: bool = True,
+        env_retries: int = ENV_RETRIES,
     ) -> None:
         """``start_worker`` False: no threads; the caller drives ``_handle``, ``_fan_out``
-        and ``_flush_realtime`` itself (the in-process fuzzers do)."""
+        and ``_flush_realtime`` itself (the in-process fuzzers do).  ``env_retries``: how
+        many times an area that did not answer an environment is asked again."""
         self.session = session
+        self.env_retries = env_retries
         self.table = table
         self.node_id = node_id
         self.drops: Counter[str] = Counter()
@@ -546,7 +549,7 @@ class Frontend:
         replies = self._ask(keys.AREA_ENV_ALL, body, ENV_TIMEOUT_S)
         answered = {r.area for r in replies}
         missing = sorted(set(self.table.areas) - answered)
-        for _ in range(ENV_RETRIES):
+        for _ in range(self.env_retries):
             if not missing:
                 break
             # Seen right after a cluster's start: an area's members are up (their tokens
