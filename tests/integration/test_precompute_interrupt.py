@@ -1,7 +1,7 @@
 """``aatc precompute`` in a real process: SIGINT mid-run keeps finished patches; a re-run resumes.
 
-Two workers over a box of 20 precision-4 patches with points every 250 m (about half a
-second or two of work per patch), interrupted as soon as the first patch is committed.
+Two workers over a box of 20 precision-4 patches with points every 125 m (about a second
+of work per patch on a quiet machine), interrupted as soon as the first patch is committed.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from aatc.planning.nfzset import synthetic_nfz, write_nfz
 from aatc.planning.patches import PatchParams, cells_covering
 
 BBOX = (-1.75, 51.0, -0.36, 51.68)
-ARGS = ["--workers", "2", "--spacing-m", "250"]
+ARGS = ["--workers", "2", "--spacing-m", "125"]
 
 
 def _stored(store: Path) -> int:
