@@ -43,9 +43,12 @@ def test_sigint_keeps_finished_patches_and_the_rerun_resumes(tmp_path: Path) -> 
     bbox = ",".join(str(x) for x in BBOX)
     cmd = [sys.executable, "-m", "aatc.cli", "precompute", f"--bbox={bbox}", "--nfz", str(nfz),
            "--store", str(store), *ARGS]  # fmt: skip
+    # A test run started in the background by a non-interactive shell inherits SIGINT
+    # ignored, and Python then keeps it ignored: give the child Ctrl-C's default back.
     proc = subprocess.Popen(
-        cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
-    )
+        cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )  # fmt: skip
     try:
         deadline = time.monotonic() + 240.0
         while _stored(store) < 1:
