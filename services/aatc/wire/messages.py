@@ -17,10 +17,12 @@ strings of 1..64 characters with no control characters.
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from typing import Any, ClassVar, TypeVar
 
 import msgpack
 import numpy as np
@@ -46,11 +48,14 @@ __all__ = [
     "Telemetry",
     "TickReply",
     "WireError",
+    "command_bytes",
     "pack",
+    "telemetry_bytes",
     "unpack",
 ]
 
 SCHEMA_VERSION = 1
+_M = TypeVar("_M")
 
 #: Largest accepted payload per message kind (bytes).  Telemetry and commands
 #: are ~150 bytes; registrations carry at most ``MAX_WAYPOINTS`` waypoints;
@@ -297,6 +302,155 @@ VEL = (-MAX_VEL_MPS, MAX_VEL_MPS)
 VEL_RANGES = (VEL, VEL, VEL)
 
 
+# --- fast paths of the two messages of every second -------------------------------------
+#
+# Telemetry and commands are what a node decodes thousands of times a second.
+# Each fast path accepts only values the field readers above accept, with the
+# same result; anything else (an error to name, or an odd but valid form such
+# as a whole-number float seq) falls through to the readers, which decide.
+# They are written out flat: a call per field costs more than the checks.
+
+_NUMBER = frozenset((float, int))  # not bool: ``type(True)`` is ``bool``
+_LNG_LO, _LNG_HI = LNG
+_LAT_LO, _LAT_HI = LAT
+_ALT_LO, _ALT_HI = ALT
+_VEL_LO, _VEL_HI = VEL
+
+
+def _uid_ok(x: object) -> bool:
+    # Printable text has no control characters; other uids go to ``_Fields.uid``.
+    return type(x) is str and 0 < len(x) <= MAX_UID_CHARS and x.isprintable()  # type: ignore[arg-type]
+
+
+def _telemetry_fast(obj: dict[str, Any]) -> tuple[Any, ...] | None:
+    """``Telemetry``'s fields if ``obj`` is plainly valid, else None."""
+    try:
+        uid, seq, t = obj["uid"], obj["seq"], obj["t"]
+        p0, p1, p2 = obj["pos"]
+        v0, v1, v2 = obj["vel"]
+    except (KeyError, TypeError, ValueError):
+        return None
+    st = obj.get("st")
+    # ``v`` and the five read above, and ``st`` if there: no other field.
+    if len(obj) != 6 + ("st" in obj):
+        return None
+    if not (
+        type(obj["pos"]) is list
+        and type(obj["vel"]) is list
+        and type(seq) is int
+        and 1 <= seq <= MAX_INT
+        and type(t) in _NUMBER
+        and 0.0 <= t <= MAX_TIME_S
+        and type(p0) in _NUMBER
+        and type(p1) in _NUMBER
+        and type(p2) in _NUMBER
+        and type(v0) in _NUMBER
+        and type(v1) in _NUMBER
+        and type(v2) in _NUMBER
+        # NaN fails every comparison and the ranges are finite: both fall through.
+        and _LNG_LO <= p0 <= _LNG_HI
+        and _LAT_LO <= p1 <= _LAT_HI
+        and _ALT_LO <= p2 <= _ALT_HI
+        and _VEL_LO <= v0 <= _VEL_HI
+        and _VEL_LO <= v1 <= _VEL_HI
+        and _VEL_LO <= v2 <= _VEL_HI
+        and _uid_ok(uid)
+    ):
+        return None
+    if st is None:
+        st = "flying"
+    elif type(st) is not str or st not in TELEMETRY_STATUSES:
+        return None
+    pos = (float(p0), float(p1), float(p2))
+    return (uid, seq, float(t), pos, (float(v0), float(v1), float(v2)), st)
+
+
+def _checked(cls: type[_M], values: tuple[Any, ...]) -> _M:
+    """A message from a fast path's checked values, in field order.
+
+    A frozen dataclass's ``__init__`` sets each field through
+    ``object.__setattr__``, which costs as much as decoding an 11-field
+    command; these values need no more checks, so they are stored at once.
+    """
+    obj = object.__new__(cls)
+    obj.__dict__.update(zip(_field_names(cls), values, strict=True))
+    return obj
+
+
+@functools.cache
+def _field_names(cls: type) -> tuple[str, ...]:
+    return tuple(f.name for f in dataclasses.fields(cls))
+
+
+#: A command's optional fields: read as their defaults when absent or nil.
+_CMD_OPTIONAL = ("wp", "wi", "why", "ses")
+
+
+def _command_fast(obj: dict[str, Any]) -> tuple[Any, ...] | None:
+    """``Command``'s fields if ``obj`` is plainly valid, else None."""
+    try:
+        uid, seq, tick, k = obj["uid"], obj["seq"], obj["tick"], obj["k"]
+        node, term = obj["node"], obj["term"]
+        v0, v1, v2 = obj["vel"]
+    except (KeyError, TypeError, ValueError):
+        return None
+    get = obj.get
+    wp, wi, why, ses = get("wp"), get("wi"), get("why"), get("ses")
+    # ``v`` and the seven read above, and the optional ones that are there: nothing else.
+    if len(obj) != 8 + sum(1 for key in _CMD_OPTIONAL if key in obj):
+        return None
+    if not (
+        type(obj["vel"]) is list
+        and type(seq) is int
+        and 1 <= seq <= MAX_INT
+        and type(k) is int
+        and 0 <= k <= 2
+        and type(term) is int
+        and 0 <= term <= MAX_INT
+        and type(tick) in _NUMBER
+        and 0.0 <= tick <= MAX_TIME_S
+        and type(v0) in _NUMBER
+        and type(v1) in _NUMBER
+        and type(v2) in _NUMBER
+        and _VEL_LO <= v0 <= _VEL_HI
+        and _VEL_LO <= v1 <= _VEL_HI
+        and _VEL_LO <= v2 <= _VEL_HI
+        and _uid_ok(uid)
+        and _uid_ok(node)
+    ):
+        return None
+    if wp is not None:
+        try:
+            w0, w1, w2 = wp
+        except (TypeError, ValueError):
+            return None
+        if not (
+            type(wp) is list
+            and type(w0) in _NUMBER
+            and type(w1) in _NUMBER
+            and type(w2) in _NUMBER
+            and _LNG_LO <= w0 <= _LNG_HI
+            and _LAT_LO <= w1 <= _LAT_HI
+            and _ALT_LO <= w2 <= _ALT_HI
+        ):
+            return None
+        wp = (float(w0), float(w1), float(w2))
+    if wi is None:
+        wi = 0
+    elif type(wi) is not int or not 0 <= wi <= MAX_ROUTE_POINTS:
+        return None
+    if why is None:
+        why = ""
+    elif type(why) is not str or len(why) > MAX_TEXT_CHARS:
+        return None
+    if ses is None:
+        ses = 0
+    elif type(ses) is not int or not 0 <= ses <= MAX_INT:
+        return None
+    vel = (float(v0), float(v1), float(v2))
+    return (uid, seq, float(tick), k, vel, wp, wi, why, node, term, ses)
+
+
 def _events(f: _Fields, key: str = "ev") -> list[dict[str, Any]]:
     if not f.has(key):
         return []
@@ -324,21 +478,15 @@ class Telemetry:
     KIND: ClassVar[str] = "telemetry"
 
     def encode(self) -> bytes:
-        return pack(
-            {
-                "v": SCHEMA_VERSION,
-                "uid": self.uid,
-                "seq": self.seq,
-                "t": self.t,
-                "pos": list(self.pos),
-                "vel": list(self.vel),
-                "st": self.status,
-            }
-        )
+        return telemetry_bytes(self.uid, self.seq, self.t, self.pos, self.vel, self.status)
 
     @classmethod
     def decode(cls, data: bytes) -> Telemetry:
-        f = _Fields(unpack(data, cls.KIND), cls.KIND, ("uid", "seq", "t", "pos", "vel"), ("st",))
+        obj = unpack(data, cls.KIND)
+        fast = _telemetry_fast(obj)
+        if fast is not None:
+            return _checked(cls, fast)
+        f = _Fields(obj, cls.KIND, ("uid", "seq", "t", "pos", "vel"), ("st",))
         return cls(
             f.uid(),
             f.integer("seq", 1, MAX_INT),
@@ -347,6 +495,28 @@ class Telemetry:
             f.vec3("vel", VEL_RANGES),
             f.text("st", 16, TELEMETRY_STATUSES) if f.has("st") else "flying",
         )
+
+
+def telemetry_bytes(
+    uid: str,
+    seq: int,
+    t: float,
+    pos: Sequence[float],
+    vel: Sequence[float],
+    status: str = "flying",
+) -> bytes:
+    """``Telemetry(...).encode()`` without building the message object (senders of many)."""
+    return pack(
+        {
+            "v": SCHEMA_VERSION,
+            "uid": uid,
+            "seq": seq,
+            "t": t,
+            "pos": list(pos),
+            "vel": list(vel),
+            "st": status,
+        }
+    )
 
 
 @dataclass(frozen=True)
@@ -482,22 +652,10 @@ class Command:
     KIND: ClassVar[str] = "command"
 
     def encode(self) -> bytes:
-        return pack(
-            {
-                "v": SCHEMA_VERSION,
-                "uid": self.uid,
-                "seq": self.seq,
-                "tick": self.tick,
-                "k": self.kind,
-                "vel": list(self.vel),
-                "wp": list(self.next_waypoint) if self.next_waypoint is not None else None,
-                "wi": self.waypoint_index,
-                "why": self.reason,
-                "node": self.node,
-                "term": self.term,
-                **({"ses": self.session} if self.session else {}),
-            }
-        )
+        return command_bytes(
+            self.uid, self.seq, self.tick, self.kind, self.vel, self.next_waypoint,
+            self.waypoint_index, self.reason, self.node, self.term, self.session,
+        )  # fmt: skip
 
     def order(self) -> tuple[int, float, int, int]:
         """Newer commands compare greater (the client keeps the greatest)."""
@@ -505,8 +663,12 @@ class Command:
 
     @classmethod
     def decode(cls, data: bytes) -> Command:
+        obj = unpack(data, cls.KIND)
+        fast = _command_fast(obj)
+        if fast is not None:
+            return _checked(cls, fast)
         f = _Fields(
-            unpack(data, cls.KIND),
+            obj,
             cls.KIND,
             ("uid", "seq", "tick", "k", "vel", "node", "term"),
             ("wp", "wi", "why", "ses"),
@@ -524,6 +686,38 @@ class Command:
             f.integer("term", 0, MAX_INT),
             f.integer("ses", 0, MAX_INT) if f.has("ses") else 0,
         )
+
+
+def command_bytes(
+    uid: str,
+    seq: int,
+    tick: float,
+    kind: int,
+    vel: Sequence[float],
+    next_waypoint: Sequence[float] | None,
+    waypoint_index: int,
+    reason: str,
+    node: str,
+    term: int,
+    session: int = 0,
+) -> bytes:
+    """``Command(...).encode()`` without building the message object (the service's hot path)."""
+    msg = {
+        "v": SCHEMA_VERSION,
+        "uid": uid,
+        "seq": seq,
+        "tick": tick,
+        "k": kind,
+        "vel": list(vel),
+        "wp": list(next_waypoint) if next_waypoint is not None else None,
+        "wi": waypoint_index,
+        "why": reason,
+        "node": node,
+        "term": term,
+    }
+    if session:
+        msg["ses"] = session
+    return pack(msg)
 
 
 @dataclass(frozen=True)
