@@ -40,11 +40,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import json5
 import zenoh
 
 from aatc.geo.areas import AssignmentError, AssignmentTable
-from aatc.nodes.config import ConfigError, merge_maps, zenoh_config
+from aatc.nodes.config import ConfigError, merge_maps, read_json5, zenoh_config
 from aatc.security.runtime import ClusterSecurity
 from aatc.security.zconfig import tls_endpoint
 from aatc.wire import keys
@@ -116,15 +115,8 @@ class ClusterConfig:
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> ClusterConfig:
-        where = str(path)
-        try:
-            with open(path, encoding="utf-8") as fh:
-                doc = json5.load(fh)
-        except OSError as exc:
-            raise ConfigError(f"{where}: cannot read the cluster config: {exc.strerror}") from None
-        except ValueError as exc:
-            raise ConfigError(f"{where}: invalid json5: {exc}") from None
-        return cls.from_dict(doc, where, Path(path).resolve().parent)
+        doc = read_json5(path, "the cluster config")
+        return cls.from_dict(doc, str(path), Path(path).resolve().parent)
 
     @classmethod
     def from_dict(

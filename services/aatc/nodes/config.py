@@ -49,14 +49,21 @@ def zenoh_reason(exc: BaseException) -> str:
     return _RUST_LOCATION.sub("", str(exc)).strip()
 
 
-def load_config_file(path: str | os.PathLike[str]) -> dict[str, Any]:
+def read_json5(path: str | os.PathLike[str], what: str = "") -> Any:
+    """The document in a json5 file; a ``ConfigError`` names the file (and ``what`` it is)."""
     try:
         with open(path, encoding="utf-8") as fh:
-            data = json5.load(fh)
+            return json5.load(fh)
     except OSError as exc:
-        raise ConfigError(f"{path}: cannot read: {exc.strerror}") from None
+        raise ConfigError(
+            f"{path}: cannot read{f' {what}' if what else ''}: {exc.strerror}"
+        ) from None
     except ValueError as exc:
         raise ConfigError(f"{path}: invalid json5: {exc}") from None
+
+
+def load_config_file(path: str | os.PathLike[str]) -> dict[str, Any]:
+    data = read_json5(path)
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: a Zenoh config file must hold an object")
     return data

@@ -145,18 +145,10 @@ def cluster_deployment(
 
 def _cluster(path: str):  # type: ignore[no-untyped-def]
     """The cluster config's nodes; its ``security`` section is not needed to make certs."""
-    import json5
-
     from aatc.nodes.cluster import ClusterConfig
-    from aatc.nodes.config import ConfigError
+    from aatc.nodes.config import read_json5
 
-    try:
-        with open(path, encoding="utf-8") as fh:
-            doc = json5.load(fh)
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read the cluster config: {exc.strerror}") from None
-    except ValueError as exc:
-        raise ConfigError(f"{path}: invalid json5: {exc}") from None
+    doc = read_json5(path, "the cluster config")
     if isinstance(doc, dict):
         doc.pop("security", None)
         # Without security a tls/ router is refused: read its address as tcp/ here.
