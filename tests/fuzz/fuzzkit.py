@@ -107,6 +107,9 @@ class _Entity:
     def put(self, payload: bytes, **_: Any) -> None:
         self.session.put(self.key, payload)
 
+    def try_recv(self) -> Any:
+        return None  # a subscriber's ring: the fuzzers hand samples to the node themselves
+
 
 class _Replies:
     """A ``get`` nobody answers: the frontends' member queries end at once."""

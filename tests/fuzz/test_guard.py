@@ -97,7 +97,7 @@ def test_service_node_forgets_silent_drones_and_frees_their_state() -> None:
         ask(node, "register", keys.drone_register(uid), RegisterRequest(uid, WPS[uid]).encode())
     tel(node, keys.drone_telemetry("d1"), Telemetry("d1", 1, 0.0, P, (0.0,) * 3).encode())
     node._realtime_tick()
-    assert node.state_sizes()["tracked"] == 2
+    assert node.state_sizes()["tracked"] == node.state_sizes()["area_rows"] == 2
     # No sooner than the core declares a drone lost (it could come back until then).
     expiry = max(SILENT_EXPIRY_S, node._area.config.lost_after_s)
     assert node._guard.expiry_s == expiry
@@ -107,8 +107,10 @@ def test_service_node_forgets_silent_drones_and_frees_their_state() -> None:
     tel(node, keys.drone_telemetry("d2"), Telemetry("d2", 1, 0.0, p2, (0.0,) * 3).encode())
     node._realtime_tick()
     sizes = node.state_sizes()
-    # d1 is forgotten with all its state; d2, which had not taken off yet, stays.
+    # d1 is forgotten with all its state, its row in the core too (it was lost by then);
+    # d2, which had not taken off yet, stays.
     assert sizes["tracked"] == sizes["seq"] == sizes["rt_phase"] == sizes["cmd_keys"] == 1
+    assert sizes["area_rows"] == 1
     assert node.served["expired"] == 1 and "d1" not in node._guard
     # Forgotten: its reports are now an unknown drone's, until it registers again.
     tel(node, keys.drone_telemetry("d1"), Telemetry("d1", 2, 40.0, P, (0.0,) * 3).encode())
@@ -136,7 +138,7 @@ def test_service_register_rate_limit_answers_clearly() -> None:
 
 def test_frontend_limits_and_expires_drones() -> None:
     fe, _ = frontend("realtime")
-    fe._guard = DroneGuard()
+    fe._gate.guard = DroneGuard()
     now = fe._service_time()
     key = keys.drone_telemetry("d1")
     for seq in range(1, 31):

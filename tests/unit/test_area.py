@@ -170,3 +170,41 @@ def test_a_drone_flying_against_its_commands_is_flagged_rogue() -> None:
     assert area.is_rogue("r")
     kinds = [e["type"] for e in area.drain_events()]
     assert "rogue" in kinds
+
+
+def test_forgetting_frees_the_rows_of_landed_and_lost_drones_and_keeps_the_others() -> None:
+    sc = scenario([drone("a", (0, 0), (30, 0)), drone("b", (0, 300), (900, 300))])
+    area = _area(sc)
+    _register(area, "a", (0, 0), (30, 0))
+    _register(area, "b", (0, 300), (900, 300))
+    _register(area, "c", (0, 600), (900, 600))  # registered, never heard from
+    _report(area, "a", 0, 0, 1.0)
+    _report(area, "b", 0, 300, 1.0, vel=(5.0, 0.0, 0.0))
+    area.tick(1.0)
+    _report(area, "a", 29.5, 0, 2.0)
+    _report(area, "b", 5, 300, 2.0, vel=(5.0, 0.0, 0.0))
+    before = area.tick(2.0)
+    assert area.status_of("a") == DroneStatus.LANDED
+    b_route = area.route_of("b")
+    # Only the landed drone goes; the flying one and the waiting one stay as they were.
+    assert area.forget(["a", "b", "c", "nobody"]) == 1
+    assert len(area) == 2
+    with pytest.raises(KeyError):
+        area.status_of("a")
+    assert area.status_of("b") == DroneStatus.ACTIVE and area.route_of("b") is b_route
+    assert area.status_of("c") == DroneStatus.REGISTERED
+    # b is commanded exactly as an area that never knew a: its state moved with its row.
+    _report(area, "b", 10, 300, 3.0, vel=(5.0, 0.0, 0.0))
+    after = area.tick(3.0)
+    fresh = _area(sc)
+    _register(fresh, "b", (0, 300), (900, 300))
+    for t, x in ((1.0, 0), (2.0, 5), (3.0, 10)):
+        _report(fresh, "b", x, 300, t, vel=(5.0, 0.0, 0.0))
+        ref = fresh.tick(t)
+    assert after.uids == ref.uids == ("b",)
+    np.testing.assert_allclose(after.vel_enu_mps, ref.vel_enu_mps)
+    assert set(before.uids) == {"a", "b"}
+    # The freed row is reused: a drone registering again gets a row, nothing grows.
+    cap = len(area._pos)
+    _register(area, "a", (0, 0), (30, 0))
+    assert len(area) == 3 and len(area._pos) == cap

@@ -52,28 +52,43 @@ def test_a_drifting_drone_is_re_anchored_not_skipped() -> None:
     assert None not in ticks and (np.diff(ticks) >= 1).all()
 
 
-def test_a_worker_behind_skips_reports_that_newer_ones_replace(monkeypatch) -> None:
-    import queue
-    import time
+class _Ring:
+    """A telemetry subscriber's ring with these samples waiting."""
+
+    def __init__(self, samples: list) -> None:
+        self.samples = list(samples)
+
+    def try_recv(self):
+        return self.samples.pop(0) if self.samples else None
+
+
+class _Sample:
+    def __init__(self, key: str, payload: bytes) -> None:
+        self.key_expr, self.payload, self._data = key, self, payload
+
+    def to_bytes(self) -> bytes:
+        return self._data
+
+
+def _pulled(clock: str, waiting: list, monkeypatch) -> tuple[ServiceNode, list]:
     from collections import Counter
 
     node = _node()
-    node._inbox = queue.SimpleQueue()
-    node._clock, node.served, node.errors = "realtime", Counter(), Counter()
-    node._next_rt_tick = float("inf")
-    node._t0 = time.monotonic()
+    node._clock, node.served, node.errors, node._area = clock, Counter(), Counter(), None
+    node._telemetry = _Ring(waiting)
     handled: list[tuple] = []
-    monkeypatch.setattr(node, "_handle", handled.append)
-    old = time.monotonic() - 2.0
-    first = ("tel", "aatc/drone/a/telemetry", b"a1", old)
-    assert node._rt_behind(first) and not node._rt_behind(("tel", "k", b"", time.monotonic()))
-    rest = [
-        ("tel", "aatc/drone/b/telemetry", b"b1", old),
-        ("q", "register", "a query"),
-        ("tel", "aatc/drone/a/telemetry", b"a2", old + 1.0),
-    ]
-    for item in rest:
-        node._inbox.put(item)
-    node._rt_catch_up(first)
-    assert handled == rest  # a1 replaced by a2; the query keeps its place
-    assert node.served["superseded"] == 1 and node._inbox.empty()
+    monkeypatch.setattr(node, "_on_telemetry", lambda k, p, _t: handled.append((k, p)))
+    assert node._pull_telemetry() == len(waiting)
+    return node, handled
+
+
+def test_of_a_drones_waiting_reports_real_time_decodes_only_the_newest(monkeypatch) -> None:
+    a, b = "aatc/drone/a/telemetry", "aatc/drone/b/telemetry"
+    waiting = [_Sample(a, b"a1"), _Sample(b, b"b1"), _Sample(a, b"a2"), _Sample(a, b"a3")]
+    node, handled = _pulled("realtime", waiting, monkeypatch)
+    assert handled == [(a, b"a3"), (b, b"b1")]
+    assert node.served["superseded"] == 2
+    # Lockstep keeps every report: the bench's ingest waits for exact seqs.
+    node, handled = _pulled("lockstep", waiting, monkeypatch)
+    assert [p for _, p in handled] == [b"a1", b"b1", b"a2", b"a3"]
+    assert node.served["superseded"] == 0

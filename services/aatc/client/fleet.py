@@ -11,10 +11,10 @@ puts its telemetry on ``aatc/drone/<uid>/telemetry`` and gets its commands on
   congestion control, as the protocol asks), from arrays of positions and
   velocities;
 * commands come through **one** subscriber on the fleet's uid prefix
-  (``aatc/drone/<prefix>$*/command``); its Zenoh callback only stamps the
-  arrival time and queues the bytes, and ``drain`` decodes and validates
-  them on the caller's thread, dropping invalid, misaddressed and stale ones
-  (the drone rule: a command not newer than the last one taken);
+  (``aatc/drone/<prefix>$*/command``) into a ring that Zenoh fills without
+  Python; ``drain`` takes them, stamps their arrival, and decodes and
+  validates them on the caller's thread, dropping invalid, misaddressed and
+  stale ones (the drone rule: a command not newer than the last one taken);
 * registrations run a bounded number at a time.
 
 Every uid of a fleet starts with its prefix, made of characters a key chunk
@@ -24,7 +24,6 @@ keeps as they are (``A-Z a-z 0-9 - _ . ~``).
 from __future__ import annotations
 
 import re
-import threading
 import time
 from collections import Counter
 from collections.abc import Sequence
@@ -36,11 +35,20 @@ import zenoh
 
 from aatc.client.core import REGISTER_TIMEOUT_S, Client, ServiceError
 from aatc.wire import keys
-from aatc.wire.messages import Command, RegisterReply, RegisterRequest, Telemetry, WireError
+from aatc.wire.messages import (
+    Command,
+    RegisterReply,
+    RegisterRequest,
+    WireError,
+    telemetry_bytes,
+)
+from aatc.wire.ring import declare_ring, take_waiting
 
 __all__ = ["CommandArrivals", "Fleet"]
 
 _PREFIX_RE = re.compile(r"[A-Za-z0-9._~-]{1,32}")
+#: Commands waiting for ``drain`` at most (the oldest go first beyond).
+COMMAND_RING = 200_000
 
 
 @dataclass(frozen=True)
@@ -72,20 +80,21 @@ class Fleet:
         self.prefix = prefix
         self.uids: list[str] = []
         self.index: dict[str, int] = {}
-        self._tel_keys: list[str] = []
+        self._tel_keys: list[zenoh.KeyExpr] = []
+        self._cmd_keys: list[str] = []
         self._seq = np.zeros(0, np.int64)
         self._last_order: list[tuple[int, float, int, int] | None] = []
         #: Commands dropped by reason (invalid, uid_mismatch, unknown_uid, stale_command).
         self.drops: Counter[str] = Counter()
-        self._inbox: list[tuple[str, bytes, float]] = []
-        self._lock = threading.Lock()
         self.add(uids)
         # The prefix's chunk is the prefix itself (key-safe); ``$*`` matches the rest
         # of the chunk, so this subscriber hears exactly this fleet's command keys.
         probe = keys.drone_command(prefix)
         chunk = keys.uid_chunk(prefix)
         key_expr = probe.replace(f"/{chunk}/", f"/{chunk}$*/", 1)
-        self._sub = client.session.declare_subscriber(key_expr, self._on_sample)
+        # A ring (``aatc.wire.ring``): a callback per command would take the GIL from
+        # the caller's loop, and a receiver waiting for it slows the service's puts.
+        self._sub = declare_ring(client.session, key_expr, COMMAND_RING)
 
     def __len__(self) -> int:
         return len(self.uids)
@@ -100,7 +109,8 @@ class Fleet:
                 raise ValueError(f"fleet uid {uid!r} is already in the fleet")
             self.index[uid] = len(self.uids)
             self.uids.append(uid)
-            self._tel_keys.append(keys.drone_telemetry(uid))
+            self._tel_keys.append(zenoh.KeyExpr(keys.drone_telemetry(uid)))
+            self._cmd_keys.append(keys.drone_command(uid))
             self._last_order.append(None)
         # Numbering starts at the current time in ms, like ``Drone``: a restarted
         # process counts on upward and the service does not take it for a replay.
@@ -159,32 +169,35 @@ class Fleet:
         put = self.client.session.put
         block = zenoh.CongestionControl.BLOCK
         t = float(t)
+        uids, tel_keys = self.uids, self._tel_keys
         for j, (i, seq) in enumerate(zip(index.tolist(), seqs.tolist(), strict=True)):
-            p, v = pos[j], vel[j]
-            msg = Telemetry(self.uids[i], seq, t, (p[0], p[1], p[2]), (v[0], v[1], v[2]), status)
-            put(self._tel_keys[i], msg.encode(), congestion_control=block)
+            put(
+                tel_keys[i],
+                telemetry_bytes(uids[i], seq, t, pos[j], vel[j], status),
+                congestion_control=block,
+            )
         return seqs
 
     # --- commands ---------------------------------------------------------------------
 
-    def _on_sample(self, sample: zenoh.Sample) -> None:
-        # On a Zenoh thread: stamp, copy out and queue; nothing else.
-        item = (str(sample.key_expr), sample.payload.to_bytes(), time.monotonic())
-        with self._lock:
-            self._inbox.append(item)
-
     def drain(self) -> CommandArrivals:
-        """Decode the commands that arrived since the last call (on the caller's thread)."""
-        with self._lock:
-            items, self._inbox = self._inbox, []
+        """Decode the commands that arrived since the last call (on the caller's thread).
+
+        They are stamped when taken: a caller that drains every few
+        milliseconds (the load generator: every 20 ms) overstates their
+        latency by at most that much, never understates it.
+        """
+        items = take_waiting(self._sub, COMMAND_RING)
+        arrived = time.monotonic()
         idx: list[int] = []
         recv: list[float] = []
         tick: list[float] = []
         kind: list[int] = []
         vel: list[tuple[float, float, float]] = []
-        for key, payload, arrived in items:
+        for sample in items:
+            key = str(sample.key_expr)
             try:
-                cmd = Command.decode(payload)
+                cmd = Command.decode(sample.payload.to_bytes())
             except WireError as exc:
                 self.drops[exc.code] += 1
                 continue
@@ -192,7 +205,8 @@ class Fleet:
             if i < 0:
                 self.drops["unknown_uid"] += 1
                 continue
-            if keys.uid_from_key(key) != cmd.uid:
+            # The key the service puts on; any other spelling is decoded to compare.
+            if key != self._cmd_keys[i] and keys.uid_from_key(key) != cmd.uid:
                 self.drops["uid_mismatch"] += 1
                 continue
             order = cmd.order()

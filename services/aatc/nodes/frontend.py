@@ -48,7 +48,8 @@ import zenoh
 
 from aatc.geo.areas import NO_AREA, AssignmentTable
 from aatc.nodes.backend import command_seq
-from aatc.nodes.service import INGEST_DEADLINE_S, MAX_BACKLOG
+from aatc.nodes.gate import TelemetryGate
+from aatc.nodes.service import INGEST_DEADLINE_S, MAX_BACKLOG, TELEMETRY_POLL_S
 from aatc.service.types import CommandKind
 from aatc.wire import keys
 from aatc.wire.cluster import AreaEnv, AreaRows, AreaTick, CommandBatchMsg, MemberReply
@@ -67,6 +68,7 @@ from aatc.wire.messages import (
     TickReply,
     WireError,
 )
+from aatc.wire.ring import declare_ring, take_waiting
 
 __all__ = ["Frontend"]
 
@@ -128,12 +130,10 @@ class Frontend:
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._pub_lock = threading.Lock()
         self._fanout: queue.SimpleQueue[bytes | None] = queue.SimpleQueue()
-        # Tracked drones and their buckets: shared with the Zenoh threads (telemetry is
-        # admitted there from its key), hence the lock.
-        self._guard = guard if guard is not None else DroneGuard()
-        self._guard_lock = threading.Lock()
-        self._early_drops: Counter[str] = Counter()
-        self._early_log = DropLog()
+        # Tracked drones and their buckets (the worker's; behind the gate's lock).
+        self._gate = TelemetryGate(
+            guard if guard is not None else DroneGuard(), f"frontend {node_id}", new=True
+        )
         self._drop_log = DropLog()
         #: Lockstep: the last tick's time, the clock of rate limits and expiry.
         self._last_t = 0.0
@@ -146,7 +146,6 @@ class Frontend:
             live.declare_subscriber(keys.alive_area_all(), self._on_area_alive, history=True),
         ]
         self._entities = [
-            session.declare_subscriber(keys.DRONE_TELEMETRY_ALL, self._on_telemetry_sample),
             session.declare_subscriber(
                 keys.AREA_CMD_ALL, lambda s: self._fanout.put(s.payload.to_bytes())
             ),
@@ -164,6 +163,9 @@ class Frontend:
                 )
             ),
         ]
+        # Telemetry waits in a ring (``aatc.wire.ring``): no callback takes the GIL.
+        self._telemetry = declare_ring(session, keys.DRONE_TELEMETRY_ALL, MAX_BACKLOG)
+        self._entities.append(self._telemetry)
         self._token = live.declare_token(keys.alive_fe(node_id))
         self._threads = [
             threading.Thread(target=self._run, name=f"aatc-{node_id}", daemon=True),
@@ -172,6 +174,15 @@ class Frontend:
         if start_worker:
             for th in self._threads:
                 th.start()
+
+    @property
+    def _guard(self) -> DroneGuard:
+        """The gate's guard: the node tracks, expires and checks drones through it."""
+        return self._gate.guard
+
+    @property
+    def _guard_lock(self) -> threading.Lock:
+        return self._gate.lock
 
     def close(self) -> None:
         self._stop.set()
@@ -237,18 +248,17 @@ class Frontend:
                 self._serves[uid] = best == self.node_id
         return best == self.node_id
 
-    def _on_telemetry_sample(self, sample: zenoh.Sample) -> None:
-        try:
-            key = str(sample.key_expr)
-            if not self._admit_telemetry(key):
-                return
-            if self._inbox.qsize() >= MAX_BACKLOG:
-                with self._guard_lock:
-                    self._early_drops["overload"] += 1
-                return
-            self._inbox.put(("tel", key, sample.payload.to_bytes()))
-        except Exception:  # never raise into Zenoh
-            log.exception("frontend %s: telemetry callback failed", self.node_id)
+    def _pull_telemetry(self) -> int:
+        """Admit (from the key) and handle every report waiting in the ring; how many."""
+        samples = take_waiting(self._telemetry, MAX_BACKLOG)
+        for smp in samples:
+            try:
+                key = str(smp.key_expr)
+                if self._admit_telemetry(key):
+                    self._on_telemetry(key, smp.payload.to_bytes())
+            except Exception:  # one bad report must not cost the others
+                log.exception("frontend %s: internal error (still serving)", self.node_id)
+        return len(samples)
 
     def _clock_s(self) -> float:
         """The clock of rate limits and expiry: the session's in real time, else the ticks."""
@@ -256,21 +266,7 @@ class Frontend:
 
     def _admit_telemetry(self, key: str) -> bool:
         """From the key alone: is this report worth decoding? Counts the drop if not."""
-        uid = keys.uid_from_key(key)
-        now = self._clock_s()
-        with self._guard_lock:
-            # Rate limits in real time only: in lockstep the bench paces every drone.
-            why = self._guard.admit_telemetry(uid, now, new=True, limit=self._clock == "realtime")
-            if why is None:
-                return True
-            self._early_drops[why] += 1
-            n = self._early_log.note(why, time.monotonic())
-        if n is not None:
-            log.warning(
-                "frontend %s: telemetry dropped (%s): %d since the last line, e.g. from %r",
-                self.node_id, why, n, uid,
-            )  # fmt: skip
-        return False
+        return self._gate.admit(key, self._clock_s(), limit=self._clock == "realtime")
 
     def _drop(self, exc: WireError) -> None:
         self.drops[exc.code] += 1
@@ -320,8 +316,10 @@ class Frontend:
     # --- the worker ----------------------------------------------------------------------
 
     def _run(self) -> None:
+        took = 0
         while not self._stop.is_set():
-            wait = 0.5
+            # Queries wake the worker at once; the ring is looked at again this soon.
+            wait = 0.0 if took else TELEMETRY_POLL_S
             if self._barrier is not None:
                 wait = min(wait, max(self._barrier[2] - time.monotonic(), 0.0))
             if self._clock == "realtime":
@@ -333,6 +331,7 @@ class Frontend:
             try:
                 if item is not None:
                     self._handle(item)
+                took = self._pull_telemetry()
                 self._check_barrier()
                 if self._clock == "realtime" and time.monotonic() >= self._next_flush:
                     self._next_flush = time.monotonic() + RT_FLUSH_S
@@ -422,6 +421,7 @@ class Frontend:
 
     def _flush_realtime(self) -> None:
         """Send the reports that came in since the last flush to their areas."""
+        self._pull_telemetry()
         if not self._rt_pending or not self._epoch:
             return
         rows = list(self._rt_pending.values())
@@ -641,6 +641,7 @@ class Frontend:
     def _check_barrier(self) -> None:
         if self._barrier is None:
             return
+        self._pull_telemetry()
         query, req, deadline = self._barrier
         latest = self._latest
         missing = [u for u, s in req.expect if (m := latest.get(u)) is None or m.seq < s]
@@ -839,9 +840,7 @@ class Frontend:
         pub.put(payload)
 
     def _status(self) -> StatusReply:
-        with self._guard_lock:
-            self.drops.update(self._early_drops)
-            self._early_drops.clear()
+        self.drops.update(self._gate.take_drops())
         with self._view_lock:
             members = {a: len(m) for a, m in self._members.items()}
         return StatusReply(

@@ -1,9 +1,10 @@
 """The service node: the ``Area`` core behind the AATC wire protocol.
 
-A thin adapter.  Zenoh callbacks only hand what arrives to one worker thread
-through a queue (they never block and never call back into Zenoh); the worker
-owns the ``Area`` (so it needs no locks), validates every message with
-``aatc.wire.messages``, and answers:
+A thin adapter.  One worker thread owns the ``Area`` (so it needs no locks):
+queries reach it through a queue (their Zenoh callbacks never block and never
+call back into Zenoh), telemetry through a ring Zenoh fills without taking
+the GIL (``MAX_BACKLOG`` reports, oldest dropped first).  The worker
+validates every message with ``aatc.wire.messages`` and answers:
 
 * ``aatc/svc/env`` (query): load an environment (a scenario document) with a
   clock, ``lockstep`` or ``realtime``; this replaces the area and forgets
@@ -25,8 +26,8 @@ Bad input never stops the node and never touches the ``Area``: a query gets an
 error reply naming the problem; a publication is dropped, counted by reason
 (``StatusReply.drops``) and logged (at most once per reason every few seconds).
 What drones send passes ``aatc.wire.guard.DroneGuard`` first: telemetry of an
-unregistered drone, or beyond a drone's rate limit, is dropped on the Zenoh
-thread from its key alone (nothing decoded, nothing queued, nothing allocated);
+unregistered drone, or beyond a drone's rate limit, is dropped from its key
+alone (nothing decoded, nothing allocated);
 registrations are rate limited per uid and refused once the node tracks its
 maximum of drones; in real time, reports off the drone's clock are rejected
 and drones silent for ``SILENT_EXPIRY_S`` are forgotten.
@@ -45,6 +46,7 @@ import numpy as np
 import zenoh
 
 from aatc.constants import MAX_ACCEL_MPS2, MAX_SPEED_MPS, TICK_S
+from aatc.nodes.gate import TelemetryGate
 from aatc.reactive.constants import ConstantsBook, ConstantsError
 from aatc.scenario.io import ScenarioError, parse_scenario
 from aatc.service.area import Area
@@ -54,7 +56,6 @@ from aatc.wire import keys
 from aatc.wire.guard import DroneGuard, DropLog
 from aatc.wire.messages import (
     ClockTick,
-    Command,
     EnvReply,
     EnvRequest,
     ErrorReply,
@@ -67,7 +68,9 @@ from aatc.wire.messages import (
     Telemetry,
     TickReply,
     WireError,
+    command_bytes,
 )
+from aatc.wire.ring import declare_ring, take_waiting
 from aatc.wire.seq import SeqFilter
 
 __all__ = ["ServiceNode"]
@@ -76,17 +79,16 @@ log = logging.getLogger("aatc.nodes.service")
 
 #: How long a lockstep ingest waits for the telemetry it was told to expect.
 INGEST_DEADLINE_S = 2.0
-#: Telemetry waiting for the worker beyond this is dropped (``overload``): a
-#: flood must not grow the node's memory without bound.  Queries are never
-#: dropped here (each one is bounded by its querier's timeout).
+#: Telemetry waiting for the worker is kept in a ring of this many reports (the
+#: oldest go first): a flood must not grow the node's memory without bound.
+#: Queries are never dropped (each one is bounded by its querier's timeout).
 MAX_BACKLOG = 200_000
 #: Real-time clock: how often the worker commands the drones whose telemetry has
 #: arrived.  Drones report spread over the second, so one tick for everyone would
 #: make a drone wait up to a whole second; this bounds the wait by about one batch.
 RT_BATCH_S = 0.1
-#: Real time: a report that waited this long means the worker is behind; it then
-#: takes its whole backlog at once and skips the reports that newer ones replace.
-RT_BEHIND_S = 0.5
+#: How long the worker waits for a query before it looks at the telemetry ring again.
+TELEMETRY_POLL_S = 0.005
 #: A drone whose reports drift off its phase of the second is re-anchored when
 #: its report comes this long after the one it was last answered for.
 _RT_REANCHOR_S = 0.9 * TICK_S
@@ -126,16 +128,14 @@ class ServiceNode:
         self._clock: str | None = None
         self._session_no = 0
         self._t0 = time.monotonic()
-        #: The registered drones and their buckets; shared with the Zenoh threads
-        #: (telemetry is admitted there from its key), hence the lock.
-        self._guard = guard if guard is not None else DroneGuard()
-        self._guard_lock = threading.Lock()
+        #: The registered drones and their buckets (the worker's; the lock lets
+        #: ``state_sizes`` be read from any thread).
+        self._gate = TelemetryGate(
+            guard if guard is not None else DroneGuard(), f"service node {node_id}"
+        )
         #: A drone is forgotten no sooner than its core declares it lost: until then it
         #: may come back, and the core would refuse it a new registration.
         self._expiry_floor_s = self._guard.expiry_s
-        #: Drops decided on Zenoh threads (under the guard lock), merged into ``drops``.
-        self._early_drops: Counter[str] = Counter()
-        self._early_log = DropLog()
         self._drop_log = DropLog()
         self._next_expiry_s = 0.0
         self._seq = SeqFilter()
@@ -160,17 +160,14 @@ class ServiceNode:
         self._events: list[dict[str, Any]] = []
         self._epoch_ms = 0
         self._publishers: dict[str, zenoh.Publisher] = {}
-        self._cmd_keys: dict[str, str] = {}
+        self._cmd_keys: dict[str, zenoh.KeyExpr] = {}
         if initial_env is not None:
             self._load_env(initial_env)
 
         put = self._inbox.put
         block = zenoh.CongestionControl.BLOCK
-        self._overload = 0
-        self._overload_lock = threading.Lock()
         self._clock_pub = session.declare_publisher(keys.CLOCK_TICK, congestion_control=block)
         self._entities = [
-            session.declare_subscriber(keys.DRONE_TELEMETRY_ALL, self._on_telemetry_sample),
             *(
                 session.declare_queryable(key, lambda q, k=kind: put(("q", k, q)), complete=True)
                 for key, kind in (
@@ -182,44 +179,19 @@ class ServiceNode:
                 )
             ),
         ]
+        # Telemetry waits in a ring (``aatc.wire.ring``): no callback takes the GIL.
+        self._telemetry = declare_ring(session, keys.DRONE_TELEMETRY_ALL, MAX_BACKLOG)
+        self._entities.append(self._telemetry)
         self._token = session.liveliness().declare_token(keys.alive_svc(node_id))
         self._thread = threading.Thread(target=self._run, name=f"aatc-{node_id}", daemon=True)
         if start_worker:
             self._thread.start()
 
-    def _on_telemetry_sample(self, sample: zenoh.Sample) -> None:
-        # On a Zenoh thread: copy out and queue; never block, never call Zenoh.
-        try:
-            key = str(sample.key_expr)
-            if not self._admit_telemetry(key):
-                return
-            if self._inbox.qsize() >= MAX_BACKLOG:
-                with self._overload_lock:
-                    self._overload += 1
-                return
-            self._inbox.put(("tel", key, sample.payload.to_bytes(), time.monotonic()))
-        except Exception:  # never raise into Zenoh
-            log.exception("service node %s: telemetry callback failed", self.node_id)
-
     def _admit_telemetry(self, key: str) -> bool:
         """From the key alone: is this report worth decoding? Counts the drop if not."""
         if self._area is None:
             return True  # the worker says why: no environment loaded
-        uid = keys.uid_from_key(key)
-        now = self._clock_s()
-        with self._guard_lock:
-            # Rate limits in real time only: in lockstep the bench paces every drone.
-            why = self._guard.admit_telemetry(uid, now, limit=self._clock == "realtime")
-            if why is None:
-                return True
-            self._early_drops[why] += 1
-            n = self._early_log.note(why, time.monotonic())
-        if n is not None:
-            log.warning(
-                "service node %s: telemetry dropped (%s): %d since the last line, e.g. from %r",
-                self.node_id, why, n, uid,
-            )  # fmt: skip
-        return False
+        return self._gate.admit(key, self._clock_s(), limit=self._clock == "realtime")
 
     def _clock_s(self) -> float:
         """The service clock for rate limits: real time, else the last lockstep tick."""
@@ -227,10 +199,20 @@ class ServiceNode:
             return self._now()
         return max(float(self._last_tick), 0.0)
 
+    @property
+    def _guard(self) -> DroneGuard:
+        """The gate's guard: the node tracks, expires and checks drones through it."""
+        return self._gate.guard
+
+    @property
+    def _guard_lock(self) -> threading.Lock:
+        return self._gate.lock
+
     def close(self, timeout_s: float = 5.0) -> None:
         self._stop.set()
         self._inbox.put(None)
-        self._thread.join(timeout_s)
+        if self._thread.ident is not None:  # started (the fuzzers drive the worker themselves)
+            self._thread.join(timeout_s)
         for ent in self._entities:
             ent.undeclare()
         self._token.undeclare()
@@ -251,7 +233,14 @@ class ServiceNode:
 
     def _run(self) -> None:
         while not self._stop.is_set():
-            wait = 0.5
+            try:
+                took = self._pull_telemetry()
+            except Exception:  # never let one bad moment stop the service
+                took = 0
+                self.errors["internal"] += 1
+                log.exception("service node %s: internal error (still serving)", self.node_id)
+            # Queries wake the worker at once; the ring is looked at again this soon.
+            wait = 0.0 if took else TELEMETRY_POLL_S
             if self._barrier is not None:
                 wait = min(wait, self._barrier[2] - time.monotonic())
             if self._clock == "realtime":
@@ -261,9 +250,7 @@ class ServiceNode:
             except queue.Empty:
                 item = None
             try:
-                if item is not None and self._rt_behind(item):
-                    self._rt_catch_up(item)
-                elif item is not None:
+                if item is not None:
                     self._handle(item)
                 self._check_barrier()
                 if self._clock == "realtime" and self._now() >= self._next_rt_tick:
@@ -272,46 +259,34 @@ class ServiceNode:
                 self.errors["internal"] += 1
                 log.exception("service node %s: internal error (still serving)", self.node_id)
 
-    def _rt_behind(self, item: tuple[Any, ...]) -> bool:
-        """Real time: has this report waited so long that the worker is behind?"""
-        return (
-            self._clock == "realtime"
-            and item[0] == "tel"
-            and time.monotonic() - item[3] > RT_BEHIND_S
-        )
+    def _pull_telemetry(self) -> int:
+        """Handle every report waiting in the ring; returns how many there were.
 
-    def _rt_catch_up(self, first: tuple[Any, ...]) -> None:
-        """Take the whole backlog at once; of a drone's several reports decode only the newest.
-
-        A worker that falls behind would otherwise spend its time on reports
-        that a newer one from the same drone has already replaced, fall further
-        behind, and soon have only stale reports (no commands at all).  The
-        others are counted in ``served["superseded"]``; queries keep their order.
+        They are stamped with the time they are taken (the worker looks at the
+        ring between any two things it does, so within about one real-time
+        batch of their arrival).  Each is admitted from its key first (rate
+        limits count every report); then, in real time, of a drone's several
+        reports only the newest is decoded: a worker that fell behind would
+        otherwise spend its time on reports a newer one already replaces, and
+        fall further behind (``served["superseded"]`` counts the others).
         """
-        items = [first]
-        while len(items) < MAX_BACKLOG:
+        samples = take_waiting(self._telemetry, MAX_BACKLOG)
+        if not samples:
+            return 0
+        arrived = time.monotonic()
+        admit = self._admit_telemetry
+        keyed = [(key, smp) for smp in samples if admit(key := str(smp.key_expr))]
+        if self._clock == "realtime":
+            newest = {key: smp for key, smp in keyed}
+            self.served["superseded"] += len(keyed) - len(newest)
+            keyed = list(newest.items())
+        for key, smp in keyed:
             try:
-                nxt = self._inbox.get_nowait()
-            except queue.Empty:
-                break
-            if nxt is None:  # closing
-                self._inbox.put(None)
-                break
-            items.append(nxt)
-        newest = {it[1]: j for j, it in enumerate(items) if it[0] == "tel"}
-        skipped = 0
-        for j, it in enumerate(items):
-            if it[0] == "tel" and newest[it[1]] != j:
-                skipped += 1
-                continue
-            try:
-                self._handle(it)
-                if self._now() >= self._next_rt_tick:
-                    self._realtime_tick()
-            except Exception:  # one bad item must not cost the rest of the backlog
+                self._on_telemetry(key, smp.payload.to_bytes(), arrived)
+            except Exception:  # one bad report must not cost the others
                 self.errors["internal"] += 1
                 log.exception("service node %s: internal error (still serving)", self.node_id)
-        self.served["superseded"] += skipped
+        return len(samples)
 
     def _handle(self, item: tuple[Any, ...]) -> None:
         if item[0] == "tel":
@@ -580,6 +555,7 @@ class ServiceNode:
     def _check_barrier(self) -> None:
         if self._barrier is None:
             return
+        self._pull_telemetry()
         query, req, deadline = self._barrier
         missing = [(u, s) for u, s in req.expect if self._seq.last(u) < s]
         if missing and time.monotonic() < deadline:
@@ -631,23 +607,25 @@ class ServiceNode:
         has_wp = np.isfinite(cmds.next_waypoint).all(axis=1).tolist()
         kind = cmds.kind.tolist()
         wi = cmds.waypoint_index.tolist()
+        reason = cmds.reason
+        node, term, epoch = self.node_id, self.term, self._epoch_ms
+        put, block = self.session.put, zenoh.CongestionControl.BLOCK
         for i, uid in enumerate(cmds.uids):  # one message per drone, by nature of the link
             seq = self._cmd_seq.get(uid)
             # A drone new to this node (or forgotten after a silence) starts at the wall
             # clock in ms: above any seq it had before (far below 1000 commands a second).
             seq = (max(self._cmd_seq_base, int(time.time() * 1000)) if seq is None else seq) + 1
             self._cmd_seq[uid] = seq
-            msg = Command(
-                uid, seq, tick[i], int(kind[i]), tuple(vel[i]),
-                tuple(wp[i]) if has_wp[i] else None, int(wi[i]), cmds.reason[i],
-                self.node_id, self.term, self._epoch_ms,
+            payload = command_bytes(
+                uid, seq, tick[i], kind[i], vel[i], wp[i] if has_wp[i] else None, wi[i],
+                reason[i], node, term, epoch,
             )  # fmt: skip
             # A plain put on a cached key: declaring a publisher per drone costs the
             # worker about a millisecond each (10 s of stall for 10,000 new drones).
             key = self._cmd_keys.get(uid)
             if key is None:
-                key = self._cmd_keys[uid] = keys.drone_command(uid)
-            self.session.put(key, msg.encode(), congestion_control=zenoh.CongestionControl.BLOCK)
+                key = self._cmd_keys[uid] = zenoh.KeyExpr(keys.drone_command(uid))
+            put(key, payload, congestion_control=block)
             out.append((uid, seq))
         self.served["commands"] += len(out)
         return out
@@ -684,6 +662,7 @@ class ServiceNode:
         self._next_rt_tick = max(self._next_rt_tick + self.rt_batch_s, now)
         t0 = time.perf_counter()
         c0 = time.thread_time()
+        self._pull_telemetry()  # what arrived since the worker last looked
         self._take_pending(lockstep=False)
         due, self._rt_due = self._rt_due, {}
         cmds = area.tick(now, uids=tuple(due)) if due else CommandBatch.empty(now)
@@ -720,6 +699,8 @@ class ServiceNode:
             return
         for uid in gone:
             self._forget(uid)
+        if self._area is not None:
+            self._area.forget(gone)  # lost by now (the guard's expiry is no shorter)
         self.served["expired"] += len(gone)
         log.warning(
             "service node %s: %d drone(s) silent for %g s forgotten (register again to fly): %s",
@@ -744,20 +725,15 @@ class ServiceNode:
         sizes.update(
             seq=len(self._seq), pending=len(self._pending), rt_phase=len(self._rt_phase),
             rt_due=len(self._rt_due), cmd_keys=len(self._cmd_keys), cmd_seq=len(self._cmd_seq),
-            inbox=self._inbox.qsize(),
+            inbox=self._inbox.qsize(), area_rows=len(self._area) if self._area is not None else 0,
         )  # fmt: skip
         return sizes
 
     # --- status ------------------------------------------------------------------------------
 
     def _status(self) -> StatusReply:
-        with self._overload_lock:
-            if self._overload:
-                self.drops["overload"] += self._overload
-                self._overload = 0
+        self.drops.update(self._gate.take_drops())
         with self._guard_lock:
-            self.drops.update(self._early_drops)
-            self._early_drops.clear()
             tracked = tuple(self._guard.tracked())
         drones: dict[str, int] = {}
         if self._area is not None and tracked:

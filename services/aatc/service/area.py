@@ -480,6 +480,39 @@ class Area:
 
     # --- read-only views -----------------------------------------------------
 
+    def forget(self, uids: Sequence[str]) -> int:
+        """Free the rows of those of ``uids`` that have landed or are lost; how many were freed.
+
+        A node calls this for drones it stopped tracking (silent too long), so
+        that a stream of drones that come and go cannot grow the arrays
+        without bound.  Drones still flying (or waiting to) keep their rows:
+        they are obstacles to the others.  Rows are compacted in order, so
+        every remaining drone keeps its state, route and status.
+        """
+        rows = np.fromiter((self._row[u] for u in uids if u in self._row), np.int64)
+        gone = rows[np.isin(self._status[rows], _TERMINAL)]
+        if not len(gone):
+            return 0
+        n = len(self._uids)
+        keep = np.ones(n, bool)
+        keep[gone] = False
+        kept = np.nonzero(keep)[0]
+        for name in _STATE_ARRAYS:
+            arr = getattr(self, name)
+            arr[: len(kept)] = arr[kept]
+            arr[len(kept) : n] = -np.inf if name in ("_t_seen", "_last_replan") else 0
+        self._uids = [self._uids[i] for i in kept]
+        self._routes = [self._routes[i] for i in kept]
+        self._reason = [self._reason[i] for i in kept]
+        self._route_ver = [self._route_ver[i] for i in kept]
+        self._row = {uid: i for i, uid in enumerate(self._uids)}
+        self._flat_dirty = True
+        return len(gone)
+
+    def __len__(self) -> int:
+        """Rows in use: every drone the area has not forgotten."""
+        return len(self._uids)
+
     def status_of(self, uid: str) -> DroneStatus:
         return DroneStatus(self._status[self._row[uid]])
 
