@@ -21,13 +21,14 @@ from __future__ import annotations
 import math
 import os
 import random
+import time
 from collections import deque
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 import msgpack
 import zenoh
-from hypothesis import HealthCheck, settings
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 #: Cases per endpoint (``AATC_FUZZ_CASES``); the CI target is 10,000.
@@ -47,6 +48,28 @@ def fuzz_settings(cases: int = CASES) -> settings:
         database=None,
         suppress_health_check=list(HealthCheck),
     )
+
+
+def fuzz_each(
+    handle: Callable[[Any, int], None],
+    valid: Sequence[bytes] = (),
+    strategy: st.SearchStrategy[Any] | None = None,
+) -> tuple[int, float]:
+    """Call ``handle(case, i)`` on each case of fuzzed batches (``batches(valid)``, or
+    ``strategy``'s) until ``CASES`` are reached; returns (cases, seconds).  Asserts the count."""
+    n = [0]
+    started = time.perf_counter()
+
+    @fuzz_settings()
+    @given(strategy if strategy is not None else batches(valid))
+    def run(batch: list[Any]) -> None:
+        for case in batch:
+            handle(case, n[0])
+            n[0] += 1
+
+    run()
+    assert n[0] >= CASES, n[0]
+    return n[0], time.perf_counter() - started
 
 
 # --- a Zenoh session that records ---------------------------------------------------

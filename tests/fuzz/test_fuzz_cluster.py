@@ -11,20 +11,16 @@ exception out of a handler, a valid drone still served, state bounded.
 from __future__ import annotations
 
 import json
-import time
 
 import numpy as np
 from fuzzkit import (
     BATCH,
-    CASES,
     DRAWN,
-    batches,
     check_answered,
     derive,
-    fuzz_settings,
+    fuzz_each,
     uid_of,
 )
-from hypothesis import given
 from hypothesis import strategies as st
 from nodes import (
     AREA,
@@ -58,11 +54,9 @@ from aatc.wire.messages import (
 )
 
 
-def _count(label: str, node, n: int, started: float) -> None:
-    took = time.perf_counter() - started
+def _count(label: str, node, n: int, took: float) -> None:
     print(f"{label}: {n} cases in {took:.1f} s; served {dict(node.served)}, "
           f"drops {dict(node.drops)}")  # fmt: skip
-    assert n >= CASES
 
 
 # --- the frontend -------------------------------------------------------------------------
@@ -70,18 +64,8 @@ def _count(label: str, node, n: int, started: float) -> None:
 
 def _fe_run(label: str, clock: str, valid: list[bytes], body, strategy=None) -> None:
     fe, session = frontend(clock)
-    n = [0]
-    started = time.perf_counter()
-
-    @fuzz_settings()
-    @given(strategy if strategy is not None else batches(valid))
-    def run(batch: list[bytes]) -> None:
-        for payload in batch:
-            body(fe, payload, n[0])
-            n[0] += 1
-
-    run()
-    _count(f"frontend {label} ({clock})", fe, n[0], started)
+    n, took = fuzz_each(lambda payload, i: body(fe, payload, i), valid, strategy)
+    _count(f"frontend {label} ({clock})", fe, n, took)
     assert_frontend_bounded(fe)
     assert_frontend_serves(fe, session)
     assert_frontend_bounded(fe)
@@ -207,18 +191,8 @@ def _m_run(label: str, valid: list[bytes], body, clock: str = "lockstep") -> Non
     q = ask(m, "register", keys.area_key(AREA, "register"),
             RegisterRequest("d1", WPS["d1"], 0.0).encode())  # fmt: skip
     assert q.replies, [ErrorReply.decode(e) for e in q.errors]
-    n = [0]
-    started = time.perf_counter()
-
-    @fuzz_settings()
-    @given(batches(valid))
-    def run(batch: list[bytes]) -> None:
-        for payload in batch:
-            body(m, payload, n[0])
-            n[0] += 1
-
-    run()
-    _count(f"area member {label}", m, n[0], started)
+    n, took = fuzz_each(lambda payload, i: body(m, payload, i), valid)
+    _count(f"area member {label}", m, n, took)
     registered = m.served.get("registrations", 0) + 2
     assert_member_bounded(m, max(BOUND, registered))
     assert_member_serves(m, session)

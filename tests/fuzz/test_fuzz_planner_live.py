@@ -4,22 +4,18 @@ from __future__ import annotations
 
 import json
 import random
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 from fuzzkit import (
     BATCH,
-    CASES,
     DRAWN,
     FakeQuery,
     FakeSession,
-    batches,
     check_answered,
-    fuzz_settings,
+    fuzz_each,
 )
-from hypothesis import given
 from hypothesis import strategies as st
 
 from aatc.nodes.planner import PlannerNode
@@ -55,26 +51,18 @@ def test_fuzz_planner_route(store: Path) -> None:
     valid = [_route().encode(), _route("direct").encode(),
              RouteRequest(np.array([[*START, 60.0], [-0.1198, 51.497, 120.0], [*GOAL, 80.0]]))
              .encode()]  # fmt: skip
-    n = [0]
-    started = time.perf_counter()
 
-    @fuzz_settings()
-    @given(batches(valid))
-    def run(batch: list[bytes]) -> None:
-        for payload in batch:
-            q = FakeQuery(keys.PLANNER_ROUTE, None if n[0] % 97 == 0 else payload)
-            planner.serve(q)
-            check_answered(q, ErrorReply.decode)
-            for r in q.replies:
-                RouteReply.decode(r)
-            n[0] += 1
+    def handle(payload: bytes, i: int) -> None:
+        q = FakeQuery(keys.PLANNER_ROUTE, None if i % 97 == 0 else payload)
+        planner.serve(q)
+        check_answered(q, ErrorReply.decode)
+        for r in q.replies:
+            RouteReply.decode(r)
 
     try:
-        run()
-        took = time.perf_counter() - started
-        print(f"planner route: {n[0]} cases in {took:.1f} s; served {planner.served}, "
+        n, took = fuzz_each(handle, valid)
+        print(f"planner route: {n} cases in {took:.1f} s; served {planner.served}, "
               f"errors {planner.errors}")  # fmt: skip
-        assert n[0] >= CASES
         # Still plans a valid route, and its cache stayed within its bound.
         q = FakeQuery(keys.PLANNER_ROUTE, _route().encode())
         planner.serve(q)
@@ -148,26 +136,18 @@ def test_fuzz_live_websocket_messages() -> None:
         clock=lambda: now[0],
     )  # fmt: skip
     cids = [hub.join() for _ in range(3)]
-    n = [0]
-    started = time.perf_counter()
 
-    @fuzz_settings()
-    @given(_ws_batches())
-    def run(batch: list[str | bytes]) -> None:
-        for raw in batch:
-            now[0] += 0.01
-            out = hub.handle(cids[n[0] % len(cids)], raw)
-            assert isinstance(out, Outgoing)
-            for m in [*out.reply, *out.broadcast]:
-                json.loads(dumps(m))  # always sendable
-                if m.get("type") == "error":
-                    assert m["message"]
-            n[0] += 1
+    def handle(raw: str | bytes, i: int) -> None:
+        now[0] += 0.01
+        out = hub.handle(cids[i % len(cids)], raw)
+        assert isinstance(out, Outgoing)
+        for m in [*out.reply, *out.broadcast]:
+            json.loads(dumps(m))  # always sendable
+            if m.get("type") == "error":
+                assert m["message"]
 
-    run()
-    took = time.perf_counter() - started
-    print(f"live websocket: {n[0]} cases in {took:.1f} s; {len(steered)} steering calls")
-    assert n[0] >= CASES
+    n, took = fuzz_each(handle, strategy=_ws_batches())
+    print(f"live websocket: {n} cases in {took:.1f} s; {len(steered)} steering calls")
     # Bounded: holders are real drones held by real clients; no client state grew.
     assert set(hub.holders) <= set(UIDS) and set(hub.holders.values()) <= set(cids)
     assert set(hub.clients) == set(cids)

@@ -8,10 +8,7 @@ no exception out of a handler; afterwards the node still serves a new drone
 
 from __future__ import annotations
 
-import time
-
-from fuzzkit import CASES, FakeQuery, batches, check_answered, fuzz_settings, uid_of
-from hypothesis import given
+from fuzzkit import FakeQuery, check_answered, fuzz_each, uid_of
 from nodes import (
     MAX_TRACKED,
     WPS,
@@ -45,23 +42,11 @@ def _run(endpoint: str, clock: str, valid: list[bytes], body) -> None:
     # A drone flying while the fuzzing goes on.
     q = ask(node, "register", keys.drone_register("d1"), RegisterRequest("d1", WPS["d1"]).encode())
     assert q.replies
-    n = [0]
-    started = time.perf_counter()
-
-    @fuzz_settings()
-    @given(batches(valid))
-    def run(batch: list[bytes]) -> None:
-        for payload in batch:
-            body(node, payload, n[0])
-            n[0] += 1
-
-    run()
-    took = time.perf_counter() - started
+    n, took = fuzz_each(lambda payload, i: body(node, payload, i), valid)
     print(
-        f"service {endpoint} ({clock}): {n[0]} cases in {took:.1f} s; served "
+        f"service {endpoint} ({clock}): {n} cases in {took:.1f} s; served "
         f"{dict(node.served)}, drops {dict(node.drops)}, errors {dict(node.errors)}"
     )
-    assert n[0] >= CASES
     assert_service_bounded(node)
     assert_service_serves(node, session)
     assert_service_bounded(node)
