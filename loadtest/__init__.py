@@ -2,5 +2,5 @@
 
 The engine is the installed package ``aatc.loadgen`` (also ``aatc loadtest``);
 this folder holds the entry point and the stand-alone benchmarks
-(``area_tick.py``).  See docs/loadtest.md.
+(``area_tick.py``, ``message_path.py``).  See docs/loadtest.md.
 """

@@ -50,3 +50,18 @@ def test_aatc_loadtest_rejects_bad_options_clearly(tmp_path: Path) -> None:
         cwd=tmp_path, capture_output=True, text=True, timeout=60,
     )  # fmt: skip
     assert proc.returncode == 2 and "--connect" in proc.stderr
+
+
+def test_the_message_path_benchmark_runs_every_message_through() -> None:
+    # It exits with a message if any report or command failed to cross the link.
+    proc = subprocess.run(
+        [sys.executable, "loadtest/message_path.py", "--drones", "60", "--rounds", "2"],
+        cwd=ROOT, capture_output=True, text=True, timeout=240,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    lines = dict(
+        line.split(None, 1) for line in proc.stdout.splitlines()[1:] if line.startswith("  svc")
+    )
+    assert {"svc_ingest", "svc_tick", "svc_publish"} <= set(lines)
+    assert all(float(v) > 0 for v in lines.values()), proc.stdout
+    assert "one core serves" in proc.stdout
