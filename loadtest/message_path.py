@@ -64,11 +64,29 @@ def run(n: int, rounds: int, seed: int) -> dict[str, float]:
     guard = DroneGuard(telemetry_rate_per_s=1e9, telemetry_burst=1e9, register_rate_per_s=1e9,
                        register_burst=1e9)  # fmt: skip
     node = ServiceNode(session, guard=guard, start_worker=False)
-    node._on_env(EnvRequest(source.environment(), clock="realtime").encode())
-    client = Client([endpoint])
-    tag = "mp-"
-    uids = [f"{tag}{i}" for i in range(n)]
-    fleet = Fleet(client, tag, uids)
+    client: Client | None = None
+    fleet: Fleet | None = None
+    try:  # whatever happens, close every session: open ones keep the process from exiting
+        node._on_env(EnvRequest(source.environment(), clock="realtime").encode())
+        client = Client([endpoint])
+        uids = [f"mp-{i}" for i in range(n)]
+        fleet = Fleet(client, "mp-", uids)
+        return _rounds(node, fleet, source, missions, uids, rounds)
+    finally:
+        for closing in (fleet, client, node, session):
+            if closing is not None:
+                closing.close()
+
+
+def _rounds(
+    node: ServiceNode,
+    fleet: Fleet,
+    source: RandomCityMissions,
+    missions: list[np.ndarray],
+    uids: list[str],
+    rounds: int,
+) -> dict[str, float]:
+    n = len(uids)
     t_reg = time.monotonic()
     for uid, wps in zip(uids, missions, strict=True):
         node._on_register(keys.drone_register(uid), RegisterRequest(uid, wps).encode())
@@ -128,12 +146,7 @@ def run(n: int, rounds: int, seed: int) -> dict[str, float]:
                              f"(client drops {dict(fleet.drops)})")  # fmt: skip
         # The drones fly their commands for a second.
         pos_m = pos_m + arr.vel_enu_mps[np.argsort(arr.index)] * 1.0
-    out = {k: 1e6 * statistics.median(v) / n for k, v in per.items()}
-    fleet.close()
-    client.close()
-    node.close()
-    session.close()
-    return out
+    return {k: 1e6 * statistics.median(v) / n for k, v in per.items()}
 
 
 def main(argv: list[str] | None = None) -> int:
