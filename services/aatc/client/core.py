@@ -192,7 +192,13 @@ class Client:
             d.close()
         self._inbox.put(None)
         self._thread.join(5.0)
-        self.session.close()
+        try:
+            self.session.close()
+        except zenoh.ZError as exc:
+            # Zenoh gives up flushing to a router that stopped reading (a cluster too
+            # busy to keep up): the session is gone either way, and whatever the
+            # caller was doing (a load test's results) must not be lost to it.
+            log.warning("client: the Zenoh session closed uncleanly: %s", zenoh_reason(exc))
 
     def __enter__(self) -> Client:
         return self
