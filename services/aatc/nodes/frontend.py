@@ -49,7 +49,7 @@ import zenoh
 from aatc.geo.areas import NO_AREA, AssignmentTable
 from aatc.nodes.backend import command_seq
 from aatc.nodes.gate import TelemetryGate
-from aatc.nodes.service import INGEST_DEADLINE_S, MAX_BACKLOG, TELEMETRY_POLL_S
+from aatc.nodes.service import INGEST_DEADLINE_S, MAX_BACKLOG
 from aatc.service.types import CommandKind
 from aatc.wire import keys
 from aatc.wire.cluster import AreaEnv, AreaRows, AreaTick, CommandBatchMsg, MemberReply
@@ -68,7 +68,6 @@ from aatc.wire.messages import (
     TickReply,
     WireError,
 )
-from aatc.wire.ring import declare_ring, take_waiting
 
 __all__ = ["Frontend"]
 
@@ -146,6 +145,7 @@ class Frontend:
             live.declare_subscriber(keys.alive_area_all(), self._on_area_alive, history=True),
         ]
         self._entities = [
+            session.declare_subscriber(keys.DRONE_TELEMETRY_ALL, self._on_telemetry_sample),
             session.declare_subscriber(
                 keys.AREA_CMD_ALL, lambda s: self._fanout.put(s.payload.to_bytes())
             ),
@@ -163,9 +163,6 @@ class Frontend:
                 )
             ),
         ]
-        # Telemetry waits in a ring (``aatc.wire.ring``): no callback takes the GIL.
-        self._telemetry = declare_ring(session, keys.DRONE_TELEMETRY_ALL, MAX_BACKLOG)
-        self._entities.append(self._telemetry)
         self._token = live.declare_token(keys.alive_fe(node_id))
         self._threads = [
             threading.Thread(target=self._run, name=f"aatc-{node_id}", daemon=True),
@@ -248,17 +245,17 @@ class Frontend:
                 self._serves[uid] = best == self.node_id
         return best == self.node_id
 
-    def _pull_telemetry(self) -> int:
-        """Admit (from the key) and handle every report waiting in the ring; how many."""
-        samples = take_waiting(self._telemetry, MAX_BACKLOG)
-        for smp in samples:
-            try:
-                key = str(smp.key_expr)
-                if self._admit_telemetry(key):
-                    self._on_telemetry(key, smp.payload.to_bytes())
-            except Exception:  # one bad report must not cost the others
-                log.exception("frontend %s: internal error (still serving)", self.node_id)
-        return len(samples)
+    def _on_telemetry_sample(self, sample: zenoh.Sample) -> None:
+        try:
+            key = str(sample.key_expr)
+            if not self._admit_telemetry(key):
+                return
+            if self._inbox.qsize() >= MAX_BACKLOG:
+                self._gate.count("overload")
+                return
+            self._inbox.put(("tel", key, sample.payload.to_bytes()))
+        except Exception:  # never raise into Zenoh
+            log.exception("frontend %s: telemetry callback failed", self.node_id)
 
     def _clock_s(self) -> float:
         """The clock of rate limits and expiry: the session's in real time, else the ticks."""
@@ -316,10 +313,8 @@ class Frontend:
     # --- the worker ----------------------------------------------------------------------
 
     def _run(self) -> None:
-        took = 0
         while not self._stop.is_set():
-            # Queries wake the worker at once; the ring is looked at again this soon.
-            wait = 0.0 if took else TELEMETRY_POLL_S
+            wait = 0.5
             if self._barrier is not None:
                 wait = min(wait, max(self._barrier[2] - time.monotonic(), 0.0))
             if self._clock == "realtime":
@@ -331,7 +326,6 @@ class Frontend:
             try:
                 if item is not None:
                     self._handle(item)
-                took = self._pull_telemetry()
                 self._check_barrier()
                 if self._clock == "realtime" and time.monotonic() >= self._next_flush:
                     self._next_flush = time.monotonic() + RT_FLUSH_S
@@ -421,7 +415,6 @@ class Frontend:
 
     def _flush_realtime(self) -> None:
         """Send the reports that came in since the last flush to their areas."""
-        self._pull_telemetry()
         if not self._rt_pending or not self._epoch:
             return
         rows = list(self._rt_pending.values())
@@ -641,7 +634,6 @@ class Frontend:
     def _check_barrier(self) -> None:
         if self._barrier is None:
             return
-        self._pull_telemetry()
         query, req, deadline = self._barrier
         latest = self._latest
         missing = [u for u, s in req.expect if (m := latest.get(u)) is None or m.seq < s]

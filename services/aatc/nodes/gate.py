@@ -5,8 +5,8 @@ way before anything is decoded: the uid from the key, the drone's rate limit
 (real time only: in lockstep the bench paces every drone) and the tracking
 rules of ``aatc.wire.guard.DroneGuard``.  What differs is only whether
 untracked drones may come in (``new``: a frontend tracks drones from their
-first report) and the name in the log lines.  The lock is the guard's: the
-nodes read the guard's sizes from other threads (``state_sizes``).
+first report) and the name in the log lines.  The lock is the guard's: a
+frontend admits on Zenoh threads while its worker tracks and expires drones.
 """
 
 from __future__ import annotations
@@ -51,6 +51,11 @@ class TelemetryGate:
                 self.who, why, n, uid,
             )  # fmt: skip
         return False
+
+    def count(self, reason: str) -> None:
+        """A drop the node decided itself (a frontend's full backlog: ``overload``)."""
+        with self.lock:
+            self._drops[reason] += 1
 
     def take_drops(self) -> Counter[str]:
         """The drops counted since the last call (the node merges them into its status)."""
