@@ -126,7 +126,8 @@ class Frontend:
         #: area -> {member key: (node, role, term)}
         self._members: dict[str, dict[str, tuple[str, str, int]]] = {}
         self._max_term: dict[str, int] = {}
-        self._publishers: dict[str, zenoh.Publisher] = {}
+        #: uid -> its command key, for tracked drones (behind ``_pub_lock``).
+        self._cmd_keys: dict[str, zenoh.KeyExpr] = {}
         self._pub_lock = threading.Lock()
         self._fanout: queue.SimpleQueue[bytes | None] = queue.SimpleQueue()
         # Tracked drones and their buckets (the worker's; behind the gate's lock).
@@ -285,9 +286,8 @@ class Frontend:
             for uid in gone:
                 self._serves.pop(uid, None)
         with self._pub_lock:
-            pubs = [p for u in gone if (p := self._publishers.pop(u, None)) is not None]
-        for pub in pubs:
-            pub.undeclare()
+            for uid in gone:
+                self._cmd_keys.pop(uid, None)
         for uid in gone:
             self._latest.pop(uid, None)
             self._rt_pending.pop(uid, None)
@@ -306,7 +306,7 @@ class Frontend:
             sizes.update(serves=len(self._serves), areas_seen=len(self._max_term))
         sizes.update(
             latest=len(self._latest), rt_pending=len(self._rt_pending),
-            publishers=len(self._publishers), inbox=self._inbox.qsize(),
+            cmd_keys=len(self._cmd_keys), inbox=self._inbox.qsize(),
         )  # fmt: skip
         return sizes
 
@@ -816,20 +816,20 @@ class Frontend:
         self.served["command_batches"] += 1
 
     def _publish(self, uid: str, payload: bytes) -> None:
-        if uid not in self._guard:
-            # Not (or no longer) tracked: a plain put, so no publisher is kept for it.
-            self.session.put(
-                keys.drone_command(uid), payload, congestion_control=zenoh.CongestionControl.BLOCK
-            )
-            return
-        with self._pub_lock:
-            pub = self._publishers.get(uid)
-            if pub is None:
-                pub = self.session.declare_publisher(
-                    keys.drone_command(uid), congestion_control=zenoh.CongestionControl.BLOCK
-                )
-                self._publishers[uid] = pub
-        pub.put(payload)
+        # A plain put on a cached key, never a publisher per drone: with thousands of
+        # publishers declared, every other put and declaration of the session cost
+        # O(publishers) (1.6 ms a put with 3,000 declared, against 6 us with none).
+        key = None
+        if uid in self._guard:
+            with self._pub_lock:
+                key = self._cmd_keys.get(uid)
+                if key is None:
+                    key = self._cmd_keys[uid] = zenoh.KeyExpr(keys.drone_command(uid))
+        self.session.put(
+            keys.drone_command(uid) if key is None else key,
+            payload,
+            congestion_control=zenoh.CongestionControl.BLOCK,
+        )
 
     def _status(self) -> StatusReply:
         self.drops.update(self._gate.take_drops())
