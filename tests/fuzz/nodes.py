@@ -115,11 +115,12 @@ def ask(node: Any, kind: str, key: str, payload: bytes | None) -> FakeQuery:
 
 def tel(node: Any, key: str, payload: bytes) -> None:
     """A telemetry put as the node's subscriber gets it: admitted from the key, then handled."""
-    if node._admit_telemetry(key):
+    uid = node._admit_telemetry(key)
+    if uid is not None:
         if isinstance(node, ServiceNode):
-            node._handle(("tel", key, payload, time.monotonic()))
+            node._handle(("tel", uid, payload, time.monotonic()))
         else:
-            node._handle(("tel", key, payload))
+            node._handle(("tel", uid, payload))
 
 
 def assert_service_serves(node: ServiceNode, session: FakeSession) -> None:

@@ -116,7 +116,7 @@ def test_cap_refuses_registrations_clearly() -> None:
         codes.append(ErrorReply.decode(q.errors[0]).code if q.errors else "ok")
     assert codes[:MAX_TRACKED] == ["ok"] * MAX_TRACKED
     assert set(codes[MAX_TRACKED:]) == {"full"}
-    assert len(node._guard) == MAX_TRACKED
+    assert len(node._gate) == MAX_TRACKED
 
 
 def test_query_object_without_payload_is_answered() -> None:

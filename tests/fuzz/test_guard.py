@@ -100,7 +100,7 @@ def test_service_node_forgets_silent_drones_and_frees_their_state() -> None:
     assert node.state_sizes()["tracked"] == node.state_sizes()["area_rows"] == 2
     # No sooner than the core declares a drone lost (it could come back until then).
     expiry = max(SILENT_EXPIRY_S, node._area.config.lost_after_s)
-    assert node._guard.expiry_s == expiry
+    assert node._gate.guard.expiry_s == expiry
     node._t0 -= expiry + 1.0  # the service clock jumps on: d1 fell silent
     node._next_expiry_s = 0.0
     p2 = tuple(float(x) for x in WPS["d2"][0])
@@ -111,7 +111,7 @@ def test_service_node_forgets_silent_drones_and_frees_their_state() -> None:
     # d2, which had not taken off yet, stays.
     assert sizes["tracked"] == sizes["seq"] == sizes["rt_phase"] == sizes["cmd_keys"] == 1
     assert sizes["area_rows"] == 1
-    assert node.served["expired"] == 1 and "d1" not in node._guard
+    assert node.served["expired"] == 1 and "d1" not in node._gate
     # Forgotten: its reports are now an unknown drone's, until it registers again.
     tel(node, keys.drone_telemetry("d1"), Telemetry("d1", 2, 40.0, P, (0.0,) * 3).encode())
     assert node._status().drops["unknown_uid"] == 1

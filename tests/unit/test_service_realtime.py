@@ -86,7 +86,8 @@ def test_of_a_drones_waiting_reports_real_time_decodes_only_the_newest(monkeypat
     a, b = "aatc/drone/a/telemetry", "aatc/drone/b/telemetry"
     waiting = [_Sample(a, b"a1"), _Sample(b, b"b1"), _Sample(a, b"a2"), _Sample(a, b"a3")]
     node, handled = _pulled("realtime", waiting, monkeypatch)
-    assert handled == [(a, b"a3"), (b, b"b1")]
+    # Handled by the uid their key names, parsed once.
+    assert handled == [("a", b"a3"), ("b", b"b1")]
     assert node.served["superseded"] == 2
     # Lockstep keeps every report: the bench's ingest waits for exact seqs.
     node, handled = _pulled("lockstep", waiting, monkeypatch)

@@ -173,15 +173,6 @@ class Frontend:
             for th in self._threads:
                 th.start()
 
-    @property
-    def _guard(self) -> DroneGuard:
-        """The gate's guard: the node tracks, expires and checks drones through it."""
-        return self._gate.guard
-
-    @property
-    def _guard_lock(self) -> threading.Lock:
-        return self._gate.lock
-
     def close(self) -> None:
         self._stop.set()
         self._inbox.put(None)
@@ -242,19 +233,19 @@ class Frontend:
         )
         # Cached for tracked drones only: made-up uids in a batch allocate nothing.
         with self._view_lock:
-            if fes == sorted(self._frontends) and uid in self._guard:
+            if fes == sorted(self._frontends) and uid in self._gate:
                 self._serves[uid] = best == self.node_id
         return best == self.node_id
 
     def _on_telemetry_sample(self, sample: zenoh.Sample) -> None:
         try:
-            key = str(sample.key_expr)
-            if not self._admit_telemetry(key):
+            uid = self._admit_telemetry(str(sample.key_expr))
+            if uid is None:
                 return
             if self._inbox.qsize() >= MAX_BACKLOG:
                 self._gate.count("overload")
                 return
-            self._inbox.put(("tel", key, sample.payload.to_bytes()))
+            self._inbox.put(("tel", uid, sample.payload.to_bytes()))
         except Exception:  # never raise into Zenoh
             log.exception("frontend %s: telemetry callback failed", self.node_id)
 
@@ -262,8 +253,9 @@ class Frontend:
         """The clock of rate limits and expiry: the session's in real time, else the ticks."""
         return self._service_time() if self._clock == "realtime" else self._last_t
 
-    def _admit_telemetry(self, key: str) -> bool:
-        """From the key alone: is this report worth decoding? Counts the drop if not."""
+    def _admit_telemetry(self, key: str) -> str | None:
+        """From the key alone: the drone's uid if its report is worth decoding, else None
+        (the drop counted)."""
         return self._gate.admit(key, self._clock_s(), limit=self._clock == "realtime")
 
     def _drop(self, exc: WireError) -> None:
@@ -278,8 +270,7 @@ class Frontend:
     def _expire(self) -> None:
         """Forget the drones silent too long, and free all their state."""
         now = self._clock_s()
-        with self._guard_lock:
-            gone = self._guard.expire(now)
+        gone = self._gate.expire(now)
         if not gone:
             return
         with self._view_lock:
@@ -294,14 +285,13 @@ class Frontend:
         self.served["expired"] += len(gone)
         log.warning(
             "frontend %s: %d drone(s) silent for %g s forgotten: %s",
-            self.node_id, len(gone), self._guard.expiry_s,
+            self.node_id, len(gone), self._gate.guard.expiry_s,
             ", ".join(repr(u) for u in gone[:5]) + (", ..." if len(gone) > 5 else ""),
         )  # fmt: skip
 
     def state_sizes(self) -> dict[str, int]:
         """Sizes of every per-drone structure (bounded: the fuzzers check it)."""
-        with self._guard_lock:
-            sizes = self._guard.sizes()
+        sizes = self._gate.sizes()
         with self._view_lock:
             sizes.update(serves=len(self._serves), areas_seen=len(self._max_term))
         sizes.update(
@@ -375,37 +365,34 @@ class Frontend:
             log.exception("frontend %s: internal error on a %s query", self.node_id, kind)
             query.reply_err(ErrorReply("internal", f"internal error: {exc}").encode())
 
-    def _on_telemetry(self, key: str, payload: bytes) -> None:
+    def _on_telemetry(self, key_uid: str, payload: bytes) -> None:
+        """A report admitted from its key (``key_uid``, the drone its key names)."""
         now = self._clock_s()
         try:
             msg = Telemetry.decode(payload)
-            if keys.uid_from_key(key) != msg.uid:
-                raise WireError("uid_mismatch", f"telemetry.uid {msg.uid!r} does not match {key}")
-            with self._guard_lock:
-                if msg.uid not in self._guard and not self._guard.track(msg.uid, now, True):
-                    raise WireError(
-                        "full", f"telemetry from {msg.uid!r}: this frontend tracks its limit of "
-                        f"{self._guard.max_tracked} drones",
-                    )  # fmt: skip
-                late = (
-                    self._guard.check_time(msg.uid, msg.t, now)
-                    if self._clock == "realtime"
-                    else None
+            if key_uid != msg.uid:
+                raise WireError(
+                    "uid_mismatch",
+                    f"telemetry.uid {msg.uid!r} does not match the key's uid {key_uid!r}",
                 )
-            if late is not None:
-                raise WireError(*late)
+            last = self._latest.get(msg.uid)
+            newer = last is None or msg.seq > last.seq
+            # Tracks a new drone, checks the report's time; a replay does not keep it alive.
+            why = self._gate.accept(
+                msg.uid, msg.t, now, check_time=self._clock == "realtime", seen=newer
+            )
+            if why is not None:
+                raise WireError(*why)
         except WireError as exc:
             self._drop(exc)
             return
-        last = self._latest.get(msg.uid)
-        if last is None or msg.seq > last.seq:
+        if newer:
             self._latest[msg.uid] = msg
-            with self._guard_lock:
-                self._guard.seen(msg.uid, msg.t, now)
             if self._clock == "realtime" and self._fans_out(msg.uid):
                 # Stamped on the service clock at arrival, like the dev node does.
                 self._rt_pending[msg.uid] = (msg, self._service_time())
         else:
+            assert last is not None
             self.drops["replayed_seq" if msg.seq == last.seq else "out_of_order_seq"] += 1
         self.served["telemetry"] += 1
 
@@ -571,8 +558,7 @@ class Frontend:
     def _set_session(self, epoch: int, clock: str) -> None:
         if epoch > self._epoch:
             # A new session: drones register again in it, so forget them all.
-            with self._guard_lock:
-                self._guard.clear()
+            self._gate.clear()
             self._latest.clear()
             with self._view_lock:
                 self._serves = {}
@@ -596,10 +582,9 @@ class Frontend:
         self._set_session(epoch, clock)
 
     def _on_register(self, key: str, payload: bytes) -> bytes:
-        with self._guard_lock:
-            why = self._guard.admit_register(
-                keys.uid_from_key(key), self._clock_s(), limit=self._clock == "realtime"
-            )
+        why = self._gate.admit_register(
+            keys.uid_from_key(key), self._clock_s(), limit=self._clock == "realtime"
+        )
         if why is not None:
             raise WireError(*why)
         req = RegisterRequest.decode(payload)
@@ -820,7 +805,7 @@ class Frontend:
         # publishers declared, every other put and declaration of the session cost
         # O(publishers) (1.6 ms a put with 3,000 declared, against 6 us with none).
         key = None
-        if uid in self._guard:
+        if uid in self._gate:
             with self._pub_lock:
                 key = self._cmd_keys.get(uid)
                 if key is None:

@@ -135,7 +135,7 @@ class ServiceNode:
         )
         #: A drone is forgotten no sooner than its core declares it lost: until then it
         #: may come back, and the core would refuse it a new registration.
-        self._expiry_floor_s = self._guard.expiry_s
+        self._expiry_floor_s = self._gate.guard.expiry_s
         self._drop_log = DropLog()
         self._next_expiry_s = 0.0
         self._seq = SeqFilter()
@@ -187,10 +187,14 @@ class ServiceNode:
         if start_worker:
             self._thread.start()
 
-    def _admit_telemetry(self, key: str) -> bool:
-        """From the key alone: is this report worth decoding? Counts the drop if not."""
-        if self._area is None:
-            return True  # the worker says why: no environment loaded
+    def _admit_telemetry(self, key: str) -> str | None:
+        """From the key alone: the drone's uid if its report is worth decoding, else None
+        (the drop counted)."""
+        if self._area is None:  # the worker says why: no environment loaded
+            uid = keys.uid_from_key(key)
+            if uid is None:
+                self._drop(WireError("bad_key", f"telemetry on {key!r}: the key names no drone"))
+            return uid
         return self._gate.admit(key, self._clock_s(), limit=self._clock == "realtime")
 
     def _clock_s(self) -> float:
@@ -198,15 +202,6 @@ class ServiceNode:
         if self._clock == "realtime":
             return self._now()
         return max(float(self._last_tick), 0.0)
-
-    @property
-    def _guard(self) -> DroneGuard:
-        """The gate's guard: the node tracks, expires and checks drones through it."""
-        return self._gate.guard
-
-    @property
-    def _guard_lock(self) -> threading.Lock:
-        return self._gate.lock
 
     def close(self, timeout_s: float = 5.0) -> None:
         self._stop.set()
@@ -275,14 +270,14 @@ class ServiceNode:
             return 0
         arrived = time.monotonic()
         admit = self._admit_telemetry
-        keyed = [(key, smp) for smp in samples if admit(key := str(smp.key_expr))]
+        keyed = [(uid, smp) for smp in samples if (uid := admit(str(smp.key_expr))) is not None]
         if self._clock == "realtime":
-            newest = {key: smp for key, smp in keyed}
+            newest = {uid: smp for uid, smp in keyed}
             self.served["superseded"] += len(keyed) - len(newest)
             keyed = list(newest.items())
-        for key, smp in keyed:
+        for uid, smp in keyed:
             try:
-                self._on_telemetry(key, smp.payload.to_bytes(), arrived)
+                self._on_telemetry(uid, smp.payload.to_bytes(), arrived)
             except Exception:  # one bad report must not cost the others
                 self.errors["internal"] += 1
                 log.exception("service node %s: internal error (still serving)", self.node_id)
@@ -386,7 +381,7 @@ class ServiceNode:
                     ).encode()
                 )
         self._area = Area(env, constants=constants)
-        self._guard.expiry_s = max(self._expiry_floor_s, self._area.config.lost_after_s)
+        self._gate.guard.expiry_s = max(self._expiry_floor_s, self._area.config.lost_after_s)
         self._env_name = scenario.name
         self._clock = req.clock
         self._session_no += 1
@@ -398,8 +393,7 @@ class ServiceNode:
         self._rt_label.clear()
         self._rt_label_arr.clear()
         self._rt_due.clear()
-        with self._guard_lock:
-            self._guard.clear()
+        self._gate.clear()
         self._cmd_keys.clear()
         # Forget command seqs too, but never let a drone's next one go back.
         self._cmd_seq_base = max(self._cmd_seq_base, *self._cmd_seq.values(), 0)
@@ -422,10 +416,7 @@ class ServiceNode:
         area = self._need_area()
         key_uid = keys.uid_from_key(key)
         # Rate limit and capacity first, from the key: a registration flood costs no decoding.
-        with self._guard_lock:
-            why = self._guard.admit_register(
-                key_uid, self._clock_s(), limit=self._clock == "realtime"
-            )
+        why = self._gate.admit_register(key_uid, self._clock_s(), limit=self._clock == "realtime")
         if why is not None:
             raise WireError(*why)
         req = RegisterRequest.decode(payload)
@@ -454,9 +445,8 @@ class ServiceNode:
             # The core's message names the drone and the problem; pass it on as it is,
             # so a bench over Zenoh reports exactly what one in process does.
             raise WireError("refused", res.message)
-        with self._guard_lock:
-            tracked = self._guard.track(req.uid, self._clock_s())
-        if not tracked:  # admit_register checked the room; only a race gets here
+        # admit_register checked the room; only a race gets here
+        if not self._gate.track(req.uid, self._clock_s()):
             raise WireError("full", f"register from {req.uid!r}: this node tracks its limit")
         self._seq.reset(req.uid)
         self._pending.pop(req.uid, None)
@@ -472,10 +462,10 @@ class ServiceNode:
         self.drops[exc.code] += 1
         self._log_bad("telemetry dropped", exc, self.drops[exc.code])
 
-    def _on_telemetry(self, key: str, payload: bytes, arrived: float) -> None:
+    def _on_telemetry(self, key_uid: str, payload: bytes, arrived: float) -> None:
+        """A report admitted from its key (``key_uid``, the drone its key names)."""
         try:
             msg = Telemetry.decode(payload)
-            key_uid = keys.uid_from_key(key)
             if key_uid != msg.uid:
                 raise WireError(
                     "uid_mismatch",
@@ -483,7 +473,7 @@ class ServiceNode:
                 )
             if self._area is None:
                 raise WireError("not_ready", f"telemetry from {msg.uid!r}: no environment loaded")
-            if msg.uid not in self._guard:
+            if msg.uid not in self._gate:
                 raise WireError("unknown_uid", f"telemetry from {msg.uid!r}: drone not registered")
             why = self._seq.check(msg.uid, msg.seq)
             if why is not None:
@@ -492,17 +482,15 @@ class ServiceNode:
                     f"telemetry from {msg.uid!r}: seq {msg.seq} is not above the last accepted "
                     f"{self._seq.last(msg.uid)}",
                 )
-            if self._clock == "realtime":
-                with self._guard_lock:
-                    late = self._guard.check_time(msg.uid, msg.t, arrived - self._t0)
-                if late is not None:
-                    raise WireError(*late)
+            late = self._gate.accept(
+                msg.uid, msg.t, arrived - self._t0, check_time=self._clock == "realtime"
+            )
+            if late is not None:
+                raise WireError(*late)
         except WireError as exc:
             self._drop(exc)
             return
         self._seq.accept(msg.uid, msg.seq)
-        with self._guard_lock:
-            self._guard.seen(msg.uid, msg.t, arrived - self._t0)
         self.served["telemetry"] += 1
         # The latest report per drone is what the next tick uses.
         self._pending[msg.uid] = (msg, arrived - self._t0)
@@ -546,7 +534,7 @@ class ServiceNode:
         self._check_session(req.session)
         if self._barrier is not None:
             raise WireError("busy", "another lockstep ingest is still waiting for its telemetry")
-        unknown = [u for u, _ in req.expect if u not in self._guard]
+        unknown = [u for u, _ in req.expect if u not in self._gate]
         if unknown:
             raise WireError("unknown_uid", f"lockstep_ingest.exp: not registered: {unknown[:5]}")
         self._barrier = (query, req, time.monotonic() + self.ingest_deadline_s)
@@ -693,8 +681,7 @@ class ServiceNode:
 
     def _expire(self, now: float) -> None:
         """Real time: forget the drones silent too long, and free all their state."""
-        with self._guard_lock:
-            gone = self._guard.expire(now)
+        gone = self._gate.expire(now)
         if not gone:
             return
         for uid in gone:
@@ -704,7 +691,7 @@ class ServiceNode:
         self.served["expired"] += len(gone)
         log.warning(
             "service node %s: %d drone(s) silent for %g s forgotten (register again to fly): %s",
-            self.node_id, len(gone), self._guard.expiry_s,
+            self.node_id, len(gone), self._gate.guard.expiry_s,
             ", ".join(repr(u) for u in gone[:5]) + (", ..." if len(gone) > 5 else ""),
         )  # fmt: skip
 
@@ -720,8 +707,7 @@ class ServiceNode:
 
     def state_sizes(self) -> dict[str, int]:
         """Sizes of every per-drone structure (bounded: the fuzzers check it)."""
-        with self._guard_lock:
-            sizes = self._guard.sizes()
+        sizes = self._gate.sizes()
         sizes.update(
             seq=len(self._seq), pending=len(self._pending), rt_phase=len(self._rt_phase),
             rt_due=len(self._rt_due), cmd_keys=len(self._cmd_keys), cmd_seq=len(self._cmd_seq),
@@ -733,8 +719,7 @@ class ServiceNode:
 
     def _status(self) -> StatusReply:
         self.drops.update(self._gate.take_drops())
-        with self._guard_lock:
-            tracked = tuple(self._guard.tracked())
+        tracked = tuple(self._gate.tracked())
         drones: dict[str, int] = {}
         if self._area is not None and tracked:
             # One array pass: a status query must not stall the real-time worker.
