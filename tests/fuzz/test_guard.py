@@ -153,6 +153,49 @@ def test_frontend_limits_and_expires_drones() -> None:
     assert fe.served["expired"] == 1
 
 
+def test_real_time_frontends_share_the_drones_and_lockstep_ones_keep_all() -> None:
+    fe, _ = frontend("realtime")
+    uids = [f"d{i}" for i in range(40)]
+
+    def report_all(seq: int) -> None:
+        now = fe._service_time()
+        for uid in uids:
+            tel(fe, keys.drone_telemetry(uid), Telemetry(uid, seq, now, P, (0.0,) * 3).encode())
+
+    with fe._view_lock:
+        fe._frontends, fe._serves = {"fe-1", "fe-2"}, {}
+    report_all(1)
+    mine = {u for u in uids if fe._fans_out(u)}
+    assert 0 < len(mine) < len(uids)  # rendezvous hashing splits them
+    # Only its own drones are decoded and tracked here; the others are left to fe-2.
+    assert set(fe._latest) == mine and fe.state_sizes()["tracked"] == len(mine)
+    assert set(fe._rt_pending) == mine
+    q = FakeQuery(keys.STATUS, b"")
+    fe._handle(("q", "status", q))
+    st = StatusReply.decode(q.replies[0])
+    assert st.served["elsewhere"] == len(uids) - len(mine) and not st.drops
+    # fe-2 dies: fe-1 takes every drone from its next report.
+    with fe._view_lock:
+        fe._frontends, fe._serves = {"fe-1"}, {}
+    report_all(2)
+    assert set(fe._latest) == set(uids)
+    # fe-2 is back, and every drone falls silent here: those fe-2 serves again were
+    # handed over, not lost, and only the others are logged as silent.
+    with fe._view_lock:
+        fe._frontends, fe._serves = {"fe-1", "fe-2"}, {}
+    fe._epoch -= int((SILENT_EXPIRY_S + 1.0) * 1000)
+    fe._expire()
+    assert fe.served["handed_over"] == len(uids) - len(mine)
+    assert fe.served["expired"] == len(mine)
+    # Lockstep: the bench may ask any frontend to ingest every drone, so each keeps all.
+    fe, _ = frontend("lockstep")
+    with fe._view_lock:
+        fe._frontends, fe._serves = {"fe-1", "fe-2"}, {}
+    for uid in uids:
+        tel(fe, keys.drone_telemetry(uid), Telemetry(uid, 1, 1.0, P, (0.0,) * 3).encode())
+    assert set(fe._latest) == set(uids)
+
+
 def test_frontend_drops_bad_session_announcements() -> None:
     fe, _ = frontend("lockstep")
     epoch = fe._epoch

@@ -12,15 +12,20 @@ def _gate(new: bool = False, **guard: float) -> TelemetryGate:
     return TelemetryGate(DroneGuard(**guard), "test node", new=new)  # type: ignore[arg-type]
 
 
-def test_admit_gives_the_uid_of_a_tracked_drone_and_counts_the_others() -> None:
+def _uid(uid: str) -> str | None:
+    """The uid as a node reads it from the drone's telemetry key."""
+    return keys.uid_from_key(keys.drone_telemetry(uid))
+
+
+def test_admit_passes_a_tracked_drone_and_counts_the_others() -> None:
     gate = _gate()
     gate.track("d1", 0.0)
-    assert gate.admit(keys.drone_telemetry("d1"), 0.0, limit=True) == "d1"
+    assert gate.admit(_uid("d1"), 0.0, limit=True) == "d1"
     # A uid a key has to escape comes back as it was registered.
     gate.track("a/b c", 0.0)
-    assert gate.admit(keys.drone_telemetry("a/b c"), 0.0, limit=True) == "a/b c"
-    assert gate.admit(keys.drone_telemetry("stranger"), 0.0, limit=True) is None
-    assert gate.admit("aatc/not/a/drone/key", 0.0, limit=True) is None
+    assert gate.admit(_uid("a/b c"), 0.0, limit=True) == "a/b c"
+    assert gate.admit(_uid("stranger"), 0.0, limit=True) is None
+    assert gate.admit(keys.uid_from_key("aatc/not/a/drone/key"), 0.0, limit=True) is None
     assert gate.take_drops() == {"unknown_uid": 1, "bad_key": 1}
     assert gate.take_drops() == {}
 
@@ -28,7 +33,7 @@ def test_admit_gives_the_uid_of_a_tracked_drone_and_counts_the_others() -> None:
 def test_admit_rate_limits_in_real_time_only() -> None:
     gate = _gate(telemetry_rate_per_s=1.0, telemetry_burst=2.0)
     gate.track("d1", 0.0)
-    key = keys.drone_telemetry("d1")
+    key = _uid("d1")
     assert [gate.admit(key, 0.0, limit=True) for _ in range(3)] == ["d1", "d1", None]
     assert gate.take_drops() == {"rate_limited": 1}
     assert all(gate.admit(key, 0.0, limit=False) == "d1" for _ in range(5))

@@ -3,9 +3,12 @@
 ``aatc frontend --config deploy/cluster.local.json5 [--node fe-1]``
 
 Drones and the bench speak the same protocol to the cluster as to a dev node
-(``docs/protocol.md``); the frontends serve it.  Every frontend subscribes
-to all telemetry and keeps each drone's latest report, so any frontend can
-answer any query and a frontend's death loses nothing:
+(``docs/protocol.md``); the frontends serve it.  Each drone is served by one
+live frontend, chosen by rendezvous hashing.  In lockstep every frontend
+keeps every drone's latest report, so any frontend can answer the bench's
+ingest.  In real time a frontend decodes only the reports of the drones it
+serves, so frontends share the load (horizontal scaling); when one dies, the
+others take its drones over from their next report, within a second:
 
 * ``aatc/drone/<uid>/register``: the area owning the start position plans
   the route (both members of its pair are asked; the active's answer wins);
@@ -123,6 +126,8 @@ class Frontend:
         self._frontends: set[str] = {node_id}
         #: uid -> whether this frontend serves it, for the current set of frontends.
         self._serves: dict[str, bool] = {}
+        #: Real time: reports left to the frontend that serves their drone.
+        self._elsewhere = 0
         #: area -> {member key: (node, role, term)}
         self._members: dict[str, dict[str, tuple[str, str, int]]] = {}
         self._max_term: dict[str, int] = {}
@@ -231,9 +236,12 @@ class Frontend:
         best = max(
             fes, key=lambda fe: hashlib.blake2b(f"{fe}|{uid}".encode(), digest_size=8).digest()
         )
-        # Cached for tracked drones only: made-up uids in a batch allocate nothing.
+        # Cached for tracked drones, and for others (the drones another frontend serves in
+        # real time, never tracked here) while the cache is below the tracking cap.
         with self._view_lock:
-            if fes == sorted(self._frontends) and uid in self._gate:
+            if fes == sorted(self._frontends) and (
+                uid in self._gate or len(self._serves) < self._gate.guard.max_tracked
+            ):
                 self._serves[uid] = best == self.node_id
         return best == self.node_id
 
@@ -254,9 +262,14 @@ class Frontend:
         return self._service_time() if self._clock == "realtime" else self._last_t
 
     def _admit_telemetry(self, key: str) -> str | None:
-        """From the key alone: the drone's uid if its report is worth decoding, else None
-        (the drop counted)."""
-        return self._gate.admit(key, self._clock_s(), limit=self._clock == "realtime")
+        """From the key alone: the drone's uid if its report is worth decoding here, else
+        None (a drop counted, or a drone another frontend serves in real time)."""
+        uid = keys.uid_from_key(key)
+        realtime = self._clock == "realtime"
+        if realtime and uid is not None and not self._fans_out(uid):
+            self._elsewhere += 1  # a statistic: a lost update between threads is harmless
+            return None
+        return self._gate.admit(uid, self._clock_s(), limit=realtime)
 
     def _drop(self, exc: WireError) -> None:
         self.drops[exc.code] += 1
@@ -273,6 +286,8 @@ class Frontend:
         gone = self._gate.expire(now)
         if not gone:
             return
+        # Real time: a drone another frontend took over (one joined) is silent only here.
+        handed = {u for u in gone if not self._fans_out(u)} if self._clock == "realtime" else set()
         with self._view_lock:
             for uid in gone:
                 self._serves.pop(uid, None)
@@ -282,12 +297,15 @@ class Frontend:
         for uid in gone:
             self._latest.pop(uid, None)
             self._rt_pending.pop(uid, None)
-        self.served["expired"] += len(gone)
-        log.warning(
-            "frontend %s: %d drone(s) silent for %g s forgotten: %s",
-            self.node_id, len(gone), self._gate.guard.expiry_s,
-            ", ".join(repr(u) for u in gone[:5]) + (", ..." if len(gone) > 5 else ""),
-        )  # fmt: skip
+        self.served["handed_over"] += len(handed)
+        silent = [u for u in gone if u not in handed]
+        self.served["expired"] += len(silent)
+        if silent:
+            log.warning(
+                "frontend %s: %d drone(s) silent for %g s forgotten: %s",
+                self.node_id, len(silent), self._gate.guard.expiry_s,
+                ", ".join(repr(u) for u in silent[:5]) + (", ..." if len(silent) > 5 else ""),
+            )  # fmt: skip
 
     def state_sizes(self) -> dict[str, int]:
         """Sizes of every per-drone structure (bounded: the fuzzers check it)."""
@@ -823,7 +841,7 @@ class Frontend:
         return StatusReply(
             self.node_id, 0, self._clock, None, self._epoch, 0.0,
             {f"area:{a}": n for a, n in sorted(members.items())},
-            dict(self.drops), {}, dict(self.served),
+            dict(self.drops), {}, dict(self.served, elsewhere=self._elsewhere),
         )  # fmt: skip
 
 

@@ -20,7 +20,6 @@ import threading
 import time
 from collections import Counter
 
-from aatc.wire import keys
 from aatc.wire.guard import DroneGuard, DropLog
 
 __all__ = ["TelemetryGate"]
@@ -46,10 +45,9 @@ class TelemetryGate:
 
     # --- reports ------------------------------------------------------------------------
 
-    def admit(self, key: str, now_s: float, limit: bool) -> str | None:
-        """The uid on ``key`` if its report is worth decoding, else None (the drop counted
-        and, rarely, logged)."""
-        uid = keys.uid_from_key(key)
+    def admit(self, uid: str | None, now_s: float, limit: bool) -> str | None:
+        """``uid`` (as a report's key names it, None for a key that names no drone) if its
+        report is worth decoding, else None (the drop counted and, rarely, logged)."""
         with self._lock:
             why = self.guard.admit_telemetry(uid, now_s, new=self.new, limit=limit)
             if why is None:

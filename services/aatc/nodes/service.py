@@ -190,12 +190,12 @@ class ServiceNode:
     def _admit_telemetry(self, key: str) -> str | None:
         """From the key alone: the drone's uid if its report is worth decoding, else None
         (the drop counted)."""
+        uid = keys.uid_from_key(key)
         if self._area is None:  # the worker says why: no environment loaded
-            uid = keys.uid_from_key(key)
             if uid is None:
                 self._drop(WireError("bad_key", f"telemetry on {key!r}: the key names no drone"))
             return uid
-        return self._gate.admit(key, self._clock_s(), limit=self._clock == "realtime")
+        return self._gate.admit(uid, self._clock_s(), limit=self._clock == "realtime")
 
     def _clock_s(self) -> float:
         """The service clock for rate limits: real time, else the last lockstep tick."""
