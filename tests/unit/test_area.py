@@ -208,3 +208,43 @@ def test_forgetting_frees_the_rows_of_landed_and_lost_drones_and_keeps_the_other
     cap = len(area._pos)
     _register(area, "a", (0, 0), (30, 0))
     assert len(area) == 3 and len(area._pos) == cap
+
+
+def test_the_flat_routes_follow_every_change_of_route_without_a_rebuild_each(boxed) -> None:
+    from aatc.service.area import Route
+
+    area = _area(boxed)
+    uids = [f"r{i}" for i in range(12)]
+    for i, uid in enumerate(uids):
+        assert _register(area, uid, (0, 40 * i - 300), (1000, 40 * i - 300)).accepted
+    area._ensure_flat()
+    rng = np.random.default_rng(3)
+    rebuilds = 0
+    for step in range(300):
+        row = int(rng.integers(len(uids)))
+        k = int(rng.integers(2, 9))
+        pts = rng.normal(size=(k, 3)) * 100
+        goal = np.zeros(k, bool)
+        goal[-1] = True
+        route = None if step % 17 == 0 else Route(pts, goal, rng.random(k), pts + 1000)
+        was_dirty = area._flat_dirty
+        area._set_route(row, route)
+        rebuilds += (not was_dirty) and area._flat_dirty
+        area._ensure_flat()
+        # Every row reads exactly its own route out of the flat arrays.
+        for r, rt in enumerate(area._routes):
+            a, n = area._flat_start[r], area._flat_len[r]
+            if rt is None:
+                assert n == 0
+                continue
+            assert n == len(rt.points_m)
+            assert np.array_equal(area._flat_pts[a : a + n], rt.points_m)
+            assert np.array_equal(area._flat_lla[a : a + n], rt.points_lla)
+            assert np.array_equal(area._flat_goal[a : a + n], rt.is_goal)
+            assert np.array_equal(area._flat_rem[a : a + n], rt.goal_rem_m)
+    # Dead points are reclaimed now and then, not after every change.
+    assert 1 <= rebuilds <= 30
+    # A row allocated since (a halo drone, no route yet) reads as having none.
+    row = area._allocate("newcomer")
+    area._ensure_flat()
+    assert area._flat_len[row] == 0

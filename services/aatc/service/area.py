@@ -179,10 +179,9 @@ class Area:
         self._rogue[row] = False
         self._rogue_count[row] = 0
         self._last_replan[row] = reg.time_s
-        self._routes[row] = route
+        self._set_route(row, route)
         self._route_ver[row] += 1
         self._wp[row] = 1
-        self._flat_dirty = True
         self._cls[row] = self._class_index.get(reg.drone_class, 0)
         if reg.drone_class is not None and not self._cls[row]:
             # Flown anyway, with the default set: say so in the reply and the log.
@@ -422,10 +421,9 @@ class Area:
             lla = np.asarray(rec["route"], dtype=np.float64).reshape(-1, 3)
             is_goal = np.asarray(rec["goal"], dtype=bool).reshape(len(lla))
             pts = self.env.frame.to_local(lla[:, 0], lla[:, 1], lla[:, 2])
-            self._routes[row] = Route(pts, is_goal, _goal_remaining(pts, is_goal), lla)
+            self._set_route(row, Route(pts, is_goal, _goal_remaining(pts, is_goal), lla))
             self._wp[row] = min(max(int(rec["wp"]), 1), len(lla) - 1)
             self._route_ver[row] = int(rec["ver"][0])
-            self._flat_dirty = True
         self._last_replan[row] = float(rec["last_replan"])
         self._cls[row] = self._class_index.get(rec.get("cls"), 0)
         if status == DroneStatus.NO_ROUTE and self._routes[row] is not None:
@@ -613,9 +611,43 @@ class Area:
         lla = self.env.frame.to_lnglatalt(points)
         return Route(points, is_goal, _goal_remaining(points, is_goal), lla), "ok", ""
 
+    def _set_route(self, row: int, route: Route | None) -> None:
+        """``row``'s new route, taken into the flat arrays at their end.
+
+        Rebuilding every route's flat arrays after each change cost a tick
+        O(all routes) per registration or replan (at 10,000 drones the worker
+        spent much of its time there while drones registered).  A route now
+        goes in at the end of the flat arrays and its old points are left
+        dead; the arrays are rebuilt only once the dead points outnumber the
+        live ones, so a change costs O(its route), amortised.
+        """
+        self._routes[row] = route
+        if self._flat_dirty:
+            return  # the next ``_ensure_flat`` rebuilds from ``_routes``
+        self._flat_rows(row + 1)
+        self._flat_dead += int(self._flat_len[row])
+        self._flat_len[row] = 0
+        k = 0 if route is None else len(route.points_m)
+        if not k:
+            return
+        if self._flat_used + k > len(self._flat_pts):
+            if self._flat_dead > self._flat_used - self._flat_dead:
+                self._flat_dirty = True
+                return
+            self._flat_grow(2 * (self._flat_used + k))
+        a, b = self._flat_used, self._flat_used + k
+        assert route is not None
+        self._flat_pts[a:b] = route.points_m
+        self._flat_lla[a:b] = route.points_lla
+        self._flat_goal[a:b] = route.is_goal
+        self._flat_rem[a:b] = route.goal_rem_m
+        self._flat_start[row], self._flat_len[row] = a, k
+        self._flat_used = b
+
     def _ensure_flat(self) -> None:
-        """Concatenate every route into flat arrays (only after a change)."""
+        """Every route in flat arrays (``_set_route`` keeps them; rebuilt after bulk changes)."""
         if not self._flat_dirty:
+            self._flat_rows(len(self._uids))
             return
         n = len(self._uids)
         lens = np.array([len(r.points_m) if r is not None else 0 for r in self._routes], np.int64)
@@ -629,11 +661,33 @@ class Area:
         else:
             self._flat_pts, self._flat_lla = np.zeros((0, 3)), np.zeros((0, 3))
             self._flat_goal, self._flat_rem = np.zeros(0, bool), np.zeros(0)
+        self._flat_used, self._flat_dead = int(lens.sum()), 0
         self._flat_start = np.zeros(max(n, 1), np.int64)
         self._flat_len = np.zeros(max(n, 1), np.int64)
         self._flat_start[:n] = starts
         self._flat_len[:n] = lens
         self._flat_dirty = False
+
+    def _flat_rows(self, n: int) -> None:
+        """Room for ``n`` rows in the flat index (rows allocated since: no route yet)."""
+        have = len(self._flat_start)
+        if n <= have:
+            return
+        more = max(n, 2 * have) - have
+        self._flat_start = np.concatenate([self._flat_start, np.zeros(more, np.int64)])
+        self._flat_len = np.concatenate([self._flat_len, np.zeros(more, np.int64)])
+
+    def _flat_grow(self, points: int) -> None:
+        """Room for ``points`` route points in the flat arrays."""
+        used = self._flat_used
+
+        def grown(arr: np.ndarray) -> np.ndarray:
+            out = np.zeros((points, *arr.shape[1:]), arr.dtype)
+            out[:used] = arr[:used]
+            return out
+
+        self._flat_pts, self._flat_lla = grown(self._flat_pts), grown(self._flat_lla)
+        self._flat_goal, self._flat_rem = grown(self._flat_goal), grown(self._flat_rem)
 
     def _advance_waypoints(self, rows: np.ndarray) -> np.ndarray:
         """Move each drone's target past reached waypoints; True where it lands."""
@@ -693,10 +747,9 @@ class Area:
         if new is None:
             self._emit(now_s, "replan_failed", uid, status=status, message=message)
             return
-        self._routes[row] = new
+        self._set_route(row, new)
         self._route_ver[row] += 1
         self._wp[row] = 1
-        self._flat_dirty = True
         # The new route's shape goes with the event: a log shows what the drone flies.
         route = np.round(new.points_lla, 7).tolist()
         self._emit(now_s, "replan", uid, length_m=round(new.length_m, 2), route=route)
