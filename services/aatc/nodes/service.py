@@ -89,6 +89,11 @@ MAX_BACKLOG = 200_000
 RT_BATCH_S = 0.1
 #: How long the worker waits for a query before it looks at the telemetry ring again.
 TELEMETRY_POLL_S = 0.005
+#: How long the worker may spend on waiting queries (registrations, say) in one round
+#: before it looks at the telemetry again.  One query a round starved registrations
+#: under load (about 25 a second with 10,000 drones reporting); a whole second's
+#: worth at once would delay the real-time batches.
+QUERY_BUDGET_S = 0.025
 #: A drone whose reports drift off its phase of the second is re-anchored when
 #: its report comes this long after the one it was last answered for.
 _RT_REANCHOR_S = 0.9 * TICK_S
@@ -246,13 +251,34 @@ class ServiceNode:
                 item = None
             try:
                 if item is not None:
-                    self._handle(item)
+                    self._handle_waiting(item)
                 self._check_barrier()
                 if self._clock == "realtime" and self._now() >= self._next_rt_tick:
                     self._realtime_tick()
             except Exception:  # never let one bad moment stop the service
                 self.errors["internal"] += 1
                 log.exception("service node %s: internal error (still serving)", self.node_id)
+
+    def _handle_waiting(self, item: tuple[Any, ...]) -> None:
+        """``item``, then the queries behind it until the inbox is empty, the round's
+        ``QUERY_BUDGET_S`` is spent or a real-time batch is due."""
+        until = time.monotonic() + QUERY_BUDGET_S
+        while True:
+            try:
+                self._handle(item)
+            except Exception:  # one bad query must not cost the others
+                self.errors["internal"] += 1
+                log.exception("service node %s: internal error (still serving)", self.node_id)
+            if time.monotonic() >= until or self._stop.is_set():
+                return
+            if self._clock == "realtime" and self._now() >= self._next_rt_tick:
+                return
+            try:
+                item = self._inbox.get_nowait()
+            except queue.Empty:
+                return
+            if item is None:  # close: the loop sees the stop flag
+                return
 
     def _pull_telemetry(self) -> int:
         """Handle every report waiting in the ring; returns how many there were.
