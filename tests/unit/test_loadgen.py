@@ -153,3 +153,28 @@ def test_ledger_with_the_service_clock_anchors_a_late_first_command_on_its_repor
         assert led.seconds[0].late == late and led.unmatched == unmatched
         assert led.seconds[0].missed == unmatched  # without the clock: report 0 looks missed
         assert sum(len(led.seconds[s].latencies()) for s in led.seconds) == 2 - unmatched
+
+
+def test_a_ramp_step_is_judged_from_when_its_drones_are_registered() -> None:
+    from aatc.loadgen.engine import LoadConfig, _ramp_step
+    from aatc.loadgen.ledger import SecondStats
+
+    cfg = LoadConfig(ramp=True, ramp_step_s=20.0, settle_s=5.0)
+    ledger = Ledger(0)
+    for s in range(0, 60):  # 100 reports a second, all answered in time
+        ledger.seconds[s] = SecondStats(sent=100, received=100, latencies_s=[0.1] * 100)
+    flying = {s: 90 + (s % 3) for s in range(60)}
+    # Registrations of the step (it began at 10 s) still out: no verdict within its time...
+    assert _ramp_step(cfg, ledger, 10.0, None, 29.0, 100, flying) is None
+    # ... and behind after it, however well the others were served.
+    late = _ramp_step(cfg, ledger, 10.0, None, 31.0, 100, flying)
+    assert late is not None and not late["ok"] and "registrations" in late["why"]
+    # Registered at 16 s: judged 20 s on, over the seconds after it settled.
+    assert _ramp_step(cfg, ledger, 10.0, 16.0, 35.0, 100, flying) is None
+    v = _ramp_step(cfg, ledger, 10.0, 16.0, 36.0, 100, flying)
+    assert v is not None and v["ok"] and "why" not in v
+    assert (v["from_s"], v["to_s"], v["sent"], v["within_1s"]) == (21, 35, 1400, 1.0)
+    assert v["drones"] == 100 and v["flying"] == 90  # the fewest that reported in a second
+    # Late answers fail it.
+    ledger.seconds[30] = SecondStats(sent=100, received=100, late=10, latencies_s=[1.5] * 100)
+    assert not _ramp_step(cfg, ledger, 10.0, 16.0, 36.0, 100, flying)["ok"]

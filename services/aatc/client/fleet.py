@@ -44,7 +44,7 @@ from aatc.wire.messages import (
 )
 from aatc.wire.ring import declare_ring, take_waiting
 
-__all__ = ["CommandArrivals", "Fleet"]
+__all__ = ["CommandArrivals", "Fleet", "register_many"]
 
 _PREFIX_RE = re.compile(r"[A-Za-z0-9._~-]{1,32}")
 #: Commands waiting for ``drain`` at most (the oldest go first beyond).
@@ -120,6 +120,12 @@ class Fleet:
 
     # --- registration -------------------------------------------------------------
 
+    def new_flight(self, index: Sequence[int] | np.ndarray) -> None:
+        """Drones ``index`` register again (elsewhere, say): their commands are ordered
+        afresh, as the service restarts their seqs."""
+        for i in index:
+            self._last_order[int(i)] = None
+
     def register(
         self,
         index: Sequence[int] | np.ndarray,
@@ -132,22 +138,11 @@ class Fleet:
         idx = [int(i) for i in index]
         if len(idx) != len(waypoints):
             raise ValueError("register: one waypoint array per drone")
-        for i in idx:  # a new flight is ordered afresh (the service restarts its seqs too)
-            self._last_order[i] = None
+        self.new_flight(idx)
 
-        def one(j: int) -> RegisterReply | Exception:
-            uid = self.uids[idx[j]]
-            req = RegisterRequest(uid, np.asarray(waypoints[j], dtype=np.float64))
-            try:
-                raw = self.client.query(keys.drone_register(uid), req.encode(), timeout_s)
-                return RegisterReply.decode(raw)
-            except (ServiceError, TimeoutError, WireError) as exc:
-                return exc
-
-        if not idx:
-            return []
-        with ThreadPoolExecutor(max_workers=max(1, min(in_flight, len(idx)))) as pool:
-            return list(pool.map(one, range(len(idx))))
+        return register_many(
+            self.client, [self.uids[i] for i in idx], waypoints, in_flight, timeout_s
+        )
 
     # --- telemetry ------------------------------------------------------------------
 
@@ -230,3 +225,29 @@ class Fleet:
 
     def close(self) -> None:
         self._sub.undeclare()
+
+
+def register_many(
+    client: Client,
+    uids: Sequence[str],
+    waypoints: Sequence[np.ndarray],
+    in_flight: int = 16,
+    timeout_s: float = REGISTER_TIMEOUT_S,
+) -> list[RegisterReply | Exception]:
+    """Register each of ``uids`` with its ``waypoints``, ``in_flight`` at a time; one reply
+    per drone, in order, or the exception (``ServiceError``...) it raised."""
+
+    def one(j: int) -> RegisterReply | Exception:
+        uid = uids[j]
+        req = RegisterRequest(uid, np.asarray(waypoints[j], dtype=np.float64))
+        try:
+            return RegisterReply.decode(
+                client.query(keys.drone_register(uid), req.encode(), timeout_s)
+            )
+        except (ServiceError, TimeoutError, WireError) as exc:
+            return exc
+
+    if not uids:
+        return []
+    with ThreadPoolExecutor(max_workers=max(1, min(in_flight, len(uids)))) as pool:
+        return list(pool.map(one, range(len(uids))))

@@ -34,10 +34,10 @@ from aatc.loadgen.flood import Flooder
 from aatc.loadgen.ledger import Ledger, percentiles_ms
 from aatc.loadgen.missions import MissionError, MissionSource
 from aatc.loadgen.procstat import ProcWatch, read_rss_kb
+from aatc.loadgen.registrar import Registrar, outcome
 from aatc.loadgen.sim import DroneSim, SeparationMonitor
 from aatc.nodes.config import free_port
 from aatc.nodes.service import RT_BATCH_S
-from aatc.wire.messages import RegisterReply
 
 __all__ = ["LoadConfig", "LoadError", "run_load"]
 
@@ -201,40 +201,6 @@ class _Poller(threading.Thread):
             self.stop.wait(max(0.0, nxt - time.monotonic()))
 
 
-class _Registrar(threading.Thread):
-    """Registers drones in the background; results go to ``done``: (indices, ok flags)."""
-
-    def __init__(self, fleet: Fleet, in_flight: int) -> None:
-        super().__init__(name="loadgen-registrar", daemon=True)
-        self.fleet, self.in_flight = fleet, in_flight
-        self.jobs: queue.SimpleQueue[tuple[np.ndarray, list[np.ndarray]] | None] = (
-            queue.SimpleQueue()
-        )
-        self.done: queue.SimpleQueue[tuple[np.ndarray, np.ndarray]] = queue.SimpleQueue()
-        self.failures: dict[str, int] = {}
-
-    def run(self) -> None:
-        while True:
-            job = self.jobs.get()
-            if job is None:
-                return
-            idx, wps = job
-            for a in range(0, len(idx), 256):
-                replies = self.fleet.register(idx[a : a + 256], wps[a : a + 256], self.in_flight)
-                ok = np.array([_accepted(r, self.failures) for r in replies], bool)
-                self.done.put((idx[a : a + 256], ok))
-
-
-def _accepted(reply: RegisterReply | Exception, failures: dict[str, int]) -> bool:
-    if isinstance(reply, Exception):
-        key = getattr(reply, "code", type(reply).__name__)
-        failures[key] = failures.get(key, 0) + 1
-        return False
-    if reply.status != "ok":  # registered, told to HOLD: it still reports and is answered
-        failures[f"no_route:{reply.status}"] = failures.get(f"no_route:{reply.status}", 0) + 1
-    return bool(reply.accepted)
-
-
 def run_load(cfg: LoadConfig, source: MissionSource) -> dict[str, Any]:
     """Run the load test; returns the result document (see ``aatc.loadgen.report``)."""
     say = cfg.progress or (lambda _line: None)
@@ -317,7 +283,11 @@ def _run(
     t_reg = time.monotonic()
     replies = fleet.register(np.arange(n0), missions[:n0], cfg.register_in_flight)
     failures: dict[str, int] = {}
-    ok0 = np.array([_accepted(r, failures) for r in replies], bool)
+    ok0 = np.zeros(n0, bool)
+    for j, reply in enumerate(replies):
+        ok0[j], why = outcome(reply)
+        if why is not None:
+            failures[why] = failures.get(why, 0) + 1
     reg_s = time.monotonic() - t_reg
     registered[:] = ok0
     say(
@@ -340,9 +310,13 @@ def _run(
             procs["flooder"] = flooder.pid
         say(f"flood: {flooder.result['uid']} floods its telemetry at {cfg.flood_hz:g}/s")
 
-    registrar = _Registrar(fleet, cfg.register_in_flight)
-    registrar.failures = failures
+    # In a process of its own: the generator's loop would starve its threads (registrar.py).
+    registrar = Registrar(
+        list(endpoints or []), cfg.config_file, uids, cfg.register_in_flight, failures
+    )
     registrar.start()
+    if registrar.pid:
+        procs["registrar"] = registrar.pid
     sim.airborne[:] = registered
     monitor = SeparationMonitor()
     t0 = time.monotonic()
@@ -360,6 +334,10 @@ def _run(
     steps: list[dict[str, Any]] = []
     ramp_verdict: dict[str, Any] | None = None
     step_start = 0.0
+    #: When every drone of the current ramp step was registered (None: not yet).
+    step_ready: float | None = 0.0
+    #: The current ramp step's drones whose registration has not come back yet.
+    awaiting = np.zeros(n0, bool)
     end_s = cfg.ramp_max * 1e9 if cfg.ramp else cfg.duration_s
     last_now = 0.0
     last_sep = 0.0
@@ -383,15 +361,13 @@ def _run(
             for j, i in enumerate(land.tolist()):  # landings: a few a second
                 wps.append(source.renew(i, lla[j]))
                 renewing.add(i)
-            registrar.jobs.put((land, wps))
+            fleet.new_flight(land)
+            registrar.submit(land, wps)
 
     def take_registrations() -> None:
         nonlocal renewed_total
-        while True:
-            try:
-                idx, ok = registrar.done.get_nowait()
-            except queue.Empty:
-                return
+        for idx, ok in registrar.take():
+            awaiting[idx] = False
             good = idx[ok]
             ledger.restart(good)
             waiting.extend(good.tolist())
@@ -468,13 +444,18 @@ def _run(
                 ledger.finish_second(sec - 3)
                 say(_progress_line(sec - 1, ledger, recv_count, n_by_sec, los_by_sec, poller))
                 if cfg.ramp:
-                    verdict = _ramp_step(cfg, ledger, step_start, now, len(fleet))
+                    if step_ready is None and not awaiting.any():
+                        step_ready = now
+                    verdict = _ramp_step(
+                        cfg, ledger, step_start, step_ready, now, len(fleet), n_by_sec
+                    )
                     if verdict is not None:
                         steps.append(verdict)
                         say(
-                            f"ramp: {verdict['drones']} drones: "
+                            f"ramp: {verdict['drones']} drones ({verdict['flying']} flying): "
                             f"{100 * verdict['within_1s']:.2f}% within 1 s, "
                             f"p99 {verdict['p99_ms']} ms: {'ok' if verdict['ok'] else 'BEHIND'}"
+                            + (f" ({verdict['why']})" if "why" in verdict else "")
                         )
                         if not verdict["ok"] or len(fleet) >= cfg.ramp_max:
                             ramp_verdict = verdict
@@ -485,8 +466,9 @@ def _run(
                         ledger.grow(k)
                         phase = np.concatenate([phase, _van_der_corput(k, len(phase))])
                         registered = np.concatenate([registered, np.zeros(k, bool)])
-                        registrar.jobs.put((new, [missions[i] for i in new.tolist()]))
-                        step_start = now
+                        awaiting = np.concatenate([np.zeros(len(awaiting), bool), np.ones(k, bool)])
+                        registrar.submit(new, [missions[i] for i in new.tolist()])
+                        step_start, step_ready = now, None
             time.sleep(max(0.0, cfg.step_s - (time.monotonic() - t0 - now)))
         # Let the last commands in (a report sent now has a second to be answered).
         stop_at = time.monotonic() + 1.5 * TICK_S
@@ -495,7 +477,7 @@ def _run(
             drain(now)
             time.sleep(cfg.step_s)
     finally:
-        registrar.jobs.put(None)
+        registrar.close()
         poller.stop.set()
         poller.join(5.0)
         flood_doc = flooder.stop() if flooder is not None else None
@@ -535,6 +517,7 @@ def _run(
             "memory": mem,
             "ramp_steps": steps,
             "ramp_verdict": ramp_verdict,
+            "registrar_error": registrar.error,
             # The flooding drone is not in the fleet: every latency above is the others'.
             "flood": flood_doc,
         },
@@ -557,12 +540,28 @@ def _service_offset(client: Client, tries: int = 5) -> float | None:
 
 
 def _ramp_step(
-    cfg: LoadConfig, ledger: Ledger, step_start: float, now: float, n: int
+    cfg: LoadConfig,
+    ledger: Ledger,
+    step_start: float,
+    ready: float | None,
+    now: float,
+    n: int,
+    flying_by_sec: dict[int, int],
 ) -> dict[str, Any] | None:
-    """At the end of a ramp step, its verdict over the reports sent after it settled."""
-    if now - step_start < cfg.ramp_step_s:
+    """At the end of a ramp step, its verdict over the reports sent after it settled.
+
+    A step's time runs from when all its drones are registered (``ready``),
+    so it is judged with the drones it asked for; ``flying`` is the fewest
+    that reported in a second of its window (the others wait on their pads).
+    A step whose registrations are not all answered within a step's time is
+    behind: the service does not take new drones in at that load.
+    """
+    if ready is None and now - step_start < cfg.ramp_step_s:
         return None
-    lo, hi = int(step_start + cfg.settle_s), int(now) - 1  # the last second is still open
+    if ready is not None and now - ready < cfg.ramp_step_s:
+        return None
+    begin = step_start if ready is None else ready
+    lo, hi = int(begin + cfg.settle_s), int(now) - 1  # the last second is still open
     sent = ok = 0
     lats = []
     for s in range(lo, hi):
@@ -575,15 +574,19 @@ def _ramp_step(
     lat = np.concatenate(lats) if lats else np.zeros(0)
     within = ok / sent if sent else 0.0
     p = percentiles_ms(lat)
-    return {
+    out = {
         "drones": n,
+        "flying": min((flying_by_sec.get(s, 0) for s in range(lo, hi)), default=0),
         "from_s": lo,
         "to_s": hi,
         "sent": sent,
         "within_1s": round(within, 5),
         **p,
-        "ok": bool(sent and within >= cfg.ramp_within_1s),
+        "ok": bool(ready is not None and sent and within >= cfg.ramp_within_1s),
     }
+    if ready is None:
+        out["why"] = f"registrations not all answered within {cfg.ramp_step_s:g} s"
+    return out
 
 
 def _progress_line(

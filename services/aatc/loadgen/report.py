@@ -81,18 +81,25 @@ def format_summary(result: dict[str, Any]) -> str:
     if s.get("ramp_verdict"):
         v = s["ramp_verdict"]
         ok = [st for st in s["ramp_steps"] if st["ok"]]
-        limit = max((st["drones"] for st in ok), default=0)
+        best = max(ok, key=lambda st: st["drones"], default=None)
         rows.append(
             (
                 "ramp",
-                f"sustained {limit:,} drones; "
+                (
+                    f"sustained {best['drones']:,} drones ({best['flying']:,} flying); "
+                    if best is not None
+                    else "sustained no step; "
+                )
                 + (
-                    f"behind at {v['drones']:,} ({100 * v['within_1s']:.2f} % within 1 s)"
+                    f"behind at {v['drones']:,} ({100 * v['within_1s']:.2f} % within 1 s"
+                    + (f"; {v['why']})" if "why" in v else ")")
                     if not v["ok"]
                     else f"reached the maximum {v['drones']:,}"
                 ),
             )
         )
+    if s.get("registrar_error"):
+        rows.append(("registrar failed", str(s["registrar_error"])))
     if s.get("client_drops"):
         rows.append(("commands dropped by the client", str(s["client_drops"])))
     if s.get("service_drops"):

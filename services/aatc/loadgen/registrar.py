@@ -1,0 +1,143 @@
+"""Registrations while the load test flies, from a process of their own.
+
+The load generator registers drones as it runs: the new drones of a ramp
+step, and landed drones for their next mission.  Done by threads of the
+generator, they shared its GIL with the loop that flies thousands of drones
+and got through about 21 a second at 8,000 drones, where another process got
+111 a second from the same service: the ramp then asked for drones it could
+not bring in.  Here one child process (its own Zenoh session, ``in_flight``
+queries at a time) registers what it is given and sends back, per drone,
+whether the service accepted it and why not.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import queue
+from typing import Any
+
+import numpy as np
+
+from aatc.wire.messages import RegisterReply
+
+__all__ = ["Registrar", "outcome"]
+
+
+def outcome(reply: RegisterReply | Exception) -> tuple[bool, str | None]:
+    """(accepted, what to count among the failures): an error's code, or a route the
+    service could not plan (accepted all the same: the drone is told to HOLD)."""
+    if isinstance(reply, Exception):
+        return False, str(getattr(reply, "code", type(reply).__name__))
+    why = None if reply.status == "ok" else f"no_route:{reply.status}"
+    return bool(reply.accepted), why
+
+
+class Registrar:
+    """The registering process: ``start``, ``submit`` jobs, ``take`` results, ``close``.
+
+    ``failures`` counts what ``outcome`` names, over every job taken.
+    """
+
+    def __init__(
+        self,
+        endpoints: list[str],
+        config_file: str | None,
+        uids: list[str],
+        in_flight: int,
+        failures: dict[str, int] | None = None,
+    ) -> None:
+        ctx = mp.get_context("spawn")
+        self._jobs: Any = ctx.Queue()
+        self._done: Any = ctx.Queue()
+        self._uids = uids
+        self._proc = ctx.Process(
+            target=_serve,
+            args=(endpoints, config_file, in_flight, self._jobs, self._done),
+            name="aatc-registrar",
+            daemon=True,
+        )
+        self.failures: dict[str, int] = {} if failures is None else failures
+        self.error: str | None = None
+
+    @property
+    def pid(self) -> int | None:
+        return self._proc.pid
+
+    def start(self, timeout_s: float = 60.0) -> None:
+        """Start the process; returns once its session is open (raises if it cannot)."""
+        self._proc.start()
+        try:
+            what, doc = self._done.get(timeout=timeout_s)
+        except queue.Empty:
+            doc = "it did not start in time"
+            what = "error"
+        if what != "ready":
+            self.close()
+            raise RuntimeError(f"load test registrar: {doc}")
+
+    def submit(self, index: np.ndarray, waypoints: list[np.ndarray]) -> None:
+        """Register the drones ``index`` (of ``uids``) with these missions."""
+        idx = [int(i) for i in index]
+        jobs = [np.asarray(w, float).tolist() for w in waypoints]
+        self._jobs.put((idx, [self._uids[i] for i in idx], jobs))
+
+    def take(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """The jobs' results that are in: (indices, accepted flags) per chunk."""
+        out = []
+        while True:
+            try:
+                what, doc = self._done.get_nowait()
+            except queue.Empty:
+                return out
+            if what == "error":
+                self.error = str(doc)
+                continue
+            idx, results = doc
+            for _, why in results:
+                if why is not None:
+                    self.failures[why] = self.failures.get(why, 0) + 1
+            out.append((np.asarray(idx, np.int64), np.array([ok for ok, _ in results], bool)))
+
+    def close(self, timeout_s: float = 10.0) -> None:
+        """Stop: registrations still under way are abandoned."""
+        if self._proc.pid is None:
+            return
+        self._jobs.put(None)
+        self._proc.join(timeout_s)
+        if self._proc.is_alive():
+            self._proc.kill()
+            self._proc.join(5.0)
+
+
+#: Registrations sent back together (a result per chunk, not per drone).
+CHUNK = 256
+
+
+def _serve(
+    endpoints: list[str], config_file: str | None, in_flight: int, jobs: Any, done: Any
+) -> None:
+    from aatc.client.core import Client
+    from aatc.client.fleet import register_many
+
+    try:
+        client = Client(endpoints, config_file)
+    except Exception as exc:  # reported, not raised: the parent says what went wrong
+        done.put(("error", f"cannot open a session: {type(exc).__name__}: {exc}"))
+        return
+    try:
+        done.put(("ready", None))
+        while True:
+            job = jobs.get()
+            if job is None:
+                return
+            idx, uids, wps = job
+            for a in range(0, len(idx), CHUNK):
+                replies = register_many(
+                    client, uids[a : a + CHUNK], [np.asarray(w) for w in wps[a : a + CHUNK]],
+                    in_flight,
+                )  # fmt: skip
+                done.put(("done", (idx[a : a + CHUNK], [outcome(r) for r in replies])))
+    except Exception as exc:  # the parent counts the drones it never heard of as not back
+        done.put(("error", f"{type(exc).__name__}: {exc}"))
+    finally:
+        client.close()
