@@ -16,6 +16,7 @@ import numpy as np
 from fuzzkit import (
     BATCH,
     DRAWN,
+    FakeQuery,
     check_answered,
     derive,
     fuzz_each,
@@ -26,12 +27,14 @@ from nodes import (
     AREA,
     BOUND,
     EPOCH,
+    START,
     WPS,
     ask,
     assert_frontend_bounded,
     assert_frontend_serves,
     assert_member_bounded,
     assert_member_serves,
+    commands_for,
     frontend,
     member,
     rows,
@@ -44,7 +47,7 @@ from nodes import (
 )
 
 from aatc.wire import keys
-from aatc.wire.cluster import AreaEnv, AreaTick, HandoverMsg, MemberReply
+from aatc.wire.cluster import AreaEnv, AreaRows, AreaTick, HandoverMsg, MemberReply
 from aatc.wire.messages import (
     EnvRequest,
     ErrorReply,
@@ -267,3 +270,24 @@ def test_member_survives_a_record_its_core_cannot_take() -> None:
            "wp": 99_999, "ver": [1, 1], "last_replan": 0.0, "reason": ""}  # fmt: skip
     m._handle(("handover", HandoverMsg("y", EPOCH, (rec, rec)).encode()))
     assert np.isfinite(m._area_core._pos).all()
+
+
+def test_a_member_that_lost_a_drone_of_its_halo_still_ticks() -> None:
+    # Seen in a compose drill: a member that caught up from a snapshot without a
+    # drone went on listing it among its border drones, and every tick failed.
+    m, session = member()
+    q = ask(m, "register", keys.area_key(AREA, "register"),
+            RegisterRequest("d1", WPS["d1"], 0.0).encode())  # fmt: skip
+    assert q.replies, [ErrorReply.decode(e) for e in q.errors]
+    p = np.array([START])
+    for uid in ("d1", "ghost"):  # "ghost" was never registered here
+        m._handle(("q", "ingest", FakeQuery(keys.area_key(AREA, "ingest"), AreaRows(
+            EPOCH, 1.0, (uid,), np.ones(1, np.int64), np.ones(1), p, np.zeros((1, 3)),
+            np.ones(1, bool), (("y",),)).encode())))  # fmt: skip
+    assert "ghost" not in m._halo_of
+    m._halo_of["gone"] = ("y",)  # as after a snapshot that did not have it
+    t = FakeQuery(keys.area_key(AREA, "tick"), AreaTick(EPOCH, 1.0).encode())
+    m._handle(("q", "tick", t))
+    assert t.replies and not t.errors, [ErrorReply.decode(e) for e in t.errors]
+    assert "gone" not in m._halo_of and m._halo_of.get("d1") == ("y",)
+    assert commands_for(session, "d1") or m.served["commands"]

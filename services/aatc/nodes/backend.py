@@ -471,6 +471,8 @@ class AreaMember:
             uid = msg.uids[i]
             if uid not in refused:
                 self._seq.accept(uid, int(msg.seq[i]))
+            elif uid not in area:
+                continue  # refused and unknown here: nothing of it to hand over
             if msg.owned[i]:
                 # Leaving a neighbour's halo: it forgets the drone in time, so a
                 # record must go again when the drone comes back.
@@ -566,6 +568,10 @@ class AreaMember:
     def _send_handovers(self, area: Area) -> None:
         """Route records of this area's drones to the areas whose halo they are in."""
         out: dict[str, list[dict[str, Any]]] = {}
+        # A drone this core no longer holds (a snapshot taken over without it) has
+        # nothing to hand over: one unknown uid must not fail the area's every tick.
+        for uid in [u for u in self._halo_of if u not in area]:
+            del self._halo_of[uid]
         for uid, halo in self._halo_of.items():  # drones near a border only
             if not halo:
                 continue

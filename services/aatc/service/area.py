@@ -511,6 +511,10 @@ class Area:
         """Rows in use: every drone the area has not forgotten."""
         return len(self._uids)
 
+    def __contains__(self, uid: object) -> bool:
+        """Does the area hold a row for ``uid``?"""
+        return uid in self._row
+
     def status_of(self, uid: str) -> DroneStatus:
         return DroneStatus(self._status[self._row[uid]])
 
