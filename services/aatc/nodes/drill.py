@@ -79,8 +79,13 @@ class _Watcher:
         self.lock = threading.Lock()
         self.alive_events: list[tuple[float, str, str]] = []  # (wall, PUT/DELETE, key)
         self.batches: list[tuple[float, str, int, float, int]] = []  # wall, area, term, t, n
+        # history=True: the tokens alive at the start arrive as PUTs too, so the events
+        # alone tell who holds which role now.  (A one-off liveliness get beside this
+        # subscriber came back empty now and then, though the router held the tokens.)
         self._subs = [
-            self.session.liveliness().declare_subscriber("aatc/alive/**", self._on_alive),
+            self.session.liveliness().declare_subscriber(
+                "aatc/alive/**", self._on_alive, history=True
+            ),
             self.session.declare_subscriber(keys.AREA_CMD_ALL, self._on_cmd),
         ]
 
@@ -99,6 +104,12 @@ class _Watcher:
             return
         with self.lock:
             self.batches.append((self.now(), msg.area, msg.term, msg.t, len(msg.uids)))
+
+    def roles(self, area: str) -> dict[str, str]:
+        """{node: "active" | "backup"} of ``area``'s members alive now."""
+        with self.lock:
+            events = list(self.alive_events)
+        return roles_from_events(events, area)
 
     def last_tick(self) -> float:
         with self.lock:
@@ -208,12 +219,7 @@ def fly_with_fault(
             time.sleep(0.02)
         if flight.is_alive():
             area = watcher.busiest_area()
-            roles: dict[str, str] = {}
-            # The watcher sees only changes: ask for the tokens alive now.
-            for reply in watcher.session.liveliness().get(keys.alive_area_all(area), timeout=2.0):
-                parsed = keys.parse_alive_area(str(reply.ok.key_expr)) if reply.ok else None
-                if parsed:
-                    roles[parsed[2]] = parsed[1]
+            roles = {role: node for node, role in watcher.roles(area).items()}
             fault.update(area=area, at_tick=watcher.last_tick(), wall_s=watcher.now())
             fault.update(active=roles.get("active", ""), backup=roles.get("backup", ""))
             action(fault)
@@ -355,19 +361,30 @@ class _RouteStream:
             }
 
 
-def _pair(area: str, watcher: _Watcher, launcher: ClusterLauncher) -> tuple[str, str]:
-    """(active, backup) node names of ``area`` now, from the liveliness tokens."""
-    roles: dict[str, str] = {}
-    with watcher.lock:
-        events = list(watcher.alive_events)
-    for _, kind, key in events:
+def roles_from_events(events: list[tuple[float, str, str]], area: str) -> dict[str, str]:
+    """{node: role} of ``area`` after the liveliness ``events`` (wall, PUT/DELETE, key).
+
+    A member that changes role holds its new token before it drops the old one
+    (``backend.py``), so the latest PUT names its role; a DELETE of a token it no
+    longer holds must not erase the newer one.
+    """
+    # node -> {(role, term): wall of its PUT}: a token is one role at one term.
+    held: dict[str, dict[tuple[str, int], float]] = defaultdict(dict)
+    for wall, kind, key in events:
         parsed = keys.parse_alive_area(key)
         if parsed and parsed[0] == area:
+            node, token = parsed[1], (parsed[2], parsed[3])
             if kind == "PUT":
-                roles[parsed[1]] = parsed[2]
+                held[node][token] = wall
             else:
-                roles.pop(parsed[1], None)
-    # The watcher only sees changes after it started; fall back on the launch roles.
+                held[node].pop(token, None)
+    return {node: max(t, key=t.__getitem__)[0] for node, t in held.items() if t}
+
+
+def _pair(area: str, watcher: _Watcher, launcher: ClusterLauncher) -> tuple[str, str]:
+    """(active, backup) node names of ``area`` now, from the liveliness tokens."""
+    roles = watcher.roles(area)
+    # Before the members' tokens reach the watcher, fall back on the launch roles.
     active = next((n for n, r in roles.items() if r == "active"), f"{area}-a")
     fallback = f"{area}-b" if active != f"{area}-b" else f"{area}-a"
     backup = next((n for n, r in roles.items() if r == "backup"), fallback)
