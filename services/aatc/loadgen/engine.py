@@ -34,7 +34,7 @@ from aatc.loadgen.flood import Flooder
 from aatc.loadgen.ledger import Ledger, percentiles_ms
 from aatc.loadgen.missions import MissionError, MissionSource
 from aatc.loadgen.procstat import ProcWatch, read_rss_kb
-from aatc.loadgen.registrar import Registrar, outcome
+from aatc.loadgen.registrar import Registrar, outcome, tally
 from aatc.loadgen.sim import DroneSim, SeparationMonitor
 from aatc.nodes.config import free_port
 from aatc.nodes.service import RT_BATCH_S
@@ -286,8 +286,7 @@ def _run(
     ok0 = np.zeros(n0, bool)
     for j, reply in enumerate(replies):
         ok0[j], why = outcome(reply)
-        if why is not None:
-            failures[why] = failures.get(why, 0) + 1
+        tally(failures, why)
     reg_s = time.monotonic() - t_reg
     registered[:] = ok0
     say(

@@ -16,6 +16,8 @@ from typing import Any
 
 import numpy as np
 
+from aatc.loadgen.child import Child
+
 __all__ = ["Flooder", "flood"]
 
 #: The flooder sends in bursts this often (a put a time would cost a sleep each).
@@ -80,26 +82,21 @@ class Flooder:
         waypoints: np.ndarray,
         hz: float,
     ) -> None:
-        ctx = mp.get_context("spawn")
-        self._stop = ctx.Event()
-        self._out: Any = ctx.Queue()
-        self._proc = ctx.Process(
-            target=flood,
-            args=(endpoints, config_file, uid, np.asarray(waypoints, float).tolist(), hz,
-                  self._stop, self._out),
-            name="aatc-flood", daemon=True,
-        )  # fmt: skip
+        self._stop = mp.get_context("spawn").Event()
+        self._child = Child(
+            flood,
+            (endpoints, config_file, uid, np.asarray(waypoints, float).tolist(), hz, self._stop),
+            "aatc-flood",
+        )
+        self._out = self._child.out
         self.result: dict[str, Any] = {"uid": uid, "hz_target": hz}
 
     @property
     def pid(self) -> int | None:
-        return self._proc.pid
+        return self._child.pid
 
     def start(self, timeout_s: float = 60.0) -> None:
-        self._proc.start()
-        try:
-            self._out.get(timeout=timeout_s)
-        except Exception:
+        if self._child.start(timeout_s) is None:
             self.result["error"] = "the flooder did not start in time"
 
     def stop(self, timeout_s: float = 20.0) -> dict[str, Any]:
@@ -112,8 +109,5 @@ class Flooder:
                     break
         except Exception:
             self.result.setdefault("error", "the flooder did not report")
-        self._proc.join(5.0)
-        if self._proc.is_alive():
-            self._proc.kill()
-            self._proc.join(5.0)
+        self._child.join(5.0)
         return self.result

@@ -18,9 +18,10 @@ from typing import Any
 
 import numpy as np
 
+from aatc.loadgen.child import Child
 from aatc.wire.messages import RegisterReply
 
-__all__ = ["Registrar", "outcome"]
+__all__ = ["Registrar", "outcome", "tally"]
 
 
 def outcome(reply: RegisterReply | Exception) -> tuple[bool, str | None]:
@@ -30,6 +31,12 @@ def outcome(reply: RegisterReply | Exception) -> tuple[bool, str | None]:
         return False, str(getattr(reply, "code", type(reply).__name__))
     why = None if reply.status == "ok" else f"no_route:{reply.status}"
     return bool(reply.accepted), why
+
+
+def tally(failures: dict[str, int], why: str | None) -> None:
+    """Count ``why`` (an ``outcome``'s second half) among ``failures``."""
+    if why is not None:
+        failures[why] = failures.get(why, 0) + 1
 
 
 class Registrar:
@@ -46,31 +53,23 @@ class Registrar:
         in_flight: int,
         failures: dict[str, int] | None = None,
     ) -> None:
-        ctx = mp.get_context("spawn")
-        self._jobs: Any = ctx.Queue()
-        self._done: Any = ctx.Queue()
-        self._uids = uids
-        self._proc = ctx.Process(
-            target=_serve,
-            args=(endpoints, config_file, in_flight, self._jobs, self._done),
-            name="aatc-registrar",
-            daemon=True,
+        self._jobs: Any = mp.get_context("spawn").Queue()
+        self._child = Child(
+            _serve, (endpoints, config_file, in_flight, self._jobs), "aatc-registrar"
         )
+        self._done = self._child.out
+        self._uids = uids
         self.failures: dict[str, int] = {} if failures is None else failures
         self.error: str | None = None
 
     @property
     def pid(self) -> int | None:
-        return self._proc.pid
+        return self._child.pid
 
     def start(self, timeout_s: float = 60.0) -> None:
         """Start the process; returns once its session is open (raises if it cannot)."""
-        self._proc.start()
-        try:
-            what, doc = self._done.get(timeout=timeout_s)
-        except queue.Empty:
-            doc = "it did not start in time"
-            what = "error"
+        first = self._child.start(timeout_s)
+        what, doc = first if first is not None else ("error", "it did not start in time")
         if what != "ready":
             self.close()
             raise RuntimeError(f"load test registrar: {doc}")
@@ -94,19 +93,15 @@ class Registrar:
                 continue
             idx, results = doc
             for _, why in results:
-                if why is not None:
-                    self.failures[why] = self.failures.get(why, 0) + 1
+                tally(self.failures, why)
             out.append((np.asarray(idx, np.int64), np.array([ok for ok, _ in results], bool)))
 
     def close(self, timeout_s: float = 10.0) -> None:
         """Stop: registrations still under way are abandoned."""
-        if self._proc.pid is None:
+        if self._child.pid is None:
             return
         self._jobs.put(None)
-        self._proc.join(timeout_s)
-        if self._proc.is_alive():
-            self._proc.kill()
-            self._proc.join(5.0)
+        self._child.join(timeout_s)
 
 
 #: Registrations sent back together (a result per chunk, not per drone).
