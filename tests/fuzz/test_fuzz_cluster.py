@@ -11,12 +11,15 @@ exception out of a handler, a valid drone still served, state bounded.
 from __future__ import annotations
 
 import json
+import time
+from types import SimpleNamespace
 
 import numpy as np
 from fuzzkit import (
     BATCH,
     DRAWN,
     FakeQuery,
+    FakeSession,
     check_answered,
     derive,
     fuzz_each,
@@ -27,7 +30,9 @@ from nodes import (
     AREA,
     BOUND,
     EPOCH,
+    SCENARIO_DOC,
     START,
+    TABLE,
     WPS,
     ask,
     assert_frontend_bounded,
@@ -46,6 +51,7 @@ from nodes import (
     valid_telemetry,
 )
 
+from aatc.nodes.backend import STALE_RETRY_S, AreaMember
 from aatc.wire import keys
 from aatc.wire.cluster import AreaEnv, AreaRows, AreaTick, HandoverMsg, MemberReply
 from aatc.wire.messages import (
@@ -291,3 +297,43 @@ def test_a_member_that_lost_a_drone_of_its_halo_still_ticks() -> None:
     assert t.replies and not t.errors, [ErrorReply.decode(e) for e in t.errors]
     assert "gone" not in m._halo_of and m._halo_of.get("d1") == ("y",)
     assert commands_for(session, "d1") or m.served["commands"]
+
+
+class _Snapshots(FakeSession):
+    """A session whose snapshot query ``answer`` (None: nobody answers) replies to."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.answer: bytes | None = None
+
+    def get(self, *args, **kwargs):
+        if self.answer is None:
+            return super().get(*args, **kwargs)
+        self.gets += 1
+        payload = SimpleNamespace(to_bytes=lambda: self.answer)
+        return [SimpleNamespace(ok=SimpleNamespace(payload=payload))]
+
+
+def test_a_demoted_member_that_got_no_snapshot_asks_again_until_it_has_one() -> None:
+    # m-1 was active, then cut off while m-2 took over and registered d2.
+    session = _Snapshots()
+    m = AreaMember(session, TABLE, AREA, "active", "m-1", start_worker=False)
+    env = AreaEnv(EnvRequest(SCENARIO_DOC, "lockstep"), EPOCH).encode()
+    new, _ = member()
+    new.node_id = "m-2"
+    for node in (m, new):
+        assert ask(node, "env", keys.area_key(AREA, "env"), env).replies
+        assert ask(node, "register", keys.area_key(AREA, "register"),
+                   RegisterRequest("d1", WPS["d1"], 0.0).encode()).replies  # fmt: skip
+    assert ask(new, "register", keys.area_key(AREA, "register"),
+               RegisterRequest("d2", WPS["d2"], 0.0).encode()).replies  # fmt: skip
+    with m._members_lock:
+        m._members["m-2's token"] = ("m-2", "active", 2)
+    before = time.monotonic()
+    m._handle(("members",))  # back in touch: it steps down, and nobody answers it
+    assert m.role == "backup" and m._stale and "d2" not in m._area_core
+    assert m._next_catch_up >= before + STALE_RETRY_S, "not asked again at once"
+    session.answer = new._snapshot().encode()
+    m._next_catch_up = 0.0  # as if STALE_RETRY_S had gone by
+    m._handle(("rows", rows(("d1",), 1.0)))
+    assert not m._stale and {"d1", "d2"} <= set(m._area_core.export_state()["uids"])

@@ -78,6 +78,8 @@ SNAPSHOT_TIMEOUT_S = 2.0
 BACKUP_TICK_S = 1.0
 #: A member without an environment asks the active for one at most this often.
 CATCH_UP_RETRY_S = 1.0
+#: A demoted member whose snapshot query went unanswered asks again this often.
+STALE_RETRY_S = 4.0
 
 
 def command_seq(t: float) -> int:
@@ -122,6 +124,9 @@ class AreaMember:
         self._clock = "lockstep"
         self._next_handover = 0.0
         self._next_catch_up = 0.0
+        #: A demoted member whose snapshot query went unanswered: its model is the one it
+        #: had as active, which may lack what the new active took in since.
+        self._stale = False
         self._seq = SeqFilter()
         self._last_tick = -np.inf
         self._last_batch: tuple[float, CommandBatch] | None = None
@@ -225,8 +230,10 @@ class AreaMember:
         self.role, self.term = "backup", other[2]
         self._catch_up()
 
-    def _catch_up(self) -> None:
-        """Take the active's whole state (a restarted or demoted member)."""
+    def _catch_up(self) -> bool:
+        """Take the active's whole state (a restarted or demoted member); False if no
+        snapshot came (it is asked for again: ``_check_roles``)."""
+        self._next_catch_up = time.monotonic() + CATCH_UP_RETRY_S
         try:
             replies = self.session.get(
                 keys.area_key(self.area, "snapshot"),
@@ -256,9 +263,23 @@ class AreaMember:
                     "area %s: %s caught up from %s (%d drones, tick %g)",
                     self.area, self.node_id, snap.node, len(snap.state["uids"]), snap.last_tick,
                 )  # fmt: skip
-                return
+                self._stale = False
+                return True
         except Exception:
-            log.exception("area %s: catching up failed; serving from an empty state", self.area)
+            log.exception("area %s: catching up failed", self.area)
+        self._stale = self._area_core is not None
+        # A stale member still serves as backup meanwhile: a query that times out
+        # holds its worker, so it is not asked again at once.
+        wait_s = STALE_RETRY_S if self._stale else CATCH_UP_RETRY_S
+        self._next_catch_up = time.monotonic() + wait_s
+        # Without a model it is the usual wait for an active that has no environment
+        # yet (nothing lost); with one, this member may lack the active's latest drones.
+        log.log(
+            logging.WARNING if self._stale else logging.DEBUG,
+            "area %s: %s got no snapshot from an active member; it asks again in %g s",
+            self.area, self.node_id, wait_s,
+        )  # fmt: skip
+        return False
 
     def _check_roles(self) -> None:
         """Promote a backup without an active; demote an active that was replaced."""
@@ -269,10 +290,13 @@ class AreaMember:
             # Without an environment this member can serve nothing: it never takes
             # over, and it catches up as soon as an active member can give it one.
             if other is not None and time.monotonic() >= self._next_catch_up:
-                self._next_catch_up = time.monotonic() + CATCH_UP_RETRY_S
                 self._catch_up()
             return
+        stale_backup = self._stale and self.role == "backup"
+        if stale_backup and other is not None and time.monotonic() >= self._next_catch_up:
+            self._catch_up()
         if self.role == "backup" and other is None:
+            self._stale = False  # the only member left: its model is all there is
             self._set_role("active", highest + 1)
             with self._members_lock:
                 self._highest_term = self.term
@@ -306,6 +330,8 @@ class AreaMember:
                 log.exception("area %s: internal error (still serving)", self.area)
 
     def _handle(self, item: tuple[Any, ...]) -> None:
+        if self._stale and time.monotonic() >= self._next_catch_up:
+            self._check_roles()  # a demoted member not caught up yet: ask again
         if item[0] == "members":
             self._check_roles()
             return
