@@ -324,31 +324,64 @@ def test_a_drone_cannot_serve_what_services_serve(net: Net) -> None:
             q.undeclare()  # type: ignore[attr-defined]
 
 
+class KeyInbox(Inbox):
+    """Key expressions of the samples received (a liveliness sample has no payload)."""
+
+    def __call__(self, sample: zenoh.Sample) -> None:
+        with self._cv:
+            self.items.append(str(sample.key_expr).encode())
+            self._cv.notify_all()
+
+
+def _tokens_seen(session: zenoh.Session) -> list[str]:
+    """The liveliness tokens on aatc/alive/fe/* that a get from ``session`` returns."""
+    replies = session.liveliness().get(keys.ALIVE_FE_ALL, timeout=1.0)
+    return [str(r.ok.key_expr) for r in replies if r.ok]
+
+
 def test_a_drone_cannot_touch_liveliness(net: Net) -> None:
-    seen = Inbox()
-    sub = net["operator"].liveliness().declare_subscriber(keys.ALIVE_FE_ALL, seen)
-    tokens = [net["d1"].liveliness().declare_token(keys.alive_fe("fake-fe"))]
+    want, fake = keys.alive_fe("fe-1"), keys.alive_fe("fake-fe")
+    watched, by_d2 = KeyInbox(), KeyInbox()
+    subs = [
+        net["operator"].liveliness().declare_subscriber(keys.ALIVE_FE_ALL, watched),
+        net["d2"].liveliness().declare_subscriber(keys.ALIVE_FE_ALL, by_d2),
+    ]
+    tokens = [net["d1"].liveliness().declare_token(fake)]
     try:
         _settle()
-        tokens.append(net["fe-1"].liveliness().declare_token(keys.alive_fe("fe-1")))
-        deadline = time.monotonic() + ARRIVE_S
-        want = keys.alive_fe("fe-1")
-        while time.monotonic() < deadline and not any(
-            str(r.ok.key_expr) == want
-            for r in net["operator"].liveliness().get(keys.ALIVE_FE_ALL, timeout=1.0)
-            if r.ok
-        ):
-            time.sleep(0.1)
-        live = [str(r.ok.key_expr) for r in net["operator"].liveliness().get(
-            keys.ALIVE_FE_ALL, timeout=1.0) if r.ok]  # fmt: skip
-        assert want in live, "positive control: the frontend's token is seen"
-        assert keys.alive_fe("fake-fe") not in live
-        # Nor may a drone read who is alive.
-        assert [r for r in net["d2"].liveliness().get(keys.ALIVE_FE_ALL, timeout=1.0) if r.ok] == []
+        tokens.append(net["fe-1"].liveliness().declare_token(want))
+        assert watched.wait_for(want.encode()), "positive control: the operator is told"
+        time.sleep(QUIET_S)
+        assert fake.encode() not in watched.items, "a drone declared a frontend's token"
+        # Nor may a drone watch who is alive...
+        assert by_d2.items == []
+        # ...or ask.  A get is the operator's tools' way (aatc cluster status): each asks
+        # from a session of its own.  (A get from a session that also holds a liveliness
+        # subscriber came back empty now and then under load, the router holding the
+        # token all along: see drill.py's watcher.)
+        asker = zenoh.open(
+            zenoh_config(
+                "client",
+                connect=[f"tls/{net.addr}"],
+                extra=client_config(net.paths, net.by_name["operator"]),
+            )
+        )
+        try:
+            deadline = time.monotonic() + ARRIVE_S
+            live = _tokens_seen(asker)
+            while want not in live and time.monotonic() < deadline:
+                time.sleep(0.1)
+                live = _tokens_seen(asker)
+        finally:
+            asker.close()
+        assert want in live, "positive control: the operator's get finds the frontend"
+        assert fake not in live
+        assert _tokens_seen(net["d2"]) == []
     finally:
         for t in tokens:
             t.undeclare()
-        sub.undeclare()
+        for sub in subs:
+            sub.undeclare()
 
 
 # --- services work in their roles -------------------------------------------------------
