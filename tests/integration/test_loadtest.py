@@ -50,6 +50,12 @@ def test_aatc_loadtest_rejects_bad_options_clearly(tmp_path: Path) -> None:
         cwd=tmp_path, capture_output=True, text=True, timeout=60,
     )  # fmt: skip
     assert proc.returncode == 2 and "--connect" in proc.stderr
+    # A step shorter than its settling time would be judged on no report at all.
+    proc = subprocess.run(
+        [sys.executable, "-m", "aatc.cli", "loadtest", "--ramp", "--ramp-step-s", "6"],
+        cwd=tmp_path, capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert proc.returncode == 2 and "--ramp-step-s" in proc.stderr, proc.stderr
 
 
 def test_the_message_path_benchmark_runs_every_message_through() -> None:

@@ -118,6 +118,19 @@ def _cmd(args: argparse.Namespace) -> int:
         raise _bad("--duration must be positive")
     if args.flood_hz < 0 or args.flood_hz > 1e6:
         raise _bad("--flood-hz must be in 0..1000000 messages/s")
+    if args.ramp:
+        # A step is judged on the whole seconds after its settling time; the last
+        # second is still open.  A shorter step would be judged on no report at all.
+        shortest_s = LoadConfig.settle_s + 3.0
+        if args.ramp_step_s < shortest_s:
+            raise _bad(
+                f"--ramp-step-s must be at least {shortest_s:g} s: a step's first "
+                f"{LoadConfig.settle_s:g} s are left out of its verdict"
+            )
+        if args.ramp_step < 1:
+            raise _bad("--ramp-step must be at least 1")
+        if not 0.0 < args.ramp_within <= 1.0:
+            raise _bad("--ramp-within must be a share in (0, 1]")
     if args.keep_env and not args.connect:
         raise _bad("--keep-env needs --connect (a dev node starts with no environment)")
     if args.rt_batch_s is not None and args.connect:
