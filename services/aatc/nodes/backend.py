@@ -286,15 +286,13 @@ class AreaMember:
         other = self._active_other()
         with self._members_lock:
             highest = max(self._highest_term, self.term)
-        if self._area_core is None:
-            # Without an environment this member can serve nothing: it never takes
-            # over, and it catches up as soon as an active member can give it one.
-            if other is not None and time.monotonic() >= self._next_catch_up:
-                self._catch_up()
-            return
-        stale_backup = self._stale and self.role == "backup"
-        if stale_backup and other is not None and time.monotonic() >= self._next_catch_up:
+        # Without an environment this member can serve nothing: it never takes over,
+        # and, like a stale backup, it catches up once an active member can give it one.
+        behind = self._area_core is None or (self._stale and self.role == "backup")
+        if behind and other is not None and time.monotonic() >= self._next_catch_up:
             self._catch_up()
+        if self._area_core is None:
+            return
         if self.role == "backup" and other is None:
             self._stale = False  # the only member left: its model is all there is
             self._set_role("active", highest + 1)
