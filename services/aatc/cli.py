@@ -60,13 +60,14 @@ COMMAND_MODULES: tuple[str, ...] = (
     "aatc.scenario.commands",
     "aatc.loadgen.commands",
     "aatc.security.commands",
+    "aatc.commands_formats",
 )
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="aatc", description="Autonomous air traffic control for drones"
-    )
+    from aatc.commands_formats import NumberFriendlyParser  # flags take negative numbers
+
+    p = NumberFriendlyParser(prog="aatc", description="Autonomous air traffic control for drones")
     sub = p.add_subparsers(metavar="COMMAND")
 
     run = sub.add_parser("run", help="fly scenarios through the bench; print and write the report")

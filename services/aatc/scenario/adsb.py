@@ -24,6 +24,7 @@ import json
 import math
 from collections import Counter
 from dataclasses import dataclass, field
+from datetime import UTC, datetime
 from typing import Any
 
 import numpy as np
@@ -32,7 +33,7 @@ from aatc.geo.frame import LocalFrame
 
 __all__ = ["FORMATS", "AdsbError", "AdsbImport", "Records", "import_adsb", "read_records"]
 
-FORMATS = ("traffic-json", "opensky", "csv")
+FORMATS = ("traffic-json", "opensky", "csv", "opensky-csv", "sbs", "readsb")
 FT_M = 0.3048
 #: Faster than this between two reports is a bad position, not flight (about 680 kt).
 MAX_SPEED_MPS = 350.0
@@ -82,9 +83,24 @@ def _num(v: Any) -> float:
 
 
 def _epoch_s(v: Any) -> float:
-    x = _num(v)
-    # Epoch milliseconds (traffic's JSON) or seconds.
-    return x / 1000.0 if x > 1e11 else x
+    """Epoch seconds, milliseconds (traffic's JSON), micro- or nanoseconds (pandas), or an
+    ISO-8601 time (``2018-01-12T13:00:00Z``, pandas' ``2018-01-12 13:00:00+00:00``; a
+    time without an offset is UTC)."""
+    try:
+        x = _num(v)
+    except ValueError:
+        if not isinstance(v, str) or not v.strip():
+            raise
+        try:
+            t = datetime.fromisoformat(v.strip().replace("Z", "+00:00"))
+        except ValueError:
+            raise ValueError(f"not a time: {v!r}") from None
+        return (t if t.tzinfo else t.replace(tzinfo=UTC)).timestamp()
+    # Thresholds between the units: epoch seconds stay below 1e11 until the year 5138.
+    for scale in (1e9, 1e6, 1e3):
+        if x > 1e11 * scale / 1e3:
+            return x / scale
+    return x
 
 
 _ALIASES = {
@@ -115,7 +131,8 @@ def _from_dicts(rows: list[dict[str, Any]], skipped: list[str], what: str) -> Re
             try:
                 vals[key] = _epoch_s(low[name]) if key == "t" else _num(low[name])  # type: ignore[index]
             except (KeyError, ValueError, TypeError):
-                missing.append(_ALIASES[key][0])
+                bad = "" if name is None or low.get(name) in (None, "") else f" {low[name]!r}"
+                missing.append(_ALIASES[key][0] + bad)
         alt_key = next(((a, u) for a, u in _ALIASES["alt"] if a in low), None)
         try:
             a, unit = alt_key  # type: ignore[misc]
@@ -151,9 +168,13 @@ _OPENSKY_FIELDS = (
 )  # fmt: skip
 
 
-def read_records(text: str, fmt: str) -> tuple[Records, list[str], int]:
-    """(records, messages for skipped records, records read) of a file's text."""
+def read_records(
+    text: str, fmt: str, left: Counter[str] | None = None
+) -> tuple[Records, list[str], int]:
+    """(records, messages for skipped records, records read) of a file's text; lines or
+    entries that carry no position by design are counted into ``left`` by kind."""
     skipped: list[str] = []
+    left = Counter() if left is None else left
     if fmt == "traffic-json":
         try:
             doc = json.loads(text)
@@ -187,7 +208,7 @@ def read_records(text: str, fmt: str) -> tuple[Records, list[str], int]:
                 else:
                     rows.append(s)
         return _from_dicts(rows, skipped, "state"), skipped, len(rows)
-    if fmt == "csv":
+    if fmt in ("csv", "opensky-csv"):
         reader = csv.DictReader(io.StringIO(text))
         if not reader.fieldnames or not any(
             f.lower() in ("lat", "latitude") for f in reader.fieldnames
@@ -195,7 +216,51 @@ def read_records(text: str, fmt: str) -> tuple[Records, list[str], int]:
             raise AdsbError("not an ADS-B CSV: the header needs latitude/longitude/time columns")
         rows = list(reader)
         return _from_dicts(rows, skipped, "row"), skipped, len(rows)
+    if fmt == "sbs":
+        from aatc.scenario.formats.sbs import read_sbs
+
+        lines = text.splitlines()
+        reports, counts = read_sbs(lines, skipped)
+        if not counts and not reports:
+            raise AdsbError("not SBS-1 (BaseStation) text: no MSG line")
+        left.update({k: v for k, v in counts.items() if k != "position messages"})
+        rec = _from_dicts([r.as_record() for r in reports], skipped, "position")
+        return rec, skipped, len(lines)
+    if fmt == "readsb":
+        from aatc.scenario.formats.readsb import read_snapshots
+
+        try:
+            doc = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise AdsbError(f"not JSON: line {exc.lineno}, column {exc.colno}: {exc.msg}") from None
+        try:
+            reports, counts, n = read_snapshots(doc if isinstance(doc, list) else [doc], skipped)
+            left.update(counts)
+        except ValueError as exc:
+            raise AdsbError(str(exc)) from None
+        return _from_dicts([r.as_record() for r in reports], skipped, "position"), skipped, n
     raise AdsbError(f"unknown format {fmt!r}; choose one of {', '.join(FORMATS)}")
+
+
+def guess_format(filename: str, text: str) -> str:
+    """The ADS-B format of a file from its name, else its first characters."""
+    low = filename.lower().removesuffix(".gz")
+    if low.endswith((".sbs", ".basestation")) or text.lstrip()[:4].upper() in (
+        "MSG,",
+        "SEL,",
+        "AIR,",
+        "ID,",
+        "STA,",
+    ):
+        return "sbs"
+    head = text.lstrip()[:4000]
+    if not head.startswith(("{", "[")):
+        return "csv"
+    if '"aircraft"' in head and '"now"' in head:
+        return "readsb"
+    if '"states"' in head:
+        return "opensky"
+    return "traffic-json"
 
 
 def import_adsb(
@@ -210,8 +275,8 @@ def import_adsb(
     max_speed_mps: float = MAX_SPEED_MPS,
 ) -> AdsbImport:
     """Records -> time-stamped ``mannedAviation`` entries (see the module docstring)."""
-    rec, skipped, n_read = read_records(text, fmt)
     filtered: Counter[str] = Counter()
+    rec, skipped, n_read = read_records(text, fmt, filtered)
     keep = np.ones(len(rec.t_s), bool)
     if bbox is not None:
         w, s, e, n = bbox

@@ -26,7 +26,6 @@ from __future__ import annotations
 import json
 import math
 import re
-import xml.etree.ElementTree as ET
 from collections import Counter
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -34,6 +33,7 @@ from typing import Any
 
 import numpy as np
 import shapely
+from shapely.geometry.polygon import orient
 from shapely.validation import explain_validity
 
 from aatc.geo.curves import DEFAULT_TOLERANCE_M, arc_points, circle_points
@@ -49,7 +49,7 @@ __all__ = [
     "read_volumes",
 ]
 
-FORMATS = ("geojson", "yaixm", "openair", "kml")
+FORMATS = ("geojson", "yaixm", "openair", "kml", "kmz", "ed269", "ed318")
 #: Airspace types that become no-fly zones unless ``types`` says otherwise: prohibited,
 #: restricted and danger areas, aerodrome traffic zones and flight-restriction zones.
 #: Controlled airspace (CTR, CTA, TMA) is controlled, not forbidden: not by default.
@@ -74,6 +74,11 @@ class Volume:
     #: Exterior ring, lng/lat, closed.
     ring: tuple[tuple[float, float], ...]
     extra: dict[str, Any] = field(default_factory=dict)
+    #: Interior rings (holes), lng/lat, closed: the scenario format keeps them.
+    holes: tuple[tuple[tuple[float, float], ...], ...] = ()
+
+    def polygon(self) -> shapely.Polygon:
+        return shapely.Polygon(self.ring, list(self.holes))
 
 
 @dataclass
@@ -89,16 +94,24 @@ class AirspaceImport:
     other_types: Counter[str]
     #: Volumes of a wanted type wholly outside the bounding box.
     outside_bbox: int
+    #: Parts of the file left out by design, not as errors (a KML volume's wall
+    #: polygons, an OpenAIR airway...), by kind: see ``docs/data.md``.
+    dropped: Counter[str] = field(default_factory=Counter)
 
     def summary(self) -> str:
         kept = Counter(f["properties"]["type"] for f in self.features)
         by_type = ", ".join(f"{k} {v}" for k, v in sorted(kept.items())) or "none"
         other = ", ".join(f"{k} {v}" for k, v in sorted(self.other_types.items())) or "none"
-        return (
+        text = (
             f"{self.read} volume(s) read; {len(self.features)} no-fly zone(s) written "
             f"({by_type}); {sum(self.other_types.values())} of other types left out ({other}); "
             f"{self.outside_bbox} outside the bounding box; {len(self.skipped)} skipped as bad"
         )
+        if self.dropped:
+            text += "; not volumes, left out: " + ", ".join(
+                f"{v} {k}" for k, v in sorted(self.dropped.items())
+            )
+        return text
 
 
 # ------------------------------------------------------------------------------------------
@@ -106,7 +119,8 @@ class AirspaceImport:
 
 
 _ALT = re.compile(
-    r"^\s*(?P<num>[0-9]+(?:\.[0-9]+)?)\s*(?P<unit>FT|F|M)?\s*(?P<ref>AGL|AGND|GND|SFC|AMSL|MSL|ALT)?\s*$"
+    r"^\s*(?P<num>[0-9]+(?:\.[0-9]+)?)\s*(?P<unit>FT|F|M)?\s*"
+    r"(?P<ref>AGL|AGND|GND|SFC|ASFC|AAL|AMSL|MSL|ALT|STD)?\s*$"
 )
 _FL = re.compile(r"^\s*FL\s*(?P<num>[0-9]+)\s*$")
 
@@ -114,7 +128,8 @@ _FL = re.compile(r"^\s*FL\s*(?P<num>[0-9]+)\s*$")
 def parse_altitude(text: object, upper: bool = False) -> tuple[float | None, str]:
     """An airspace limit -> (metres or None for unlimited, datum).
 
-    Accepts ``SFC``/``GND`` (0, SFC), ``FL65`` (pressure altitude, FL), ``1500 ft`` /
+    Accepts ``SFC``/``GND`` (0, SFC), ``FL65`` / ``FL 65`` / ``6500ft STD`` (pressure
+    altitude, FL), ``1500 ft`` /
     ``1500ft AMSL`` / ``1500 MSL`` / ``1500`` (feet AMSL), ``500 ft AGL`` (AGL), ``300 m``
     (metres) and, for a ceiling, ``UNL``/``UNLIM``/``UNLTD``.  Raises ValueError otherwise.
     """
@@ -127,6 +142,8 @@ def parse_altitude(text: object, upper: bool = False) -> tuple[float | None, str
     t = str(text).strip().upper()
     if t in ("SFC", "GND", "GROUND", "SURFACE", "0"):
         return 0.0, "SFC"
+    if t == "MSL":
+        return 0.0, "AMSL"
     if t in ("UNL", "UNLIM", "UNLTD", "UNLIMITED"):
         if not upper:
             raise ValueError(f"unlimited {text!r} is not a lower limit")
@@ -139,7 +156,10 @@ def parse_altitude(text: object, upper: bool = False) -> tuple[float | None, str
         x = float(m["num"])
         metres = x if m["unit"] == "M" else x * FT_M
         ref = m["ref"]
-        datum = "AGL" if ref in ("AGL", "AGND", "GND", "SFC") else "AMSL"
+        if ref == "STD":  # feet on the standard pressure setting: a flight level
+            return metres, "FL"
+        # AAL (above aerodrome level) is read as above ground: the aerodrome is the ground.
+        datum = "AGL" if ref in ("AGL", "AGND", "GND", "SFC", "ASFC", "AAL") else "AMSL"
         return metres, datum
     raise ValueError(f"unparseable altitude {text!r}")
 
@@ -265,7 +285,7 @@ def _yaixm_boundary(boundary: object, tol_m: float) -> tuple[tuple[float, float]
     return _close(pts)
 
 
-def _read_yaixm(text: str, tol_m: float, skipped: list[str]) -> list[Volume]:
+def _read_yaixm(text: str, tol_m: float, skipped: list[str], dropped: Counter[str]) -> list[Volume]:
     import yaml
 
     try:
@@ -311,7 +331,9 @@ def _read_yaixm(text: str, tol_m: float, skipped: list[str]) -> list[Volume]:
 _OPENAIR_TYPES = {"Q": "D", "GP": "P"}
 
 
-def _read_openair(text: str, tol_m: float, skipped: list[str]) -> list[Volume]:
+def _read_openair(
+    text: str, tol_m: float, skipped: list[str], dropped: Counter[str]
+) -> list[Volume]:
     out: list[Volume] = []
     cur: dict[str, Any] | None = None
     seen_ac = False
@@ -326,7 +348,14 @@ def _read_openair(text: str, tol_m: float, skipped: list[str]) -> list[Volume]:
                 raise ValueError(cur["error"])
             parse_altitude(cur["lower"])
             parse_altitude(cur["upper"], upper=True)
-            ring = cur["circle"] if cur["circle"] is not None else _close(cur["points"])
+            if cur["airway"]:
+                if cur["points"] or cur["circle"] is not None:
+                    raise ValueError("an airway (DY) cannot also have DP/DA/DB/DC records")
+                ring = _airway_ring(cur["airway"], cur["width_m"], tol_m)
+            elif cur["circle"] is not None:
+                ring = cur["circle"]
+            else:
+                ring = _close(cur["points"])
             out.append(Volume(cur["name"], cur["type"], str(cur["lower"]), str(cur["upper"]), ring))
         except ValueError as exc:
             skipped.append(f"{label}: {exc}")
@@ -355,10 +384,12 @@ def _read_openair(text: str, tol_m: float, skipped: list[str]) -> list[Volume]:
                 "centre": None,
                 "cw": True,
                 "error": "",
+                "airway": [],
+                "width_m": None,
             }
             continue
         if cur is None:
-            if key in ("AN", "AL", "AH", "DP", "DC", "DA", "DB", "V", "AY"):
+            if key in ("AN", "AL", "AH", "DP", "DC", "DA", "DB", "DY", "V", "AY"):
                 raise AirspaceError(f"line {lineno}: {key} before any AC record: not OpenAIR?")
             continue
         if cur["error"]:
@@ -379,6 +410,12 @@ def _read_openair(text: str, tol_m: float, skipped: list[str]) -> list[Volume]:
                     cur["centre"] = _dms_colon(val)
                 elif var == "D":
                     cur["cw"] = val.strip() != "-"
+                elif var == "W":  # airway width, nautical miles
+                    cur["width_m"] = _distance(val)
+                else:  # V Z= (display zoom) and others carry no geometry
+                    dropped[f"OpenAIR V {var}= records"] += 1
+            elif key == "DY":
+                cur["airway"].append(_dms_colon(rest))
             elif key == "DP":
                 cur["points"].append(_dms_colon(rest))
             elif key == "DC":
@@ -404,6 +441,11 @@ def _read_openair(text: str, tol_m: float, skipped: list[str]) -> list[Volume]:
                     _openair_da(cur["centre"], _distance(r_s), float(a0_s), float(a1_s),
                                 cur["cw"], tol_m)
                 )  # fmt: skip
+            elif key in ("AT", "SP", "SB", "AF", "AG"):
+                # label positions, pen and brush styles, frequencies: display only
+                dropped[f"OpenAIR {key} records"] += 1
+            else:
+                dropped[f"unknown OpenAIR {key} records"] += 1
         except (ValueError, TypeError) as exc:
             msg = str(exc)
             cur["error"] = msg if msg.startswith("line ") else f"line {lineno}: {msg}"
@@ -411,6 +453,30 @@ def _read_openair(text: str, tol_m: float, skipped: list[str]) -> list[Volume]:
     if not seen_ac:
         raise AirspaceError("not OpenAIR: no 'AC' record")
     return out
+
+
+def _airway_ring(
+    points: list[tuple[float, float]], width_m: float | None, tol_m: float
+) -> tuple[tuple[float, float], ...]:
+    """An OpenAIR airway (``DY`` points, ``V W=`` width): the corridor ``width_m`` wide,
+    centred on the polyline, with flat ends at the first and last points."""
+    from aatc.geo.frame import LocalFrame
+
+    if width_m is None:
+        raise ValueError("an airway (DY) needs its width (V W=nm) before the points")
+    if len(points) < 2:
+        raise ValueError(f"an airway needs at least 2 DY points, got {len(points)}")
+    a = np.asarray(points)
+    frame = LocalFrame.around(float(a[:, 0].mean()), float(a[:, 1].mean()))
+    line = shapely.LineString(frame.xy(a[:, 0], a[:, 1]))
+    # Round joins keep the corridor's width at the bends; quad_segs from the chord tolerance.
+    half = width_m / 2.0
+    quad = max(2, math.ceil(math.pi / 4 / math.acos(max(1e-9, 1 - tol_m / half))))
+    poly = line.buffer(half, quad_segs=quad, cap_style="flat", join_style="round")
+    if not isinstance(poly, shapely.Polygon):
+        raise ValueError("the airway's corridor is not one polygon")
+    lla = frame.to_lnglatalt(np.asarray(poly.exterior.coords))
+    return _close([(float(x), float(y)) for x, y, _ in lla])
 
 
 def _openair_da(
@@ -429,89 +495,12 @@ def _openair_da(
 
 
 # ------------------------------------------------------------------------------------------
-# KML
-
-
-def _local(tag: str) -> str:
-    return tag.rsplit("}", 1)[-1]
-
-
-def _kml_coords(text: str | None) -> list[tuple[float, float]]:
-    pts = []
-    for tok in (text or "").split():
-        parts = tok.split(",")
-        if len(parts) < 2:
-            raise ValueError(f"bad KML coordinate {tok!r}")
-        pts.append((float(parts[0]), float(parts[1])))
-    return pts
-
-
-def _read_kml(text: str, tol_m: float, skipped: list[str]) -> list[Volume]:
-    try:
-        root = ET.fromstring(text)
-    except ET.ParseError as exc:
-        raise AirspaceError(f"not XML: {exc}") from None
-    if _local(root.tag) != "kml":
-        raise AirspaceError(f"not KML: the root element is <{_local(root.tag)}>")
-    out: list[Volume] = []
-    placemarks = [e for e in root.iter() if _local(e.tag) == "Placemark"]
-    for i, pm in enumerate(placemarks):
-        name = ""
-        data: dict[str, str] = {}
-        for e in pm.iter():
-            tag = _local(e.tag)
-            if tag == "name" and not name:
-                name = (e.text or "").strip()
-            elif tag == "Data":
-                val = next((c for c in e if _local(c.tag) == "value"), None)
-                data[e.get("name", "")] = (val.text or "").strip() if val is not None else ""
-            elif tag == "SimpleData":
-                data[e.get("name", "")] = (e.text or "").strip()
-        label = f"Placemark {i} ({name!r})"
-        polys = [e for e in pm.iter() if _local(e.tag) == "Polygon"]
-        if not polys:
-            skipped.append(f"{label}: no Polygon")
-            continue
-        for k, poly in enumerate(polys):
-            plabel = label if len(polys) == 1 else f"{label} polygon {k}"
-            try:
-                outer = next(e for e in poly.iter() if _local(e.tag) == "outerBoundaryIs")
-                coords = next(e for e in outer.iter() if _local(e.tag) == "coordinates")
-                ring = _kml_coords(coords.text)
-                if len(ring) < 4:
-                    raise ValueError(f"a ring needs at least 4 positions, got {len(ring)}")
-                if ring[0] != ring[-1]:
-                    raise ValueError(
-                        f"the ring is not closed: first {list(ring[0])} differs from last "
-                        f"{list(ring[-1])}"
-                    )
-                lower = data.get("lower", "SFC")
-                upper = data.get("upper", "UNL")
-                parse_altitude(lower)
-                parse_altitude(upper, upper=True)
-            except StopIteration:
-                skipped.append(f"{plabel}: no outerBoundaryIs coordinates")
-                continue
-            except ValueError as exc:
-                skipped.append(f"{plabel}: {exc}")
-                continue
-            out.append(
-                Volume(
-                    name if len(polys) == 1 else f"{name} #{k + 1}",
-                    data.get("type", "").upper(),
-                    lower,
-                    upper,
-                    tuple(ring),
-                )
-            )
-    return out
-
-
-# ------------------------------------------------------------------------------------------
 # GeoJSON
 
 
-def _read_geojson(text: str, tol_m: float, skipped: list[str]) -> list[Volume]:
+def _read_geojson(
+    text: str, tol_m: float, skipped: list[str], dropped: Counter[str]
+) -> list[Volume]:
     try:
         doc = json.loads(text)
     except json.JSONDecodeError as exc:
@@ -550,10 +539,10 @@ def _read_geojson(text: str, tol_m: float, skipped: list[str]) -> list[Volume]:
             for k, v in props.items()
             if k not in ("name", "type", "lower", "upper", "lowerM", "upperM")
         }
-        for k, ring in enumerate(rings):
+        for k, (ring, holes) in enumerate(rings):
             vname = name if len(rings) == 1 else f"{name} #{k + 1}"
             vtype = str(props.get("type", "")).upper()
-            out.append(Volume(vname, vtype, str(lower), str(upper), ring, keep))
+            out.append(Volume(vname, vtype, str(lower), str(upper), ring, keep, holes))
     return out
 
 
@@ -578,9 +567,27 @@ def _geojson_limits(props: dict[str, Any]) -> tuple[str, str]:
     return str(props.get("lower", "SFC")), str(props.get("upper", "UNL"))
 
 
+Ring = tuple[tuple[float, float], ...]
+
+
+def _geojson_ring(coords: object, what: str) -> Ring:
+    if not isinstance(coords, list):
+        raise ValueError(f"{what}: a ring must be an array of positions")
+    ring = [(float(p[0]), float(p[1])) for p in coords]
+    if len(ring) < 4:
+        raise ValueError(f"{what}: a ring needs at least 4 positions, got {len(ring)}")
+    if ring[0] != ring[-1]:
+        raise ValueError(
+            f"{what}: the ring is not closed: first {list(ring[0])} differs from last "
+            f"{list(ring[-1])}"
+        )
+    return tuple(ring)
+
+
 def _geojson_rings(
     geom: dict[str, Any], props: dict[str, Any], tol_m: float
-) -> list[tuple[tuple[float, float], ...]]:
+) -> list[tuple[Ring, tuple[Ring, ...]]]:
+    """Each polygon of a geometry as (exterior, holes); a MultiPolygon gives one per part."""
     gtype = geom.get("type")
     coords = geom.get("coordinates")
     if gtype == "Point" and ("radiusM" in props or "radius" in props):
@@ -588,7 +595,7 @@ def _geojson_rings(
         if isinstance(r, bool) or not isinstance(r, int | float) or not r > 0:
             raise ValueError(f"bad circle radius {r!r} (radiusM, metres)")
         c = (float(coords[0]), float(coords[1]))  # type: ignore[index]
-        return [tuple(map(tuple, circle_points(c, float(r), tol_m).tolist()))]  # type: ignore[list-item]
+        return [(tuple(map(tuple, circle_points(c, float(r), tol_m).tolist())), ())]  # type: ignore[list-item]
     if gtype == "Polygon":
         polys = [coords]
     elif gtype == "MultiPolygon":
@@ -600,25 +607,43 @@ def _geojson_rings(
     if not polys:
         raise ValueError("empty coordinates")
     rings = []
-    for poly in polys:
+    for k, poly in enumerate(polys):
         if not isinstance(poly, list) or not poly:
             raise ValueError("a polygon must be an array of rings")
-        ring = [(float(p[0]), float(p[1])) for p in poly[0]]
-        if len(ring) < 4:
-            raise ValueError(f"a ring needs at least 4 positions, got {len(ring)}")
-        if ring[0] != ring[-1]:
-            raise ValueError(
-                f"the ring is not closed: first {list(ring[0])} differs from last {list(ring[-1])}"
-            )
-        rings.append(tuple(ring))
+        part = f"polygon {k}" if len(polys) > 1 else "exterior"
+        exterior = _geojson_ring(poly[0], part)
+        holes = tuple(_geojson_ring(h, f"{part} hole {j}") for j, h in enumerate(poly[1:]))
+        rings.append((exterior, holes))
     return rings
+
+
+def _read_kml(text: str, tol_m: float, skipped: list[str], dropped: Counter[str]) -> list[Volume]:
+    from aatc.scenario.formats.kml import read_kml
+
+    return read_kml(text, tol_m, skipped, dropped)
+
+
+def _read_ed269(text: str, tol_m: float, skipped: list[str], dropped: Counter[str]) -> list[Volume]:
+    from aatc.scenario.formats.ed269 import read_ed269
+
+    return read_ed269(text, tol_m, skipped, dropped)
+
+
+def _read_ed318(text: str, tol_m: float, skipped: list[str], dropped: Counter[str]) -> list[Volume]:
+    from aatc.scenario.formats.ed269 import read_ed318
+
+    return read_ed318(text, tol_m, skipped, dropped)
 
 
 _READERS = {
     "yaixm": _read_yaixm,
     "openair": _read_openair,
     "kml": _read_kml,
+    # A KMZ is unzipped to its KML by the caller (bytes, not text): see formats.kml.kmz_to_kml.
+    "kmz": _read_kml,
     "geojson": _read_geojson,
+    "ed269": _read_ed269,
+    "ed318": _read_ed318,
 }
 
 
@@ -627,31 +652,38 @@ def guess_format(filename: str, text: str) -> str:
     low = filename.lower()
     for ext, fmt in (
         (".yaml", "yaixm"), (".yml", "yaixm"), (".txt", "openair"), (".air", "openair"),
-        (".openair", "openair"), (".kml", "kml"), (".geojson", "geojson"), (".json", "geojson"),
+        (".openair", "openair"), (".kml", "kml"), (".kmz", "kmz"),
     ):  # fmt: skip
         if low.endswith(ext):
             return fmt
     head = text.lstrip()[:200]
     if head.startswith("<"):
         return "kml"
-    if head.startswith(("{", "[")):
-        return "geojson"
+    if head.startswith(("{", "[")) or low.endswith((".json", ".geojson")):
+        from aatc.scenario.formats.ed269 import sniff_json
+
+        return sniff_json(text)
     if re.search(r"^\s*AC\s", text, re.M):
         return "openair"
     return "yaixm"
 
 
 def read_volumes(
-    text: str, fmt: str, tolerance_m: float = DEFAULT_TOLERANCE_M
+    text: str,
+    fmt: str,
+    tolerance_m: float = DEFAULT_TOLERANCE_M,
+    dropped: Counter[str] | None = None,
 ) -> tuple[list[Volume], list[str]]:
-    """Every readable volume of the file, and one message per record skipped."""
+    """Every readable volume of the file, and one message per record skipped; parts left
+    out by design (not errors) are counted into ``dropped`` by kind."""
     if fmt not in _READERS:
         raise AirspaceError(f"unknown format {fmt!r}; choose one of {', '.join(FORMATS)}")
     skipped: list[str] = []
-    vols = _READERS[fmt](text, tolerance_m, skipped)
+    counts: Counter[str] = Counter() if dropped is None else dropped
+    vols = _READERS[fmt](text, tolerance_m, skipped, counts)
     good: list[Volume] = []
     for v in vols:
-        poly = shapely.Polygon(v.ring)
+        poly = v.polygon()
         if not poly.is_valid:
             skipped.append(f"volume {v.name!r}: invalid polygon: {explain_validity(poly)}")
         elif not poly.area > 0:
@@ -672,13 +704,17 @@ def volume_feature(v: Volume, source: str) -> dict[str, Any]:
     if hi_m is not None:
         props["upperM"] = round(hi_m, 2)
     props["source"] = source
-    ring = shapely.Polygon(v.ring)
-    if not ring.exterior.is_ccw:  # GeoJSON's right-hand rule
-        ring = shapely.Polygon(list(ring.exterior.coords)[::-1])
-    coords = [[round(x, 7), round(y, 7)] for x, y in ring.exterior.coords]
-    coords[-1] = coords[0]
+    # GeoJSON's right-hand rule: exterior counter-clockwise, holes clockwise.
+    poly = orient(v.polygon(), sign=1.0)
+
+    def ring_json(ring: Any) -> list[list[float]]:
+        coords = [[round(x, 7), round(y, 7)] for x, y in ring.coords]
+        coords[-1] = coords[0]
+        return coords
+
+    rings = [ring_json(poly.exterior), *(ring_json(h) for h in poly.interiors)]
     return {"type": "Feature", "properties": props,
-            "geometry": {"type": "Polygon", "coordinates": [coords]}}  # fmt: skip
+            "geometry": {"type": "Polygon", "coordinates": rings}}  # fmt: skip
 
 
 def import_airspace(
@@ -692,7 +728,8 @@ def import_airspace(
 ) -> AirspaceImport:
     """Read ``text`` in ``fmt`` and keep the volumes of ``types`` (default
     :data:`DEFAULT_NFZ_TYPES`; ``["ALL"]`` for every type) that meet ``bbox`` (W, S, E, N)."""
-    vols, skipped = read_volumes(text, fmt, tolerance_m)
+    dropped: Counter[str] = Counter()
+    vols, skipped = read_volumes(text, fmt, tolerance_m, dropped)
     wanted = {t.upper() for t in (types or DEFAULT_NFZ_TYPES)}
     box = shapely.box(*bbox) if bbox is not None else None
     feats: list[dict[str, Any]] = []
@@ -702,14 +739,14 @@ def import_airspace(
         if "ALL" not in wanted and v.type.upper() not in wanted:
             other[v.type or "(none)"] += 1
             continue
-        if box is not None and not box.intersects(shapely.Polygon(v.ring)):
+        if box is not None and not box.intersects(v.polygon()):
             outside += 1
             continue
         try:
             feats.append(volume_feature(v, source))
         except ValueError as exc:  # already checked by the readers; kept as a safety net
             skipped.append(f"volume {v.name!r}: {exc}")
-    return AirspaceImport(feats, len(vols) + len(skipped), skipped, other, outside)
+    return AirspaceImport(feats, len(vols) + len(skipped), skipped, other, outside, dropped)
 
 
 def feature_bounds(features: list[dict[str, Any]]) -> np.ndarray:

@@ -14,6 +14,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from aatc.commands_formats import cmd_import_adsb, cmd_import_airspace
+from aatc.scenario.adsb import FORMATS as FORMATS_ADSB
+from aatc.scenario.airspace import FORMATS as FORMATS_AIRSPACE
+
 __all__ = ["register"]
 
 
@@ -63,53 +67,6 @@ def _print_skipped(skipped: list[str], limit: int = 20) -> None:
         print(f"skipped: {line}", file=sys.stderr)
     if len(skipped) > limit:
         print(f"skipped: ... and {len(skipped) - limit} more", file=sys.stderr)
-
-
-def _cmd_airspace(args: argparse.Namespace) -> int:
-    from aatc.scenario.airspace import AirspaceError, guess_format, import_airspace
-
-    text = _read_text(args.file)
-    fmt = args.format or guess_format(args.file, text)
-    types = [t.strip() for t in args.types.split(",") if t.strip()] if args.types else None
-    try:
-        res = import_airspace(
-            text, fmt, bbox=_bbox(args.bbox), types=types, tolerance_m=args.tolerance_m,
-            source=Path(args.file).name,
-        )  # fmt: skip
-    except AirspaceError as exc:
-        raise _input_error(f"{args.file}: {fmt}: {exc}") from None
-    _print_skipped(res.skipped)
-    _write_json(args.output, {"type": "FeatureCollection", "features": res.features})
-    print(f"{args.file}: {res.summary()}")
-    print(f"wrote {args.output}")
-    return 0
-
-
-def _cmd_adsb(args: argparse.Namespace) -> int:
-    from aatc.scenario.adsb import AdsbError, import_adsb
-
-    text = _read_text(args.file)
-    fmt = args.format
-    if fmt is None:
-        fmt = "csv" if not text.lstrip().startswith(("{", "[")) else "traffic-json"
-        if fmt == "traffic-json" and '"states"' in text[:2000]:
-            fmt = "opensky"
-    try:
-        res = import_adsb(
-            text, fmt, bbox=_bbox(args.bbox), below_ft=args.below_ft, step_s=args.step_s,
-            max_gap_s=args.max_gap_s,
-        )  # fmt: skip
-    except AdsbError as exc:
-        raise _input_error(f"{args.file}: {fmt}: {exc}") from None
-    _print_skipped(res.skipped)
-    _write_json(
-        args.output,
-        {"t0Epoch": res.t0_epoch_s, "source": Path(args.file).name,
-         "mannedAviation": res.entries},
-    )  # fmt: skip
-    print(f"{args.file}: {res.summary()}")
-    print(f"wrote {args.output}")
-    return 0
 
 
 def _load_features(path: str) -> list[dict[str, Any]]:
@@ -173,7 +130,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     isub = imp.add_subparsers(metavar="WHAT")
     a = isub.add_parser("airspace", help="airspace file -> no-fly zones (GeoJSON)")
     a.add_argument("file")
-    a.add_argument("--format", choices=("geojson", "yaixm", "openair", "kml"))
+    a.add_argument("--format", choices=FORMATS_AIRSPACE, help="default: from the file")
     a.add_argument("--bbox", metavar="W,S,E,N", help="keep zones that meet this box (degrees)")
     a.add_argument(
         "--types",
@@ -183,17 +140,17 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         "--tolerance-m", type=float, default=2.0, help="arc/circle densification tolerance (m)"
     )
     a.add_argument("-o", "--output", required=True, metavar="NFZ.geojson")
-    a.set_defaults(func=_cmd_airspace)
+    a.set_defaults(func=cmd_import_airspace)
 
     b = isub.add_parser("adsb", help="ADS-B tracks -> mannedAviation entries (JSON)")
-    b.add_argument("file", help="JSON, JSON lines or CSV; .gz is read transparently")
-    b.add_argument("--format", choices=("opensky", "traffic-json", "csv"))
+    b.add_argument("file", help="JSON, CSV, SBS text or readsb snapshot(s); .gz is read too")
+    b.add_argument("--format", choices=FORMATS_ADSB, help="default: from the file")
     b.add_argument("--bbox", metavar="W,S,E,N")
     b.add_argument("--below-ft", type=float, default=5000.0, help="keep reports at or below")
     b.add_argument("--step-s", type=float, default=10.0, help="resampling step (s)")
     b.add_argument("--max-gap-s", type=float, default=60.0, help="split a track at longer gaps")
     b.add_argument("-o", "--output", required=True, metavar="MANNED.json")
-    b.set_defaults(func=_cmd_adsb)
+    b.set_defaults(func=cmd_import_adsb)
     imp.set_defaults(func=lambda _a: (imp.print_help(), 2)[1])
 
     sc = sub.add_parser("scenario", help="make scenarios")

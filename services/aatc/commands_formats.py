@@ -1,0 +1,196 @@
+"""Command line of the data formats: ``aatc import airspace|adsb|bluesky``, ``aatc export``,
+``aatc adsb-feed``, and the parser class that lets flags take negative numbers.
+
+Thin: read files, call the pure readers and writers (``aatc.scenario.airspace``,
+``aatc.scenario.adsb``, ``aatc.scenario.formats``, ``aatc.scenario.export``),
+print what was kept and left out, write the result.  Bad input is an
+``InputError`` naming the file (exit 2); an import that keeps nothing says why
+and exits 2 without writing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gzip
+import json
+import re
+import sys
+from pathlib import Path
+from typing import Any
+
+__all__ = ["NumberFriendlyParser", "cmd_import_adsb", "cmd_import_airspace", "register"]
+
+
+class NumberFriendlyParser(argparse.ArgumentParser):
+    """An ArgumentParser that reads ``--bbox -0.4,51.3,0.2,51.7`` and ``--from -0.1,51.5``.
+
+    argparse takes any word starting with ``-`` for a flag unless it is a plain
+    negative number, so a comma list starting with one was "expected one
+    argument".  Here a word that is a negative number followed by more numbers
+    (``,`` or ``:`` separated) counts as a value too; no flag of ours looks like
+    that.  Sub-parsers inherit the class (``add_subparsers`` uses the parent's).
+    """
+
+    _NUMBERS = re.compile(
+        r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?([,:][-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?)*$"
+    )
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = self._NUMBERS
+
+
+def _input_error(msg: str) -> Exception:
+    from aatc.cli import InputError
+
+    return InputError(msg)
+
+
+def _read_bytes(path: str) -> bytes:
+    try:
+        raw = Path(path).read_bytes()
+    except OSError as exc:
+        raise _input_error(f"{path}: cannot read: {exc.strerror or exc}") from None
+    if raw[:2] == b"\x1f\x8b":
+        try:
+            raw = gzip.decompress(raw)
+        except (OSError, EOFError) as exc:
+            raise _input_error(f"{path}: broken gzip file: {exc}") from None
+    return raw
+
+
+def _decode(path: str, raw: bytes) -> str:
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise _input_error(f"{path}: not UTF-8 text (bad byte at offset {exc.start})") from None
+
+
+def _read_text(path: str) -> str:
+    return _decode(path, _read_bytes(path))
+
+
+def _bbox(text: str | None) -> tuple[float, float, float, float] | None:
+    if text is None:
+        return None
+    try:
+        w, s, e, n = (float(x) for x in text.split(","))
+    except ValueError:
+        raise _input_error(f"--bbox: want W,S,E,N in degrees, got {text!r}") from None
+    if not (-180 <= w < e <= 180 and -90 <= s < n <= 90):
+        raise _input_error(f"--bbox: want W < E and S < N in range, got {text!r}")
+    return (w, s, e, n)
+
+
+def _write_text(path: str, text: str) -> None:
+    try:
+        Path(path).write_text(text)
+    except OSError as exc:
+        raise _input_error(f"{path}: cannot write: {exc.strerror or exc}") from None
+
+
+def _write_json(path: str, doc: Any) -> None:
+    _write_text(path, json.dumps(doc, indent=1, ensure_ascii=False) + "\n")
+
+
+def _print_skipped(skipped: list[str], limit: int = 20) -> None:
+    for line in skipped[:limit]:
+        print(f"skipped: {line}", file=sys.stderr)
+    if len(skipped) > limit:
+        print(f"skipped: ... and {len(skipped) - limit} more", file=sys.stderr)
+
+
+# ------------------------------------------------------------------------------------------
+# aatc import airspace
+
+
+def cmd_import_airspace(args: argparse.Namespace) -> int:
+    from aatc.scenario.airspace import AirspaceError, guess_format, import_airspace
+    from aatc.scenario.formats.kml import kmz_to_kml
+
+    raw = _read_bytes(args.file)
+    fmt = args.format
+    try:
+        if fmt == "kmz" or (fmt is None and raw[:4] == b"PK\x03\x04"):
+            fmt, text = "kmz", kmz_to_kml(raw)
+        else:
+            text = _decode(args.file, raw)
+            fmt = fmt or guess_format(args.file, text)
+        types = [t.strip() for t in args.types.split(",") if t.strip()] if args.types else None
+        res = import_airspace(
+            text, fmt, bbox=_bbox(args.bbox), types=types, tolerance_m=args.tolerance_m,
+            source=Path(args.file).name,
+        )  # fmt: skip
+    except AirspaceError as exc:
+        raise _input_error(f"{args.file}: {fmt}: {exc}") from None
+    _print_skipped(res.skipped)
+    print(f"{args.file}: {fmt}: {res.summary()}")
+    if not res.features:
+        raise _input_error(
+            f"{args.file}: no zone kept, nothing written"
+            + (" (see --types: ALL keeps every type)" if res.other_types else "")
+            + (" (see --bbox)" if res.outside_bbox else "")
+        )
+    _write_json(args.output, {"type": "FeatureCollection", "features": res.features})
+    print(f"wrote {args.output}")
+    return 0
+
+
+# ------------------------------------------------------------------------------------------
+# aatc import adsb
+
+
+def _readsb_folder(path: Path) -> str:
+    """A folder of aircraft.json snapshots -> one JSON array of them, in name order."""
+    files = sorted(p for p in path.iterdir() if p.name.endswith((".json", ".json.gz")))
+    if not files:
+        raise _input_error(f"{path}: no .json snapshots in this folder")
+    docs = []
+    for f in files:
+        try:
+            docs.append(json.loads(_read_text(str(f))))
+        except json.JSONDecodeError as exc:
+            raise _input_error(f"{f}: not JSON: line {exc.lineno}: {exc.msg}") from None
+    return json.dumps(docs)
+
+
+def cmd_import_adsb(args: argparse.Namespace) -> int:
+    from aatc.scenario.adsb import AdsbError, guess_format, import_adsb
+
+    src = Path(args.file)
+    if src.is_dir():
+        text, fmt = _readsb_folder(src), args.format or "readsb"
+        if fmt != "readsb":
+            raise _input_error(f"{args.file}: a folder is read as readsb snapshots only")
+    else:
+        text = _read_text(args.file)
+        fmt = args.format or guess_format(args.file, text)
+    try:
+        res = import_adsb(
+            text, fmt, bbox=_bbox(args.bbox), below_ft=args.below_ft, step_s=args.step_s,
+            max_gap_s=args.max_gap_s,
+        )  # fmt: skip
+    except AdsbError as exc:
+        raise _input_error(f"{args.file}: {fmt}: {exc}") from None
+    _print_skipped(res.skipped)
+    print(f"{args.file}: {fmt}: {res.summary()}")
+    if not res.entries:
+        why = (
+            "every record was unreadable (see the skipped lines)"
+            if res.read and len(res.skipped) >= res.read
+            else "every record was filtered out (see --bbox, --below-ft)"
+            if res.filtered
+            else "the file holds no position"
+        )
+        raise _input_error(f"{args.file}: no track kept, nothing written: {why}")
+    _write_json(
+        args.output,
+        {"t0Epoch": res.t0_epoch_s, "source": src.name, "mannedAviation": res.entries},
+    )
+    print(f"wrote {args.output}")
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    """Add ``export``, ``adsb-feed`` and ``import bluesky`` (``import`` itself is
+    registered by ``aatc.scenario.commands``, before this)."""
