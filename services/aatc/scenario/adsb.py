@@ -221,7 +221,7 @@ def read_records(
 
         lines = text.splitlines()
         reports, counts = read_sbs(lines, skipped)
-        if not counts and not reports:
+        if not reports and not skipped and all(k.endswith(" lines (no position)") for k in counts):
             raise AdsbError("not SBS-1 (BaseStation) text: no MSG line")
         left.update({k: v for k, v in counts.items() if k != "position messages"})
         rec = _from_dicts([r.as_record() for r in reports], skipped, "position")
