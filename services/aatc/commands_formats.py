@@ -194,3 +194,109 @@ def cmd_import_adsb(args: argparse.Namespace) -> int:
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     """Add ``export``, ``adsb-feed`` and ``import bluesky`` (``import`` itself is
     registered by ``aatc.scenario.commands``, before this)."""
+    _register_export(sub)
+    imp = sub.choices.get("import")
+    if imp is not None and imp._subparsers is not None:
+        isub = next(
+            a for a in imp._subparsers._group_actions if isinstance(a, argparse._SubParsersAction)
+        )
+        bs = isub.add_parser(
+            "bluesky", help="BlueSky .scn traffic -> mannedAviation entries (JSON)"
+        )
+        bs.add_argument("file", help="a BlueSky scenario file (.scn)")
+        bs.add_argument("-o", "--output", required=True, metavar="MANNED.json")
+        bs.set_defaults(func=cmd_import_bluesky)
+
+
+# ------------------------------------------------------------------------------------------
+# aatc import bluesky
+
+
+def cmd_import_bluesky(args: argparse.Namespace) -> int:
+    from aatc.scenario.formats.bluesky import BlueskyError, read_scn
+
+    try:
+        res = read_scn(_read_text(args.file))
+    except BlueskyError as exc:
+        raise _input_error(f"{args.file}: bluesky: {exc}") from None
+    _print_skipped(res.skipped)
+    print(f"{args.file}: bluesky: {res.summary()}")
+    if not res.entries:
+        raise _input_error(
+            f"{args.file}: no aircraft kept, nothing written (see the skipped lines)"
+        )
+    _write_json(args.output, {"source": Path(args.file).name, "mannedAviation": res.entries})
+    print(f"wrote {args.output}")
+    return 0
+
+
+# ------------------------------------------------------------------------------------------
+# aatc export
+
+
+def _cmd_export(args: argparse.Namespace) -> int:
+    if args.format == "bluesky":
+        return _export_bluesky(args)
+    from aatc.scenario.export import ExportError, export_log
+
+    try:
+        doc = json.loads(_read_text(args.file))
+    except json.JSONDecodeError as exc:
+        raise _input_error(f"{args.file}: not JSON: line {exc.lineno}: {exc.msg}") from None
+    try:
+        text = export_log(doc, args.format, args.start)
+    except ExportError as exc:
+        raise _input_error(f"{args.file}: {exc}") from None
+    _write_text(args.output, text)
+    print(f"wrote {args.output} ({args.format})")
+    return 0
+
+
+def _export_bluesky(args: argparse.Namespace) -> int:
+    from aatc.scenario.formats.bluesky import scenario_to_scn
+    from aatc.scenario.io import ScenarioError, load_scenarios
+
+    try:
+        found = load_scenarios(args.file)
+    except ScenarioError as exc:
+        raise _input_error(str(exc)) from None
+    if args.scenario is not None:
+        found = [s for s in found if s.name == args.scenario]
+        if not found:
+            raise _input_error(f"{args.file}: no scenario named {args.scenario!r}")
+    if len(found) > 1:
+        names = ", ".join(repr(s.name) for s in found)
+        raise _input_error(f"{args.file}: {len(found)} scenarios ({names}); choose one: --scenario")
+    sc = found[0]
+    _write_text(
+        args.output,
+        scenario_to_scn(sc, args.drone_type, args.manned_type, args.drone_speed_mps),
+    )
+    print(
+        f"wrote {args.output} (bluesky): {len(sc.drones)} drones, {len(sc.manned)} manned, "
+        f"{len(sc.no_fly_zones)} zones as areas"
+    )
+    return 0
+
+
+def _register_export(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    from aatc.constants import MAX_SPEED_MPS
+
+    ex = sub.add_parser(
+        "export", help="flown tracks (an event log) or a scenario out, for other tools"
+    )
+    ex.add_argument(
+        "file", help="events.json of `aatc run` (geojson|kml|czml|csv) or a scenario (bluesky)"
+    )
+    ex.add_argument("--format", required=True, choices=("geojson", "kml", "czml", "csv", "bluesky"))
+    ex.add_argument("-o", "--output", required=True, metavar="OUT")
+    ex.add_argument(
+        "--start", default="2000-01-01T00:00:00Z", help="calendar time of t = 0 (ISO-8601, UTC)"
+    )
+    ex.add_argument("--scenario", help="bluesky: the scenario to write when the file has several")
+    ex.add_argument("--drone-type", default="M600", help="bluesky: aircraft type of the drones")
+    ex.add_argument("--manned-type", default="C172", help="bluesky: type of the manned aircraft")
+    ex.add_argument(
+        "--drone-speed-mps", type=float, default=MAX_SPEED_MPS, help="bluesky: drone cruise speed"
+    )
+    ex.set_defaults(func=_cmd_export)
