@@ -195,6 +195,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     """Add ``export``, ``adsb-feed`` and ``import bluesky`` (``import`` itself is
     registered by ``aatc.scenario.commands``, before this)."""
     _register_export(sub)
+    _register_feed(sub)
     imp = sub.choices.get("import")
     if imp is not None and imp._subparsers is not None:
         isub = next(
@@ -300,3 +301,71 @@ def _register_export(sub: argparse._SubParsersAction) -> None:  # type: ignore[t
         "--drone-speed-mps", type=float, default=MAX_SPEED_MPS, help="bluesky: drone cruise speed"
     )
     ex.set_defaults(func=_cmd_export)
+
+
+# ------------------------------------------------------------------------------------------
+# aatc adsb-feed
+
+
+def _host_port(text: str) -> tuple[str, int]:
+    host, sep, port = text.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise _input_error(f"--sbs: want HOST:PORT (e.g. 127.0.0.1:30003), got {text!r}")
+    return host, int(port)
+
+
+def _cmd_adsb_feed(args: argparse.Namespace) -> int:
+    import logging
+
+    import zenoh
+
+    from aatc.nodes.adsb_feed import AdsbFeed
+    from aatc.nodes.config import ConfigError, zenoh_config
+    from aatc.nodes.router import wait_for_signal
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    if (args.sbs is None) == (args.readsb is None):
+        raise _input_error("give one source: --sbs HOST:PORT or --readsb URL|FILE")
+    sbs = _host_port(args.sbs) if args.sbs else None
+    try:
+        session = zenoh.open(zenoh_config("client", connect=args.connect, config_file=args.config))
+    except ConfigError as exc:
+        raise _input_error(str(exc)) from None
+    except Exception as exc:  # zenoh's ZError when no router answers
+        raise _input_error(f"cannot connect to {', '.join(args.connect)}: {exc}") from None
+    feed = AdsbFeed(
+        session, sbs=sbs, readsb=args.readsb, feed_id=args.feed_id, poll_s=args.poll_s,
+        stamp=args.stamp, below_ft=args.below_ft,
+    )  # fmt: skip
+    src = args.sbs or args.readsb
+    print(f"aatc adsb-feed: {src} -> {', '.join(args.connect)} ({args.feed_id})", flush=True)
+    try:
+        wait_for_signal()
+    finally:
+        feed.close()
+        session.close()
+        print(f"aatc adsb-feed: {feed.published} position(s) published, {feed.bad_lines} bad")
+    return 0
+
+
+def _register_feed(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    fd = sub.add_parser(
+        "adsb-feed",
+        help="publish a receiver's live ADS-B traffic to the service (manned obstacles)",
+    )
+    src = fd.add_mutually_exclusive_group()
+    src.add_argument("--sbs", metavar="HOST:PORT", help="SBS-1/BaseStation TCP stream (port 30003)")
+    src.add_argument("--readsb", metavar="URL|FILE", help="readsb/dump1090 aircraft.json, polled")
+    fd.add_argument(
+        "--connect", action="append", required=True, metavar="ENDPOINT",
+        help="the service's router(s), e.g. tcp/127.0.0.1:7447",
+    )  # fmt: skip
+    fd.add_argument("--config", help="Zenoh json5 config file (default: $ZENOH_CONFIG)")
+    fd.add_argument("--feed-id", default="adsb-feed", help="this feed's name in its messages")
+    fd.add_argument("--poll-s", type=float, default=1.0, help="--readsb: seconds between polls")
+    fd.add_argument(
+        "--stamp", choices=("message", "arrival"), default="message",
+        help="time of a report: the message's (UTC) or its arrival (receiver clock not UTC)",
+    )  # fmt: skip
+    fd.add_argument("--below-ft", type=float, help="publish only aircraft at or below (ft)")
+    fd.set_defaults(func=_cmd_adsb_feed)

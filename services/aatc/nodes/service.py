@@ -51,9 +51,11 @@ from aatc.reactive.constants import ConstantsBook, ConstantsError
 from aatc.scenario.io import ScenarioError, parse_scenario
 from aatc.service.area import Area
 from aatc.service.environment import Environment
+from aatc.service.live_manned import LiveManned
 from aatc.service.types import CommandBatch, Registration, TelemetryBatch
 from aatc.wire import keys
 from aatc.wire.guard import DroneGuard, DropLog
+from aatc.wire.live_manned import LIVE_MANNED, decode_live
 from aatc.wire.messages import (
     ClockTick,
     EnvReply,
@@ -187,6 +189,10 @@ class ServiceNode:
         # Telemetry waits in a ring (``aatc.wire.ring``): no callback takes the GIL.
         self._telemetry = declare_ring(session, keys.DRONE_TELEMETRY_ALL, MAX_BACKLOG)
         self._entities.append(self._telemetry)
+        # Live manned traffic (aatc adsb-feed): a few messages a second, through the inbox.
+        self._entities.append(
+            session.declare_subscriber(LIVE_MANNED, lambda s: put(("live", s.payload.to_bytes())))
+        )
         self._token = session.liveliness().declare_token(keys.alive_svc(node_id))
         self._thread = threading.Thread(target=self._run, name=f"aatc-{node_id}", daemon=True)
         if start_worker:
@@ -313,6 +319,9 @@ class ServiceNode:
         if item[0] == "tel":
             self._on_telemetry(item[1], item[2], item[3])
             return
+        if item[0] == "live":
+            self._on_live_manned(item[1])
+            return
         _, kind, query = item
         # A reply is final only once the query is dropped: ``with query`` drops it
         # right after the answer, instead of whenever the last reference goes.
@@ -414,6 +423,9 @@ class ServiceNode:
         # Wall time: a drone keeps ordering commands right across service restarts.
         self._epoch_ms = int(time.time() * 1000)
         self._t0 = time.monotonic()
+        if req.clock == "realtime":  # live traffic is timed by the wall clock
+            self._area.live_manned = LiveManned(env.frame)
+            self._area.live_epoch_s = time.time() - self._now()
         self._next_rt_tick = self.rt_batch_s
         self._rt_phase.clear()
         self._rt_label.clear()
@@ -435,6 +447,21 @@ class ServiceNode:
             req.clock,
             self._session_no,
         )
+
+    def _on_live_manned(self, payload: bytes) -> None:
+        """Live manned positions: kept by the area (real-time clock) as obstacles."""
+        try:
+            _src, reports = decode_live(payload)
+        except WireError as exc:
+            self.drops[f"live_manned_{exc.code}"] += 1
+            self._log_bad("live manned message dropped", exc, self.drops[f"live_manned_{exc.code}"])
+            return
+        area = self._area
+        if area is None or area.live_manned is None:
+            self.drops["live_manned_unused"] += 1
+            return
+        area.live_manned.update(reports)
+        self.served["live_manned"] += len(reports)
 
     # --- registration -----------------------------------------------------------------
 

@@ -33,11 +33,13 @@ from aatc.planning import PlanStatus, RoutePlanner
 from aatc.reactive.apf import (
     DroneObstacles,
     Guidance,
+    MannedObstacles,
     command_velocities,
     find_obstacles,
 )
 from aatc.reactive.constants import APFConstants, ConstantsBook, drone_class_problem
 from aatc.service.environment import Environment
+from aatc.service.live_manned import LiveManned
 from aatc.service.types import (
     CommandBatch,
     CommandKind,
@@ -135,6 +137,10 @@ class Area:
         self._class_sets = (self.book.default, *self.book.classes.values())
         self._class_index = {name: i + 1 for i, name in enumerate(self.book.classes)}
         self.planner = planner or env.planner()
+        #: Manned aircraft heard live (``aatc adsb-feed``), avoided beside the scenario's
+        #: tracks; a node on the real-time clock sets it, with the Unix time of t = 0.
+        self.live_manned: LiveManned | None = None
+        self.live_epoch_s = 0.0
         self._events: list[dict[str, Any]] = []
         self._uids: list[str] = []
         self._row: dict[str, int] = {}
@@ -269,6 +275,21 @@ class Area:
                 self._apply_ownership(r, owned[ok], float(t[ok].max()))
         return IngestReport(int(ok.sum()), tuple(rejected))
 
+    def _manned_prediction(self, now_s: float, horizon_s: float) -> MannedObstacles:
+        """The scenario's manned tracks and the live ones, predicted over the horizon."""
+        pred = self.env.manned_prediction(now_s, horizon_s)
+        if self.live_manned is None:
+            return pred
+        live = self.live_manned.prediction(self.live_epoch_s + now_s, horizon_s)
+        if not len(live.track_m):
+            return pred
+        if not len(pred.track_m):
+            return live
+        return MannedObstacles(
+            np.concatenate([pred.track_m, live.track_m]),
+            np.concatenate([pred.vel_mps, live.vel_mps]),
+        )
+
     def tick(self, now_s: float, uids: Sequence[str] | None = None) -> CommandBatch:
         """One command for every drone that reported within ``stale_after_s``.
 
@@ -326,7 +347,7 @@ class Area:
                 c = self._class_sets[ci]
                 sel = cls == ci
                 g = self._guidance(steer[sel], obstacle_of_row, lead[sel])
-                manned = self.env.manned_prediction(now_s, c.manned_horizon_s)
+                manned = self._manned_prediction(now_s, c.manned_horizon_s)
                 terms = find_obstacles(
                     g.pos_m, g.obstacle_row, drones, manned, self.env.nfz, c, drone_tree=tree
                 )
