@@ -44,6 +44,7 @@ from aatc.reactive.constants import ConstantsBook, ConstantsError
 from aatc.scenario.io import ScenarioError, parse_scenario
 from aatc.service.area import Area, DroneStatus
 from aatc.service.environment import Environment
+from aatc.service.live_manned import LiveManned
 from aatc.service.types import CommandBatch, Registration, TelemetryBatch
 from aatc.wire import keys
 from aatc.wire.cluster import (
@@ -55,6 +56,7 @@ from aatc.wire.cluster import (
     MemberReply,
     SnapshotReply,
 )
+from aatc.wire.live_manned import LIVE_MANNED, decode_live
 from aatc.wire.messages import (
     EnvReply,
     EnvRequest,
@@ -157,6 +159,8 @@ class AreaMember:
             session.declare_subscriber(
                 keys.area_key(area, "rows"), lambda s: put(("rows", s.payload.to_bytes()))
             ),
+            # Live manned traffic (aatc adsb-feed), every member: both keep the same picture.
+            session.declare_subscriber(LIVE_MANNED, lambda s: put(("live", s.payload.to_bytes()))),
             *(
                 session.declare_queryable(
                     keys.area_key(area, kind), lambda q, k=kind: put(("q", k, q)), complete=False
@@ -339,6 +343,9 @@ class AreaMember:
         if item[0] == "rows":
             self._on_rows(item[1])
             return
+        if item[0] == "live":
+            self._on_live_manned(item[1])
+            return
         _, kind, query = item
         with query:
             payload = query.payload.to_bytes() if query.payload is not None else b""
@@ -403,6 +410,9 @@ class AreaMember:
         except (ScenarioError, ConstantsError, ValueError) as exc:
             raise WireError("invalid", str(exc)) from None
         self._area_core = Area(env, constants=constants)
+        if req.clock == "realtime":  # the session's t = 0 is its epoch on the wall clock
+            self._area_core.live_manned = LiveManned(env.frame)
+            self._area_core.live_epoch_s = epoch / 1000.0
         self._env_req = req
         self._clock = req.clock
         self._next_handover = 0.0
@@ -414,6 +424,21 @@ class AreaMember:
         self._halo_of.clear()
         self._sent.clear()
         self._events.clear()
+
+    def _on_live_manned(self, payload: bytes) -> None:
+        """Live manned positions: kept by the area (real-time clock) as obstacles."""
+        try:
+            _src, reports = decode_live(payload)
+        except WireError as exc:
+            self.drops[f"live_manned_{exc.code}"] += 1
+            log.warning("area %s: live manned message dropped: %s", self.area, exc.message)
+            return
+        core = self._area_core
+        if core is None or core.live_manned is None:
+            self.drops["live_manned_unused"] += 1
+            return
+        core.live_manned.update(reports)
+        self.served["live_manned"] += len(reports)
 
     def _on_register(self, payload: bytes) -> bytes:
         area = self._need()

@@ -11,6 +11,7 @@ Nodes, the client library and tests build keys only through this module
     aatc/svc/lockstep/tick         query     bench -> service: run one tick
     aatc/svc/status                query     anyone -> service: status and counters
     aatc/svc/clock/tick            put       service -> anyone: real-time clock ticks
+    aatc/manned/live               put       adsb-feed -> services: live manned positions
     aatc/alive/svc/<node>          liveliness token of a running service node
 
 Cluster mode (``docs/cluster.md``) adds, between its own nodes::
@@ -52,6 +53,7 @@ __all__ = [
     "ENV",
     "LOCKSTEP_INGEST",
     "LOCKSTEP_TICK",
+    "MANNED_LIVE",
     "PREFIX",
     "STATUS",
     "alive_area",
@@ -77,6 +79,8 @@ LOCKSTEP_INGEST = f"{_SVC}/lockstep/ingest"
 LOCKSTEP_TICK = f"{_SVC}/lockstep/tick"
 STATUS = f"{_SVC}/status"
 CLOCK_TICK = f"{_SVC}/clock/tick"
+#: Live manned traffic (``aatc adsb-feed``, message in ``aatc.wire.live_manned``).
+MANNED_LIVE = f"{PREFIX}/manned/live"
 
 DRONE_REGISTER_ALL = f"{_DRONE}/*/register"
 DRONE_TELEMETRY_ALL = f"{_DRONE}/*/telemetry"

@@ -22,12 +22,12 @@ from typing import Any
 
 import msgpack
 
-from aatc.wire.keys import PREFIX
+from aatc.wire.keys import MANNED_LIVE
 from aatc.wire.messages import SCHEMA_VERSION, WireError
 
 __all__ = ["LIVE_MANNED", "MAX_BYTES", "LiveReport", "decode_live", "encode_live"]
 
-LIVE_MANNED = f"{PREFIX}/manned/live"
+LIVE_MANNED = MANNED_LIVE
 #: A batch is at most a receiver's whole sky (a few hundred aircraft): 64 KiB is ample.
 MAX_BYTES = 65_536
 MAX_ROWS = 1000
