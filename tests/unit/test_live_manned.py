@@ -49,6 +49,9 @@ def test_extrapolation_finite_difference_and_staleness() -> None:
     assert pred.track_m.shape == (1, 6, 3) and pred.vel_mps[0] == pytest.approx([0, 50, 0], abs=0.1)
     assert live.positions(T + 2 + STALE_AFTER_S - 0.1)
     assert live.positions(T + 2 + STALE_AFTER_S + 0.1) == {} and not live.aircraft
+    # A report from well in the future (a feed with a wrong clock) is no obstacle.
+    live.update([_at(0, 0, 300, T + 100)])
+    assert live.positions(T + 100 - STALE_AFTER_S - 1) == {}
 
 
 def test_the_area_avoids_live_aircraft_beside_the_scenario_ones() -> None:

@@ -71,8 +71,9 @@ class LiveManned:
             self.taken += 1
 
     def expire(self, now_s: float) -> list[str]:
-        """Drop the aircraft not heard for ``stale_after_s``; their ids."""
-        gone = [k for k, a in self.aircraft.items() if now_s - a.t_s > self.stale_after_s]
+        """Drop the aircraft not heard for ``stale_after_s``, and those whose report is
+        that far in the future (a feed whose clock is wrong: ``--stamp arrival``); ids."""
+        gone = [k for k, a in self.aircraft.items() if abs(now_s - a.t_s) > self.stale_after_s]
         for k in gone:
             del self.aircraft[k]
         return gone
