@@ -175,11 +175,15 @@ def cmd_import_adsb(args: argparse.Namespace) -> int:
     _print_skipped(res.skipped)
     print(f"{args.file}: {fmt}: {res.summary()}")
     if not res.entries:
+        left = ", ".join(f"{v} {k}" for k, v in sorted(res.filtered.items()) if v)
+        hints = [h for k, h in (("bounding box", "see --bbox"), ("above", "see --below-ft"),
+                                ("single-point", "a track needs two positions of one aircraft"))
+                 if any(k in f and v for f, v in res.filtered.items())]  # fmt: skip
         why = (
             "every record was unreadable (see the skipped lines)"
             if res.read and len(res.skipped) >= res.read
-            else "every record was filtered out (see --bbox, --below-ft)"
-            if res.filtered
+            else f"every record was left out ({'; '.join([left, *hints])})"
+            if left
             else "the file holds no position"
         )
         raise _input_error(f"{args.file}: no track kept, nothing written: {why}")
