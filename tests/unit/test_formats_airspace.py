@@ -123,6 +123,19 @@ def test_a_file_of_many_volumes_counts_match() -> None:
     assert kinds == {"R", "D"}
 
 
+def test_types_from_the_folders_a_volume_is_in() -> None:
+    marks = "".join(volume_placemark(f"AREA {k}", _square(k, 51, 0.01), 0, 300) for k in range(3))
+    misc = volume_placemark("EG R1 X", _square(5, 51, 0.01), 0, 300) + volume_placemark(
+        "OTHER", _square(6, 51, 0.01), 0, 300
+    )
+    kml = (
+        f"{KML_HEAD}<Document><name>UK airspace</name><Folder><name>Danger Areas</name>{marks}"
+        f"</Folder><Folder><name>Misc</name>{misc}</Folder></Document></kml>"
+    )
+    res = import_airspace(kml, "kml", types=["ALL"])
+    assert [f["properties"]["type"] for f in res.features] == ["D", "D", "D", "R", ""]
+
+
 def test_flat_kml_extruded_face_sloped_polygon_and_unsafe_xml() -> None:
     flat = (
         KML_HEAD + "<Document><Placemark><name>Lone top</name><Polygon><extrude>1</extrude>"

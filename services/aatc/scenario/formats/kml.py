@@ -17,7 +17,8 @@ Two shapes of file are read:
 A zone's type comes from, in order: an ``ExtendedData`` ``type``; the
 ICAO-style designator at the start of its name (``EG R157 HYDE PARK`` -> R,
 ``LF D 45`` -> D, ``EDR138`` -> R); a word of its name (``LONDON CTR`` -> CTR,
-``DANGER AREA`` -> D); a word of its style (``#restricted`` -> R).
+``DANGER AREA`` -> D); a word of its style (``#restricted`` -> R); a word of
+the folders it is in, innermost first (``Restricted areas`` -> R).
 
 XML is parsed by the standard library with document type declarations
 refused, so no entity can expand or reach outside the file.
@@ -181,6 +182,7 @@ def read_kml(text: str, tol_m: float, skipped: list[str], dropped: Counter[str])
     if _local(root.tag) != "kml":
         raise AirspaceError(f"not KML: the root element is <{_local(root.tag)}>")
     out: list[Volume] = []
+    folder_of = _folders(root)
     placemarks = [e for e in root.iter() if _local(e.tag) == "Placemark"]
     for i, pm in enumerate(placemarks):
         name, data, style = _placemark_fields(pm)
@@ -225,7 +227,12 @@ def read_kml(text: str, tol_m: float, skipped: list[str], dropped: Counter[str])
                     break
             else:
                 groups.append([f])
-        vtype = data.get("type", "").upper() or type_from_name(name) or _style_type(style)
+        vtype = (
+            data.get("type", "").upper()
+            or type_from_name(name)
+            or _style_type(style)
+            or _folder_type(folder_of.get(id(pm), []))
+        )
         for k, g in enumerate(groups):
             vlabel = label if len(groups) == 1 else f"{label} volume {k + 1}"
             try:
@@ -284,3 +291,31 @@ def _band(faces: list[_Face], data: dict[str, str]) -> tuple[str, str]:
 
 def _style_type(style: str) -> str:
     return type_from_name(style.lstrip("#").replace("_", " ").replace("-", " "))
+
+
+def _folders(root: ET.Element) -> dict[int, list[str]]:
+    """Each Placemark's enclosing Folder/Document names, innermost first (by ``id``)."""
+    out: dict[int, list[str]] = {}
+
+    def walk(e: ET.Element, names: list[str]) -> None:
+        tag = _local(e.tag)
+        if tag == "Placemark":
+            out[id(e)] = names
+            return
+        if tag in ("Folder", "Document"):
+            n = _child(e, "name")
+            names = [(n.text or "").strip(), *names] if n is not None else names
+        for c in e:
+            walk(c, names)
+
+    walk(root, [])
+    return out
+
+
+def _folder_type(names: list[str]) -> str:
+    # A folder is a group ("Danger Areas", "CTR"): only its words count, not a designator.
+    for n in names:
+        for w in _WORD.findall(n.upper()):
+            if w in _WORDS:
+                return _WORDS[w]
+    return ""
