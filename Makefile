@@ -26,11 +26,18 @@ format: $(STAMP)
 	$(BIN)/ruff check --fix .
 	$(BIN)/ruff format .
 
+# Two passes (tests/conftest.py says which test goes where): the suite shared out over
+# TEST_WORKERS processes, then the tests that judge wall-clock deadlines under load of
+# their own, alone.  The planners' numba kernels are compiled first, once, so the workers
+# load them from the cache instead of each compiling them at the same time.
+TEST_WORKERS ?= 3
 test: lint
-	$(BIN)/python -m pytest tests -q --durations=20
+	$(BIN)/python -m aatc.planning.warmup
+	$(BIN)/python -m pytest tests -q -n $(TEST_WORKERS) --dist loadgroup -m "not serial" --durations=25
+	$(BIN)/python -m pytest tests -q -m serial --durations=10
 
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest tests/unit -q -x
+	$(BIN)/python -m pytest tests/unit -q -x -n 2
 
 bench: $(STAMP)
 	$(BIN)/aatc bench-suite scenarios/*.json

@@ -32,7 +32,20 @@ RUN /opt/aatc/bin/pip install --no-index --no-deps /tmp/aatc-wheel/*.whl \
  && useradd --system --uid 7447 --home-dir /var/lib/aatc --create-home aatc \
  && mkdir -p /var/lib/aatc/store && chown aatc /var/lib/aatc/store
 
+# The planners' numba kernels, compiled once here rather than by every container at its
+# first environment load (a minute of CPU per member, while the operator's request
+# waits).  The root filesystem is read-only at run time and numba needs a writable
+# cache, so the entry point copies these into NUMBA_CACHE_DIR (a tmpfs) before `aatc`.
+RUN NUMBA_CACHE_DIR=/opt/aatc/numba-cache /opt/aatc/bin/python -m aatc.planning.warmup \
+ && chmod -R a+rX /opt/aatc/numba-cache \
+ && printf '%s\n' '#!/bin/sh' \
+      'if [ -d /opt/aatc/numba-cache ] && mkdir -p "$NUMBA_CACHE_DIR" 2>/dev/null; then' \
+      '  cp -R /opt/aatc/numba-cache/. "$NUMBA_CACHE_DIR"/ 2>/dev/null || true' \
+      'fi' \
+      'exec aatc "$@"' > /opt/aatc/bin/aatc-container \
+ && chmod 755 /opt/aatc/bin/aatc-container
+
 USER aatc
 WORKDIR /var/lib/aatc
-ENTRYPOINT ["aatc"]
+ENTRYPOINT ["aatc-container"]
 CMD ["--help"]

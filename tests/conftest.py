@@ -22,3 +22,49 @@ def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo):  # type
     if REQUIRE_ALL and report.skipped and excinfo and excinfo.errisinstance(pytest.skip.Exception):
         report.outcome = "failed"
         report.longrepr = f"skipped, but AATC_REQUIRE_ALL=1 forbids skips: {excinfo.value}"
+
+
+# How `make test` shares out the suite (pytest-xdist, `--dist loadgroup`).  One table, so
+# the reasons sit beside the modules:
+#
+# - GROUPS: the tests of a module that builds something expensive once (a cluster, a
+#   browser, a trained tuning run, a set of planner replicas) run on one worker, so the
+#   module's fixture is built once, not once per worker that happens to draw one of them.
+#   The two compose modules share a group because they bring up the same compose project
+#   on the same host ports.
+# - SERIAL: tests that measure service under real time with their own load (floods, the
+#   load test, live sessions at 1 Hz, the real-time clock) judge wall-clock deadlines; on a
+#   2-core machine they run in a second pass of their own, with nothing beside them, so a
+#   miss means the code missed and not that a neighbour took the CPU.
+GROUPS: dict[str, str] = {
+    "tests/browser/test_playback.py": "browser",
+    "tests/browser/test_viz_bench.py": "browser",
+    "tests/cluster/test_cluster.py": "cluster",
+    "tests/compose/test_compose.py": "compose",
+    "tests/compose/test_compose_tools.py": "compose",
+    "tests/fuzz/test_fuzz_planner_live.py": "planner-live",
+    "tests/integration/test_planner_replicas.py": "planner-replicas",
+    "tests/integration/test_security.py": "security",
+    "tests/integration/test_tune.py": "tune",
+    "tests/integration/test_tune_classes.py": "tune-classes",
+    "tests/integration/test_zenoh_service.py": "zenoh-service",
+    "tests/unit/test_globalnav.py": "globalnav",
+    "tests/unit/test_viz_live.py": "viz-live",
+}
+SERIAL: tuple[str, ...] = (
+    "tests/browser/test_live.py",
+    "tests/fuzz/test_fuzz_zenoh.py",
+    "tests/integration/test_flood.py",
+    "tests/integration/test_live_ws.py",
+    "tests/integration/test_loadtest.py",
+    "tests/cluster/test_cluster.py::test_the_real_time_clock_answers_each_report",
+)
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    for item in items:
+        path = item.nodeid.split("::", 1)[0]
+        if any(item.nodeid.startswith(prefix) for prefix in SERIAL):
+            item.add_marker(pytest.mark.serial)
+        elif path in GROUPS:
+            item.add_marker(pytest.mark.xdist_group(GROUPS[path]))

@@ -237,17 +237,20 @@ def assert_member_serves(m: AreaMember, session: FakeSession) -> None:
     """A drone registers, its row is ingested, the tick commands it (in a published batch)."""
     uid = probe_uid()
     t = max(float(m._last_tick), 0.0) + 1.0
-    if m._epoch != EPOCH or t > 1e9 - 10:
+    # The member refuses sessions older than its newest (a fuzzed environment may have
+    # moved it ahead of EPOCH): a fresh environment is posted under its newest epoch.
+    epoch = max(int(m._epoch), EPOCH)
+    if m._epoch != epoch or t > 1e9 - 10:
         q = ask(m, "env", keys.area_key(AREA, "env"),
-                AreaEnv(EnvRequest(SCENARIO_DOC, "lockstep"), EPOCH).encode())  # fmt: skip
-        assert q.replies
+                AreaEnv(EnvRequest(SCENARIO_DOC, "lockstep"), epoch).encode())  # fmt: skip
+        assert q.replies, [ErrorReply.decode(e) for e in q.errors]
         t = 1.0
     q = ask(m, "register", keys.area_key(AREA, "register"),
             RegisterRequest(uid, WPS["d1"], t).encode())  # fmt: skip
     assert q.replies, [ErrorReply.decode(e) for e in q.errors]
-    q = ask(m, "ingest", keys.area_key(AREA, "ingest"), rows((uid,), t))
+    q = ask(m, "ingest", keys.area_key(AREA, "ingest"), rows((uid,), t, epoch=epoch))
     assert q.replies, [ErrorReply.decode(e) for e in q.errors]
-    q = ask(m, "tick", keys.area_key(AREA, "tick"), AreaTick(EPOCH, t).encode())
+    q = ask(m, "tick", keys.area_key(AREA, "tick"), AreaTick(epoch, t).encode())
     assert q.replies, [ErrorReply.decode(e) for e in q.errors]
     assert MemberReply.decode(q.replies[0]).published
     batches = [CommandBatchMsg.decode(p) for p in session.puts_on(keys.area_key(AREA, "cmd"))]

@@ -337,3 +337,21 @@ def test_a_demoted_member_that_got_no_snapshot_asks_again_until_it_has_one() -> 
     m._next_catch_up = 0.0  # as if STALE_RETRY_S had gone by
     m._handle(("rows", rows(("d1",), 1.0)))
     assert not m._stale and {"d1", "d2"} <= set(m._area_core.export_state()["uids"])
+
+
+def test_a_member_refuses_an_older_session_and_one_far_ahead_of_its_clock() -> None:
+    m, session = member()
+    env = EnvRequest(SCENARIO_DOC, "lockstep")
+    assert ask(m, "env", keys.area_key(AREA, "env"), AreaEnv(env, EPOCH + 5).encode()).replies
+    # A late copy of the replaced session's load must not reset the area.
+    late = ask(m, "env", keys.area_key(AREA, "env"), AreaEnv(env, EPOCH).encode())
+    assert not late.replies
+    assert [ErrorReply.decode(e).code for e in late.errors] == ["stale_session"]
+    assert m._epoch == EPOCH + 5
+    # Nor may a wrong clock lock the member out of every genuine session after it.
+    ahead = int(time.time() * 1000) + 3_600_000
+    far = ask(m, "env", keys.area_key(AREA, "env"), AreaEnv(env, ahead).encode())
+    assert [ErrorReply.decode(e).code for e in far.errors] == ["invalid"]
+    assert "ahead" in ErrorReply.decode(far.errors[0]).message
+    assert m._epoch == EPOCH + 5
+    assert_member_serves(m, session)

@@ -80,6 +80,10 @@ BACKUP_TICK_S = 1.0
 CATCH_UP_RETRY_S = 1.0
 #: A demoted member whose snapshot query went unanswered asks again this often.
 STALE_RETRY_S = 4.0
+#: A session epoch (the frontend's wall clock in ms when the environment was posted) this
+#: far ahead of this member's clock is refused: accepted, it would make every later,
+#: genuine session look older, and the member would refuse them all as stale.
+MAX_EPOCH_AHEAD_MS = 10 * 60 * 1000
 
 
 def command_seq(t: float) -> int:
@@ -387,6 +391,21 @@ class AreaMember:
 
     def _on_env(self, payload: bytes) -> bytes:
         msg = AreaEnv.decode(payload)
+        # An environment load of an older session can still arrive (a client that retried
+        # its request, a frontend that was slow to forward it): loading it would reset the
+        # area under the session that replaced it, so it is refused.
+        if self._area_core is not None and msg.epoch < self._epoch:
+            raise WireError(
+                "stale_session",
+                f"area {self.area}: session {msg.epoch} is older than the current {self._epoch}",
+            )
+        ahead_ms = msg.epoch - time.time() * 1000
+        if ahead_ms > MAX_EPOCH_AHEAD_MS:
+            raise WireError(
+                "invalid",
+                f"area {self.area}: session {msg.epoch} is {ahead_ms / 60000:.0f} min ahead "
+                "of this member's clock (check the frontends' clocks)",
+            )
         self._load_env(msg.env, msg.epoch)
         self.served["environments"] += 1
         return EnvReply(msg.epoch, self._env_name, msg.env.clock, self.node_id, self.term).encode()

@@ -488,7 +488,10 @@ class Frontend:
         return self._collect(self._query(key, payload, timeout_s), done)
 
     def _collect(
-        self, handle: Any, done: Callable[[list[MemberReply]], bool] | None = None
+        self,
+        handle: Any,
+        done: Callable[[list[MemberReply]], bool] | None = None,
+        grace_s: float = BACKUP_GRACE_S,
     ) -> list[MemberReply]:
         """Replies until all are in, or until ``done(replies)`` plus a short grace.
 
@@ -497,8 +500,36 @@ class Frontend:
         the member still works through the query in its own time.
         """
         out: list[MemberReply] = []
+        self._receive(handle, out, done, grace_s)
+        return out
+
+    def _collect_areas(
+        self, handles: list[tuple[str, Any]], done: Callable[[list[MemberReply]], bool]
+    ) -> list[tuple[str, list[MemberReply]]]:
+        """Each area's replies, with one backup grace for all of them.
+
+        Areas are waited for one after the other, so a grace per area would add up to
+        ``BACKUP_GRACE_S`` times the number of areas on every lockstep step; instead each
+        area is read until ``done`` and the late answers of all areas share one grace.
+        """
+        replies = [(area, self._collect(handle, done, grace_s=0.0)) for area, handle in handles]
+        until = time.monotonic() + BACKUP_GRACE_S
+        for (_, handle), (_, out) in zip(handles, replies, strict=True):
+            self._receive(handle, out, None, max(0.0, until - time.monotonic()), late=True)
+        return replies
+
+    def _receive(
+        self,
+        handle: Any,
+        out: list[MemberReply],
+        done: Callable[[list[MemberReply]], bool] | None,
+        grace_s: float,
+        late: bool = False,
+    ) -> None:
+        """Appends ``handle``'s replies to ``out`` (see ``_collect``); raises a refusal only
+        when no member answered.  ``late``: only what arrives within ``grace_s``."""
         error = None
-        done_at = None
+        done_at = time.monotonic() if late else None
         while True:
             try:
                 if done_at is None:
@@ -506,7 +537,7 @@ class Frontend:
                 else:
                     reply = handle.try_recv()
                     if reply is None:
-                        if time.monotonic() - done_at > BACKUP_GRACE_S:
+                        if time.monotonic() - done_at >= grace_s:
                             break
                         time.sleep(0.002)
                         continue
@@ -529,7 +560,6 @@ class Frontend:
                 done_at = time.monotonic()
         if not out and error is not None:
             raise WireError(error.code, error.message)
-        return out
 
     @staticmethod
     def _best(replies: list[MemberReply]) -> MemberReply | None:
@@ -678,8 +708,8 @@ class Frontend:
             handles.append((area, self._query(keys.area_key(area, "ingest"), msg.encode())))
         accepted = 0
         answered = set()
-        for area, replies in handles:
-            best = self._best(self._collect(replies, _has_active))
+        for area, replies in self._collect_areas(handles, _has_active):
+            best = self._best(replies)
             if best is None:
                 continue
             answered.add(area)
