@@ -28,9 +28,12 @@ def _registrations(n: int) -> list[FakeQuery]:
 
 
 @pytest.mark.parametrize("clock", ["lockstep", "realtime"])
-def test_a_round_answers_every_waiting_registration(clock: str) -> None:
+def test_a_round_answers_every_waiting_registration(clock: str, monkeypatch) -> None:
     node, _ = service_node(clock)
     node._next_rt_tick = float("inf")  # no batch due: nothing ends the round early
+    # Eight routes planned on a busy machine can outlast the real budget; the budget's
+    # own rule is the next test's.
+    monkeypatch.setattr(service, "QUERY_BUDGET_S", 60.0)
     first, *rest = qs = _registrations(8)
     for q in rest:
         node._inbox.put(("q", "register", q))

@@ -1,10 +1,10 @@
-"""The whole scenario suite, end to end in one process, and the ``aatc`` command.
+"""The scenario suite's conflicts are real, and the ``aatc run`` command.
 
-This is the engine's acceptance test: every scenario flies with zero losses
-of separation and zero NFZ intrusions, every reachable drone lands at its
-goal, and the unreachable goal is reported.  A second test shows that the
-suite's conflicts are real: with the reactive layer's obstacle terms off,
-every conflict scenario loses separation.
+The engine's acceptance test (every scenario flies with zero losses of separation and
+zero NFZ intrusions, every reachable drone lands, the unreachable goal is reported) is
+``test_zenoh_service.py::test_the_suite_flies_safely_in_process_and_the_same_over_zenoh``:
+it flies each scenario once in process for both checks (``acceptance.py``).  Here: with
+the reactive layer's obstacle terms off, every conflict scenario loses separation.
 """
 
 from __future__ import annotations
@@ -34,24 +34,6 @@ BLIND = APFConstants(
 
 def test_the_suite_is_large_enough() -> None:
     assert len(SUITE) >= 12
-
-
-@pytest.mark.parametrize("path", SUITE, ids=[p.stem for p in SUITE])
-def test_scenario_flies_safely(path: Path) -> None:
-    rep = fly_inproc(load_scenario(path), config=BenchConfig(record_frames=False)).report
-    assert rep["losses_of_separation"] == 0, rep
-    assert rep["nfz_intrusions"] == 0
-    assert rep["drones_dead"] == 0 and rep["drones_stuck"] == 0 and rep["drones_timeout"] == 0
-    for d in rep["drones"]:
-        if d["route_status"] == "ok":
-            assert d["reached"], d
-            assert d["path_efficiency"] is not None and 0.5 < d["path_efficiency"] < 1.05
-        else:
-            assert d["route_status"] == "unreachable" and d["route_message"]
-    if path.name == "unreachable_goal.json":
-        assert rep["drones_unreachable"] == 1
-    else:
-        assert rep["drones_unreachable"] == 0
 
 
 @pytest.mark.parametrize(

@@ -1,6 +1,7 @@
 """The service over Zenoh: same answers as in process, separate processes, clocks, loss.
 
-* the whole suite flies over Zenoh lockstep (bench drones are ``aatc.client``
+* the whole suite passes the engine's acceptance check in process (``acceptance.py``)
+  and flies over Zenoh lockstep (bench drones are ``aatc.client``
   drones, the service an embedded dev node on a loopback TCP port) with the
   same report and event list as in process, zero losses of separation and
   zero missed commands;
@@ -20,6 +21,7 @@ import threading
 from pathlib import Path
 
 import pytest
+from acceptance import assert_flew_safely
 from zenoh_proc import ROOT, SCENARIOS, Serve, aatc, without_wall_time
 
 from aatc.bench.inproc import fly_inproc
@@ -41,9 +43,12 @@ def devnode():
 
 
 @pytest.mark.parametrize("path", SUITE, ids=[p.stem for p in SUITE])
-def test_suite_over_zenoh_lockstep_equals_in_process(devnode: DevNode, path: Path) -> None:
+def test_the_suite_flies_safely_in_process_and_the_same_over_zenoh(
+    devnode: DevNode, path: Path
+) -> None:
     sc = load_scenario(path)
     inproc = fly_inproc(sc, config=FAST)
+    assert_flew_safely(path.name, inproc.report)
     # Equality is the point here, not speed: a generous deadline keeps a busy
     # machine's slow tick from counting as a missed command.
     zenoh = fly_zenoh(sc, devnode.endpoints, config=FAST, command_deadline_s=5.0)
