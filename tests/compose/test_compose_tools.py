@@ -2,8 +2,9 @@
 
 ``test_compose.py`` runs the drills with the first tool found (``docker compose``
 v2 where installed); this module brings the cluster up with the other one
-(Debian's ``docker-compose`` 1.29), waits for every healthcheck, flies a
-scenario through it from the host and takes it down, leaving nothing behind.
+(Debian's ``docker-compose`` 1.29), waits for every healthcheck, flies the
+5-drone demo through it from the host and takes it down, leaving nothing behind (the
+40-drone flight through compose is test_compose.py's; here the point is the tool).
 With only one tool installed it skips, saying which is missing (CI installs
 both: ``.ci/run``).
 """
@@ -17,7 +18,9 @@ import sys
 from pathlib import Path
 
 import pytest
-from composectl import ROOT, SCENARIO, TOOLS, Cluster, installed_tools, skip_reason
+from composectl import ROOT, TOOLS, Cluster, installed_tools, skip_reason
+
+DEMO = ROOT / "scenarios" / "demo.json"
 
 
 def test_the_compose_file_also_flies_under_the_other_compose_tool(tmp_path: Path) -> None:
@@ -35,7 +38,7 @@ def test_the_compose_file_also_flies_under_the_other_compose_tool(tmp_path: Path
     cluster.make_certs()
     try:
         cluster.up()
-        argv = ["run", str(SCENARIO), *cluster.connect_args(), "--out", str(tmp_path), "--quiet"]
+        argv = ["run", str(DEMO), *cluster.connect_args(), "--out", str(tmp_path), "--quiet"]
         run = subprocess.run(
             [sys.executable, "-m", "aatc.cli", *argv],
             cwd=ROOT,
@@ -48,7 +51,7 @@ def test_the_compose_file_also_flies_under_the_other_compose_tool(tmp_path: Path
         sc = json.loads((tmp_path / "report.json").read_text())["scenarios"][0]
         assert sc["losses_of_separation"] == 0
         assert sc["missed_commands"] == 0
-        assert sc["drones_landed"] == sc["drones_total"] == 40
+        assert sc["drones_landed"] == sc["drones_total"] == 5
     finally:
         print(cluster.down())
     assert cluster.leftovers() == [], "down -v left these behind"
