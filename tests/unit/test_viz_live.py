@@ -18,7 +18,8 @@ from aatc.scenario.io import load_scenario
 from aatc.service.area import Area
 from aatc.service.environment import Environment
 from aatc.viz.compact import decode_compact, encode_compact
-from aatc.viz.live import LiveHub, TokenBucket, dumps
+from aatc.viz.live import LiveHub, dumps
+from aatc.wire.guard import TokenBucket
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -42,6 +42,7 @@ from typing import Any
 import numpy as np
 
 from aatc.constants import MAX_SPEED_MPS, TICK_S
+from aatc.wire.guard import TokenBucket
 
 __all__ = [
     "HIJACK_RATE_BURST",
@@ -50,13 +51,13 @@ __all__ = [
     "LiveRun",
     "LiveServer",
     "Outgoing",
-    "TokenBucket",
 ]
 
 log = logging.getLogger("aatc.viz.live")
 
 #: hijackInput messages a client may send per second (a held arrow key
-#: repeats at about 30/s; the bench only uses the latest one per tick) ...
+#: repeats at about 30/s; the bench only uses the latest one per tick), through
+#: the frontends' own ``TokenBucket`` so that both limiters behave alike ...
 HIJACK_RATE_PER_S = 30.0
 #: ... and in one burst.
 HIJACK_RATE_BURST = 40.0
@@ -86,22 +87,6 @@ def _finite(x: Any) -> Any:
     if isinstance(x, list | tuple):
         return [_finite(v) for v in x]
     return x
-
-
-class TokenBucket:
-    """``rate`` per second, up to ``burst`` at once; ``take`` says if one is left."""
-
-    def __init__(self, rate: float, burst: float, now: float) -> None:
-        self.rate, self.burst = rate, burst
-        self.tokens, self.stamp = burst, now
-
-    def take(self, now: float) -> bool:
-        self.tokens = min(self.burst, self.tokens + (now - self.stamp) * self.rate)
-        self.stamp = now
-        if self.tokens >= 1.0:
-            self.tokens -= 1.0
-            return True
-        return False
 
 
 @dataclass
