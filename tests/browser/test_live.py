@@ -10,19 +10,20 @@ flies it on; the run ends with no loss of separation.
 from __future__ import annotations
 
 import contextlib
-import itertools
 import json
 import math
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 from conftest import ROOT, Page, new_driver
 
 from aatc.bench.sim import open_bench
 from aatc.client.core import Client
 from aatc.client.lockstep import LockstepLink
+from aatc.drone import nearest_on_segments
 from aatc.nodes.devnode import DevNode
 from aatc.scenario.io import load_scenario
 from aatc.viz.live import LiveRun, LiveServer
@@ -66,13 +67,9 @@ def _local(p: list[float], origin: list[float]) -> tuple[float, float]:
 def _off_route(route: list[list[float]], p: list[float]) -> float:
     """Horizontal metres from ``p`` (lng, lat) to the nearest segment of ``route``."""
     o = route[0]
-    x, y = _local(p, o)
-    best = math.inf
-    for a, b in itertools.pairwise([_local(q, o) for q in route]):
-        dx, dy = b[0] - a[0], b[1] - a[1]
-        s = max(0.0, min(1.0, ((x - a[0]) * dx + (y - a[1]) * dy) / max(dx * dx + dy * dy, 1e-9)))
-        best = min(best, math.hypot(x - a[0] - s * dx, y - a[1] - s * dy))
-    return best
+    pts = np.array([_local(q, o) for q in route])
+    _, dist = nearest_on_segments(np.array(_local(p, o)), pts[:-1], pts[1:])
+    return float(dist.min())
 
 
 def _me(page: Page) -> str:

@@ -9,7 +9,6 @@ hijacked drone leaves its route and comes back to the service.
 
 from __future__ import annotations
 
-import itertools
 import json
 import math
 import subprocess
@@ -25,6 +24,7 @@ import pytest
 import websockets.sync.client as websockets_sync
 
 from aatc.bench.sim import open_bench
+from aatc.drone import nearest_on_segments
 from aatc.scenario.io import load_scenario
 from aatc.service.area import Area
 from aatc.service.environment import Environment
@@ -230,14 +230,9 @@ def _local(frame_row: list[float], origin: tuple[float, float]) -> np.ndarray:
 def _off_route(route: list[list[float]], row: list[float]) -> float:
     """Horizontal distance (m) from a lng/lat to the nearest segment of a route."""
     origin = (route[0][0], route[0][1])
-    p = _local(row, origin)
-    pts = [_local(q, origin) for q in route]
-    best = np.inf
-    for a, b in itertools.pairwise(pts):
-        ab = b - a
-        s = np.clip(np.dot(p - a, ab) / max(np.dot(ab, ab), 1e-9), 0.0, 1.0)
-        best = min(best, float(np.linalg.norm(p - (a + s * ab))))
-    return best
+    pts = np.array([_local(q, origin) for q in route])
+    _, dist = nearest_on_segments(_local(row, origin), pts[:-1], pts[1:])
+    return float(dist.min())
 
 
 def test_over_the_embedded_dev_node_a_hijacked_drone_leaves_its_route_and_returns(

@@ -8,7 +8,7 @@ import numpy as np
 from builders import drone, scenario, square_nfz, wp
 
 from aatc.bench.inproc import fly_inproc
-from aatc.bench.sim import BenchConfig, _segment_min_distance, run_scenario
+from aatc.bench.sim import BenchConfig, run_scenario
 from aatc.constants import SEPARATION_M
 from aatc.service.types import (
     CommandBatch,
@@ -52,14 +52,6 @@ class ScriptedService:
 
     def drain_events(self) -> list[dict[str, Any]]:
         return []
-
-
-def test_segment_min_distance_catches_a_pass_between_samples() -> None:
-    # Two drones swap places within one step: end points 20 m apart, but they
-    # pass 2 m from each other in the middle.
-    a0, a1 = np.array([[-10.0, 1.0, 0.0]]), np.array([[10.0, 1.0, 0.0]])
-    b0, b1 = np.array([[10.0, -1.0, 0.0]]), np.array([[-10.0, -1.0, 0.0]])
-    assert abs(_segment_min_distance(a0, a1, b0, b1)[0] - 2.0) < 1e-12
 
 
 def test_head_on_without_avoidance_is_a_loss_of_separation() -> None:

@@ -19,13 +19,6 @@ from typing import Any
 import numpy as np
 import pytest
 
-from aatc.bench.energy import (
-    DRAG_W_PER_MPS3,
-    DRIVE_EFFICIENCY,
-    GRAVITY_MPS2,
-    HOVER_POWER_W,
-    MASS_KG,
-)
 from aatc.bench.report import write_outputs
 from aatc.viz.compact import (
     CompactError,
@@ -38,7 +31,6 @@ from aatc.viz.server import VizServer, install_hint, missing_libraries
 from aatc.viz.summary import separation_series, viewer_command, write_summary_plots
 
 ROOT = Path(__file__).resolve().parents[2]
-STATIC = ROOT / "services" / "aatc" / "viz" / "static"
 LNG0, LAT0 = -0.12, 51.5
 # WGS84 radii of curvature at LAT0 (what UTM, and so the bench, measures with).
 _A, _E2 = 6378137.0, 6.69437999014e-3
@@ -290,18 +282,6 @@ def test_write_outputs_adds_the_pictures_and_the_viewer_command(tmp_path: Path) 
     assert vis["summary_plots"][0] in page and "aatc viz" in page and "&amp;sim=0" in page
     # events.json is the log as it always was.
     assert json.loads(log_path.read_text()) == {"version": 1, "scenarios": [_log()]}
-
-
-def test_the_page_uses_the_benchs_battery_model() -> None:
-    js = (STATIC / "js" / "model.js").read_text()
-    m = re.search(r"ENERGY_MODEL = \{([^}]*)\}", js)
-    assert m
-    values = dict(re.findall(r"(\w+): ([0-9.]+)", m.group(1)))
-    assert float(values["hoverW"]) == HOVER_POWER_W
-    assert float(values["dragWPerMps3"]) == DRAG_W_PER_MPS3
-    assert float(values["massKg"]) == MASS_KG
-    assert float(values["g"]) == GRAVITY_MPS2
-    assert float(values["eta"]) == DRIVE_EFFICIENCY
 
 
 def test_summary_plot_of_a_crowd_is_a_histogram(tmp_path: Path) -> None:

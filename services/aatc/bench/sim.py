@@ -1,6 +1,6 @@
 """The test bench: a whole scenario in discrete time against a drone service.
 
-Simulated drones obey the drone model (``aatc.bench.physics``), send
+Simulated drones obey the drone model (``aatc.drone``), send
 telemetry from their start time, follow the service's commands (or their
 scripted ``actions`` while one is active), and manned aircraft fly their
 tracks.  Every sub-step the bench checks, on continuous motion:
@@ -37,15 +37,8 @@ import numpy as np
 import shapely
 from scipy.spatial import cKDTree
 
-from aatc.bench.energy import power_w
-from aatc.bench.physics import step
-from aatc.constants import (
-    DRONE_RADIUS_M,
-    LINK_LOSS_HOLD_S,
-    MAX_SPEED_MPS,
-    SEPARATION_M,
-    TICK_S,
-)
+from aatc.constants import DRONE_RADIUS_M, SEPARATION_M, TICK_S
+from aatc.drone import clip_speed, closest_approach, link_loss_target, power_w, step
 from aatc.geo.bands import zone_bands
 from aatc.scenario.local import LocalScenario, waypoints_array
 from aatc.scenario.model import Scenario
@@ -288,9 +281,7 @@ class _Bench:
         v = np.asarray(velocity_enu_mps, float).reshape(3)
         if not np.isfinite(v).all():
             raise ValueError(f"external velocity for {uid!r} must be finite, got {v.tolist()}")
-        speed = float(np.linalg.norm(v))
-        if speed > MAX_SPEED_MPS:
-            v = v * (MAX_SPEED_MPS / speed)
+        v = clip_speed(v)
         if self.external[i] and by != self.external_by[i]:
             # Handed straight from one controller to another: log both ends.
             self.set_external(uid, None)
@@ -391,12 +382,10 @@ class _Bench:
     ) -> np.ndarray:
         # Without a fresh command a drone keeps its last one for the link-loss
         # hold time, then hovers (the drone contract the service relies on).
-        stale = (t - self.cmd_time) > LINK_LOSS_HOLD_S
-        desired = np.where(stale[:, None], 0.0, self.cmd_vel)
-        # A rogue flies straight at its target at full speed, slowing to arrive.
-        to_target = move_target - self.pos
-        dist = np.linalg.norm(to_target, axis=1, keepdims=True)
-        rogue = to_target / np.maximum(dist, 1e-9) * np.minimum(MAX_SPEED_MPS, dist)
+        desired = link_loss_target(self.cmd_vel, self.cmd_time, t)
+        # A rogue flies straight at its target at full speed, slowing to arrive
+        # (within one second's flight of it, the speed is the distance).
+        rogue = clip_speed(move_target - self.pos)
         desired = np.where(mode_move[:, None], rogue, desired)
         # Steered from outside (live mode): that velocity, whatever the service says.
         return np.where(self.external[:, None], self.external_vel, desired)
@@ -469,7 +458,7 @@ class _Bench:
             )
             if len(pairs):
                 i, j = pairs[:, 0], pairs[:, 1]
-                dmin = _segment_min_distance(a0[i], a1[i], a0[j], a1[j])  # (P, sub)
+                _, dmin = closest_approach(a0[i], a1[i], a0[j], a1[j])  # (P, sub)
                 np.minimum.at(self.min_sep, rows[i], dmin.min(axis=1))
                 np.minimum.at(self.min_sep, rows[j], dmin.min(axis=1))
                 pi, ks = np.nonzero(dmin < SEPARATION_M)
@@ -484,7 +473,7 @@ class _Bench:
             if flying.any():
                 m0 = np.transpose(mpos[:-1], (1, 0, 2))[None]  # (1, A, sub, 3)
                 m1 = np.transpose(mpos[1:], (1, 0, 2))[None]
-                dmin = _segment_min_distance(a0[:, None], a1[:, None], m0, m1)  # (n, A, sub)
+                _, dmin = closest_approach(a0[:, None], a1[:, None], m0, m1)  # (n, A, sub)
                 dmin = np.where(flying.T[None], dmin, np.inf)
                 np.minimum.at(self.min_sep, rows, dmin.min(axis=(1, 2)))
                 for di, ai in zip(*np.nonzero((dmin < SEPARATION_M).any(axis=2)), strict=True):
@@ -709,14 +698,3 @@ class _Bench:
             "events": self.events,
             "report": report,
         }
-
-
-def _segment_min_distance(
-    a0: np.ndarray, a1: np.ndarray, b0: np.ndarray, b1: np.ndarray
-) -> np.ndarray:
-    """Least distance between two points moving linearly over the same interval."""
-    r0 = a0 - b0
-    dr = (a1 - a0) - (b1 - b0)
-    dd = np.einsum("...j,...j->...", dr, dr)
-    s = np.clip(-np.einsum("...j,...j->...", r0, dr) / np.where(dd > 0, dd, 1.0), 0.0, 1.0)
-    return np.linalg.norm(r0 + s[..., None] * dr, axis=-1)

@@ -1,16 +1,17 @@
 """The load generator's drones: vectorised physics and the separation check.
 
-Every drone flies its last command (velocity, at most ``MAX_ACCEL_MPS2`` of
-change), keeps to the link-loss contract (no new command for
-``LINK_LOSS_HOLD_S``: brake and hover), hovers until its first command, and
+Every drone flies the drone model of ``aatc.drone``: its last command (velocity,
+at most ``max_accel_mps2`` of change), the link-loss rule (no new command for
+``link_loss_hold_s``: brake and hover), hovers until its first command, and
 lands (stops, leaves the airspace) on LAND.  Positions are local metres.
 
 The separation check is exact for straight motion between two checks: the
 candidate pairs within ``SEPARATION_M`` plus the distance both can close in
 one interval come from one k-d tree, and each candidate's closest approach
-over the interval is computed in closed form, so a pass that dips below
-10 m between two checks is still seen.  A loss is counted once per pair
-each time the pair comes closer than ``SEPARATION_M``.  Pure numpy/scipy.
+over the interval is computed in closed form (``aatc.drone.closest_approach``,
+as the bench does), so a pass that dips below 10 m between two checks is
+still seen.  A loss is counted once per pair each time the pair comes closer
+than ``SEPARATION_M``.  Pure numpy/scipy.
 """
 
 from __future__ import annotations
@@ -18,7 +19,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from aatc.constants import LINK_LOSS_HOLD_S, MAX_ACCEL_MPS2, MAX_SPEED_MPS, SEPARATION_M
+from aatc.constants import SEPARATION_M
+from aatc.drone import clip_speed, closest_approach, link_loss_target, step
 from aatc.service.types import CommandKind
 
 __all__ = ["DroneSim", "SeparationMonitor"]
@@ -57,9 +59,7 @@ class DroneSim:
             return np.zeros(0, np.int64)
         v = np.where((kind == CommandKind.VELOCITY)[:, None], vel_mps, 0.0)
         # Never faster than the model allows, whatever a command says.
-        speed = np.linalg.norm(v, axis=1, keepdims=True)
-        v = np.where(speed > MAX_SPEED_MPS, v * (MAX_SPEED_MPS / np.maximum(speed, 1e-12)), v)
-        self.cmd_vel_mps[index] = v
+        self.cmd_vel_mps[index] = clip_speed(v)
         self.cmd_t_s[index] = now_s
         land = np.unique(index[(kind == CommandKind.LAND) & self.airborne[index]])
         self.airborne[land] = False
@@ -71,18 +71,9 @@ class DroneSim:
         if dt_s <= 0:
             return
         a = self.airborne
-        target = self.cmd_vel_mps[a]
-        # Link-loss contract; never commanded (NaN) also means hover.
-        quiet = ~(now_s - self.cmd_t_s[a] <= LINK_LOSS_HOLD_S)
-        target[quiet] = 0.0
-        v = self.vel_mps[a]
-        dv = target - v
-        n = np.linalg.norm(dv, axis=1, keepdims=True)
-        reach = MAX_ACCEL_MPS2 * dt_s
-        dv = np.where(n > reach, dv * (reach / np.maximum(n, 1e-12)), dv)
-        v_new = v + dv
-        self.pos_m[a] += 0.5 * (v + v_new) * dt_s
-        self.vel_mps[a] = v_new
+        # Link-loss rule; never commanded (NaN) also means hover.
+        target = link_loss_target(self.cmd_vel_mps[a], self.cmd_t_s[a], now_s)
+        self.pos_m[a], self.vel_mps[a], _ = step(self.pos_m[a], self.vel_mps[a], target, dt_s)
 
 
 class SeparationMonitor:
@@ -120,13 +111,8 @@ class SeparationMonitor:
             self._inside = set()
             return 0
         i, j = pairs[:, 0], pairs[:, 1]
-        # Relative motion is a straight segment from r0 to r1 over the interval.
-        r0 = p0[i] - p0[j]
-        r1 = p1[i] - p1[j]
-        dr = r1 - r0
-        dd = np.einsum("ij,ij->i", dr, dr)
-        s = np.clip(-np.einsum("ij,ij->i", r0, dr) / np.where(dd > 0, dd, 1.0), 0.0, 1.0)
-        closest = np.linalg.norm(r0 + s[:, None] * dr, axis=1)
+        # Both drones of a pair move in a straight line between the two checks.
+        _, closest = closest_approach(p0[i], p1[i], p0[j], p1[j])
         self.min_distance_m = min(self.min_distance_m, float(closest.min()))
         close = closest < self.separation_m
         gi, gj = both[i[close]], both[j[close]]

@@ -28,6 +28,7 @@ import shapely
 from scipy.spatial import cKDTree
 
 from aatc.constants import DRONE_RADIUS_M, MAX_SPEED_MPS, SEPARATION_M
+from aatc.drone import clip_speed, nearest_on_segments
 from aatc.geo.bands import VERTICAL_MARGIN_M, zone_bands
 from aatc.reactive.constants import APFConstants
 
@@ -328,8 +329,7 @@ def command_velocities(
     gap = gap - c.nfz_safe_distance_m - DRONE_RADIUS_M
     vel = _cap_toward(vel, w, _stop_speed(gap, c), t.nfz_valid)
 
-    norm = np.linalg.norm(vel, axis=1, keepdims=True)
-    return np.where(norm > max_speed_mps, vel * (max_speed_mps / np.maximum(norm, 1e-12)), vel)
+    return clip_speed(vel, max_speed_mps)
 
 
 # --- details ------------------------------------------------------------------
@@ -395,11 +395,9 @@ def _repulsion_forces(p: np.ndarray, g: Guidance, t: ObstacleTerms, c: APFConsta
 
 def _nearest_on_polylines(p: np.ndarray, tracks: np.ndarray) -> np.ndarray:
     """Nearest point to each p (N, 3) on each polyline (A, S, 3): (N, A, 3)."""
-    a0 = tracks[:, :-1, :]  # (A, S-1, 3)
-    d = tracks[:, 1:, :] - a0
-    dd = np.einsum("asj,asj->as", d, d)
-    rel = p[:, None, None, :] - a0[None]  # (N, A, S-1, 3)
-    s = np.clip(np.einsum("nasj,asj->nas", rel, d) / np.where(dd > 0, dd, 1.0), 0.0, 1.0)
-    q = a0[None] + s[..., None] * d[None]
-    best = np.argmin(np.linalg.norm(p[:, None, None, :] - q, axis=3), axis=2)  # (N, A)
+    a0 = tracks[None, :, :-1, :]  # (1, A, S-1, 3)
+    a1 = tracks[None, :, 1:, :]
+    s, dist = nearest_on_segments(p[:, None, None, :], a0, a1)  # (N, A, S-1)
+    q = a0 + s[..., None] * (a1 - a0)
+    best = np.argmin(dist, axis=2)  # (N, A)
     return np.take_along_axis(q, best[:, :, None, None], axis=2)[:, :, 0, :]

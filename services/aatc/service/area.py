@@ -29,6 +29,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from aatc.constants import LINK_LOSS_HOLD_S, MAX_ACCEL_MPS2, MAX_SPEED_MPS, TICK_S
+from aatc.drone import dead_reckon, nearest_on_segments, track_velocity
 from aatc.planning import PlanStatus, RoutePlanner
 from aatc.reactive.apf import (
     DroneObstacles,
@@ -731,7 +732,7 @@ class Area:
         tgt = self._flat_pts[start + wp]
         prev = self._flat_pts[start + wp - 1]
         p = self._pos[rows]
-        off = _distance_to_segments(p[:, :2], prev[:, :2], tgt[:, :2])
+        _, off = nearest_on_segments(p[:, :2], prev[:, :2], tgt[:, :2])
         cool = now_s - self._last_replan[rows] >= cfg.replan_cooldown_s
         need = cool & (off > cfg.stray_m)
         check = cool & ~need
@@ -789,11 +790,15 @@ class Area:
         v = np.where(self._cmd_valid[rows, None], self._cmd_vel[rows], self._vel[rows])
         silent = dt > cfg.stale_after_s
         v = np.where(silent[:, None], v, self._vel[rows])
-        coast = np.minimum(dt, LINK_LOSS_HOLD_S)
-        speed = np.linalg.norm(v, axis=1, keepdims=True)
-        brake = np.where(dt[:, None] > LINK_LOSS_HOLD_S, v * speed / (2 * cfg.max_accel_mps2), 0.0)
-        pos = self._pos[rows] + v * coast[:, None] + np.where(silent[:, None], brake, 0.0)
-        vel = np.where((silent & (dt > LINK_LOSS_HOLD_S))[:, None], 0.0, v)
+        # A drone heard from lately flies on as it reported (for at most the
+        # hold time, should ``stale_after_s`` be set longer than it); a silent
+        # one by the drone's link-loss rule.
+        pos, vel = dead_reckon(
+            self._pos[rows],
+            v,
+            np.where(silent, dt, np.minimum(dt, LINK_LOSS_HOLD_S)),
+            cfg.max_accel_mps2,
+        )
         inflate = np.where(
             silent, np.minimum(cfg.silent_growth_mps * dt, cfg.silent_max_inflate_m), 0.0
         )
@@ -806,11 +811,10 @@ class Area:
         if not len(rows):
             return
         cfg = self.config
-        basis = self._cmd_basis_vel[rows]
-        dv = self._cmd_vel[rows] - basis
-        reach = cfg.max_accel_mps2 * TICK_S
-        norm = np.linalg.norm(dv, axis=1, keepdims=True)
-        expected = basis + np.where(norm > reach, dv * (reach / np.maximum(norm, 1e-12)), dv)
+        # What the drone model reaches in one tick from where the command found it.
+        expected = track_velocity(
+            self._cmd_basis_vel[rows], self._cmd_vel[rows], TICK_S, cfg.max_accel_mps2
+        )
         off = np.linalg.norm(self._vel[rows] - expected, axis=1) > cfg.rogue_tolerance_mps
         self._rogue_count[rows] = np.where(off, self._rogue_count[rows] + 1, 0)
         now_rogue = self._rogue_count[rows] >= cfg.rogue_ticks
@@ -856,10 +860,3 @@ def _goal_remaining(points: np.ndarray, is_goal: np.ndarray) -> np.ndarray:
         acc = 0.0 if is_goal[i] else acc + seg[i]
         rem[i] = acc
     return rem
-
-
-def _distance_to_segments(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    d = b - a
-    dd = np.einsum("ij,ij->i", d, d)
-    s = np.clip(np.einsum("ij,ij->i", p - a, d) / np.where(dd > 0, dd, 1.0), 0.0, 1.0)
-    return np.linalg.norm(p - (a + s[:, None] * d), axis=1)

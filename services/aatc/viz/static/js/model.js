@@ -3,6 +3,10 @@
 // mode -- state messages over a WebSocket, through appendFrame() and
 // extendLive()).
 
+// The drone model's numbers, served from aatc.drone by the visualiser's
+// server (never copied here, so the page computes what the bench computes).
+import { DRONE_MODEL } from "/api/drone-model.js";
+
 export const STATUS = ["pending", "flying", "landed", "dead", "stuck", "unrouted", "rogue", "silent", "hijacked"];
 export const STATUS_CODE = Object.fromEntries(STATUS.map((s, i) => [s, i]));
 export const STATUS_COLOR = {
@@ -32,9 +36,6 @@ export const EVENT_COLOR = {
   silence_end: "#9467bd", lost: "#9467bd", takeoff: "#1f6fd1", telemetry_rejected: "#e6a800",
   replan: "#5f6368", hijack_start: "#e6007e", hijack_end: "#e6007e",
 };
-
-// Battery model of aatc/bench/energy.py (a unit test keeps the two equal).
-export const ENERGY_MODEL = { hoverW: 180.0, dragWPerMps3: 0.6, massKg: 2.0, g: 9.81, eta: 0.7 };
 
 const WGS84_A = 6378137.0;
 const WGS84_E2 = 6.69437999014e-3;
@@ -359,10 +360,10 @@ export class Simulation {
   }
 
   // What the details panel shows for drone i at frame f: energy so far under
-  // the battery model (from the 1 Hz frames), the next goal waypoint (goals
+  // the battery model of aatc.drone.power_w (from the 1 Hz frames), the next goal waypoint (goals
   // are passed in order, within the waypoint radius), the last service event.
   droneDetails(i, f) {
-    const { hoverW, dragWPerMps3, massKg, g, eta } = ENERGY_MODEL;
+    const { hover_power_w: hoverW, drag_w_per_mps3: dragWPerMps3, mass_kg: massKg, gravity_mps2: g, drive_efficiency: eta } = DRONE_MODEL;
     let energy = 0;
     const radius = ((this.scenario.settings || {}).waypointRadiusM ?? 2.0) + 5.0;
     const goals = this.goals(i).map(([lng, lat, alt]) => [...this.toLocal(lng, lat), alt]);
