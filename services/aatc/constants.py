@@ -4,6 +4,8 @@ These are the numbers DESIGN.md section 2 fixes.  Every module that needs one
 imports it from here; none spells the value again.  A scenario may override
 the service-side settings through its ``settings`` object (see
 ``aatc.scenario.model.ScenarioSettings``), never the drone model itself.
+The drone model built on these numbers (limits, motion, link loss, closest
+approach, energy) is ``aatc.drone``, its one home.
 """
 
 from __future__ import annotations
