@@ -54,6 +54,7 @@ GROUPS: dict[str, str] = {
 SERIAL: tuple[str, ...] = (
     "tests/browser/test_live.py",
     "tests/fuzz/test_fuzz_zenoh.py",
+    "tests/integration/test_adsb_feed.py",
     "tests/integration/test_flood.py",
     "tests/integration/test_live_ws.py",
     "tests/integration/test_loadtest.py",
