@@ -200,17 +200,19 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     registered by ``aatc.scenario.commands``, before this)."""
     _register_export(sub)
     _register_feed(sub)
+    # `aatc import`'s sub-parsers are built in aatc.scenario.commands; `bluesky` joins them
+    # from here so that all of this issue's parsing stays in one file.
     imp = sub.choices.get("import")
-    if imp is not None and imp._subparsers is not None:
-        isub = next(
-            a for a in imp._subparsers._group_actions if isinstance(a, argparse._SubParsersAction)
-        )
-        bs = isub.add_parser(
-            "bluesky", help="BlueSky .scn traffic -> mannedAviation entries (JSON)"
-        )
-        bs.add_argument("file", help="a BlueSky scenario file (.scn)")
-        bs.add_argument("-o", "--output", required=True, metavar="MANNED.json")
-        bs.set_defaults(func=cmd_import_bluesky)
+    isub = next(
+        (a for a in getattr(imp, "_actions", []) if isinstance(a, argparse._SubParsersAction)),
+        None,
+    )
+    if isub is None:
+        raise RuntimeError("aatc.commands_formats must be registered after `aatc import`")
+    bs = isub.add_parser("bluesky", help="BlueSky .scn traffic -> mannedAviation entries (JSON)")
+    bs.add_argument("file", help="a BlueSky scenario file (.scn)")
+    bs.add_argument("-o", "--output", required=True, metavar="MANNED.json")
+    bs.set_defaults(func=cmd_import_bluesky)
 
 
 # ------------------------------------------------------------------------------------------
