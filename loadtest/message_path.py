@@ -36,9 +36,9 @@ import zenoh
 
 from aatc.client.core import Client
 from aatc.client.fleet import CommandArrivals, Fleet
+from aatc.config import free_port, zenoh_config
 from aatc.geo import LocalFrame
 from aatc.loadgen.missions import RandomCityMissions, suite_zones
-from aatc.nodes.config import free_port, zenoh_config
 from aatc.nodes.service import ServiceNode
 from aatc.wire import keys
 from aatc.wire.guard import DroneGuard

@@ -228,7 +228,7 @@ def _flyer(args: argparse.Namespace, constants, stack: contextlib.ExitStack):
 
     from aatc.client.core import ConnectError, ServiceError, ServiceUnavailableError
     from aatc.client.lockstep import fly_zenoh
-    from aatc.nodes.config import ConfigError
+    from aatc.config import ConfigError
 
     endpoints = args.connect
     try:
@@ -259,7 +259,7 @@ def _flyer(args: argparse.Namespace, constants, stack: contextlib.ExitStack):
 def _cmd_serve(args: argparse.Namespace) -> int:
     import logging
 
-    from aatc.nodes.config import ConfigError, zenoh_config
+    from aatc.config import ConfigError, zenoh_config
     from aatc.nodes.router import DEFAULT_LISTEN, open_router, wait_for_signal
     from aatc.nodes.service import ServiceNode
     from aatc.wire.messages import EnvRequest, WireError

@@ -14,9 +14,9 @@ from typing import Any
 import json5
 import zenoh
 
+from aatc.config import free_port, zenoh_config
 from aatc.nodes.backend import AreaMember
 from aatc.nodes.cluster import AssignmentServer, ClusterConfig, fetch_table, member_extra
-from aatc.nodes.config import free_port, zenoh_config
 from aatc.nodes.frontend import Frontend
 from aatc.nodes.router import open_router
 

@@ -116,7 +116,7 @@ def test_the_routers_refuse_a_client_without_the_deployments_certificate(
     certificate and TLS with another CA's all fail, while the operator's connects."""
     import zenoh
 
-    from aatc.nodes.config import zenoh_config
+    from aatc.config import zenoh_config
 
     port = cluster.ports[0]
     ca = str(cluster.certs / "ca.pem")

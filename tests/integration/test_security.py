@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from aatc.nodes.config import free_port, zenoh_config
+from aatc.config import free_port, zenoh_config
 from aatc.security.bundle import load_acl, write_bundle
 from aatc.security.identities import Deployment
 from aatc.security.zconfig import BundlePaths, client_config, router_config
@@ -174,7 +174,7 @@ def test_an_embedded_config_works_anywhere(net: Net, tmp_path: Path) -> None:
     moved = tmp_path / "elsewhere.json5"
     shutil.copy(cfg, moved)
     shutil.rmtree(out)  # nothing of the folder is needed any more
-    from aatc.nodes.config import load_config_file
+    from aatc.config import load_config_file
 
     assert _try_open(net, f"tls/{net.addr}", load_config_file(moved))
 
@@ -482,8 +482,8 @@ def test_aatc_certs_is_idempotent_and_keeps_keys_private(tmp_path: Path) -> None
 
 
 def test_a_secured_cluster_config_names_what_is_missing(tmp_path: Path) -> None:
+    from aatc.config import ConfigError
     from aatc.nodes.cluster import ClusterConfig
-    from aatc.nodes.config import ConfigError
 
     base = {"precision": 5, "bbox": [-0.5, 51.3, 0.25, 51.75], "halo_m": 400}
     import json5

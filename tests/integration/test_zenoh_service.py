@@ -109,7 +109,7 @@ def test_router_service_and_bench_as_three_processes(tmp_path: Path) -> None:
 
 
 def test_run_connect_to_nothing_is_a_clear_error(tmp_path: Path) -> None:
-    from aatc.nodes.config import free_port
+    from aatc.config import free_port
 
     port = free_port()
     proc = aatc("run", str(SCENARIOS / "demo.json"), "--connect", f"tcp/127.0.0.1:{port}",

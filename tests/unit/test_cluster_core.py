@@ -8,10 +8,10 @@ import pygeohash
 import pytest
 from builders import drone, scenario, wp
 
+from aatc.config import ConfigError
 from aatc.geo.areas import NO_AREA, AssignmentError, AssignmentTable
 from aatc.geo.geohash import cell_bounds, encode
 from aatc.nodes.cluster import ClusterConfig
-from aatc.nodes.config import ConfigError
 from aatc.service.area import Area, DroneStatus
 from aatc.service.environment import Environment
 from aatc.service.types import CommandKind, Registration, TelemetryBatch

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from aatc.nodes.config import ConfigError, free_port, zenoh_config
+from aatc.config import ConfigError, free_port, zenoh_config
 
 
 def _get(config, key: str):

@@ -176,14 +176,14 @@ def test_zenoh_configs_hold_mutual_tls_and_the_acl(tmp_path) -> None:  # type: i
     with pytest.raises(ValueError, match="tls/"):
         tls_endpoint("udp/1.2.3.4:5")
     # Each builder's output is a config Zenoh itself accepts.
-    from aatc.nodes.config import zenoh_config
+    from aatc.config import zenoh_config
 
     zenoh_config("client", extra=c)
     zenoh_config("router", listen=["tls/127.0.0.1:0"], extra=r)
 
 
 def test_dev_mode_says_it_is_open(caplog: pytest.LogCaptureFixture) -> None:
-    from aatc.nodes.config import is_secured
+    from aatc.config import is_secured
     from aatc.nodes.router import announce_dev_mode
 
     with caplog.at_level("WARNING", logger="aatc.router"):

@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from aatc.nodes.config import ConfigError, zenoh_config, zenoh_reason
+from aatc.config import ConfigError, zenoh_config, zenoh_reason
 from aatc.wire import keys
 from aatc.wire.messages import (
     Command,

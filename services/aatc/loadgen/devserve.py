@@ -15,7 +15,7 @@ import logging
 import sys
 from collections.abc import Sequence
 
-from aatc.nodes.config import ConfigError
+from aatc.config import ConfigError
 from aatc.nodes.router import open_router, wait_for_signal
 from aatc.nodes.service import RT_BATCH_S, ServiceNode
 

@@ -28,6 +28,7 @@ from scipy.spatial import cKDTree
 
 from aatc.client.core import Client, ServiceError
 from aatc.client.fleet import Fleet
+from aatc.config import free_port
 from aatc.constants import TICK_S
 from aatc.geo import LocalFrame
 from aatc.loadgen.flood import Flooder
@@ -36,7 +37,6 @@ from aatc.loadgen.missions import MissionError, MissionSource
 from aatc.loadgen.procstat import ProcWatch, read_rss_kb
 from aatc.loadgen.registrar import Registrar, outcome, tally
 from aatc.loadgen.sim import DroneSim, SeparationMonitor
-from aatc.nodes.config import free_port
 from aatc.nodes.service import RT_BATCH_S
 
 __all__ = ["LoadConfig", "LoadError", "run_load"]

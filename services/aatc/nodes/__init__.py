@@ -1,3 +1,3 @@
 """Zenoh processes: the router (``router``), the service node wrapping the
-``Area`` core (``service``), the single-process dev node (``devnode``) and
-their configuration (``config``).  Nodes only adapt the pure core."""
+``Area`` core (``service``), the single-process dev node (``devnode``); their
+Zenoh configuration is ``aatc.config``.  Nodes only adapt the pure core."""

@@ -42,8 +42,8 @@ from typing import Any
 
 import zenoh
 
+from aatc.config import ConfigError, merge_maps, read_json5, zenoh_config
 from aatc.geo.areas import AssignmentError, AssignmentTable
-from aatc.nodes.config import ConfigError, merge_maps, read_json5, zenoh_config
 from aatc.security.runtime import ClusterSecurity
 from aatc.security.zconfig import tls_endpoint
 from aatc.wire import keys

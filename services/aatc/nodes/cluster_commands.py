@@ -60,8 +60,8 @@ def register(subparsers: Any) -> None:
 
 def _load(path: str):  # type: ignore[no-untyped-def]
     from aatc.cli import InputError
+    from aatc.config import ConfigError
     from aatc.nodes.cluster import ClusterConfig
-    from aatc.nodes.config import ConfigError
 
     try:
         return ClusterConfig.load(path)
@@ -79,7 +79,7 @@ def _client_session(cfg: Any, role: str, name: str):  # type: ignore[no-untyped-
     """A client session of node ``name`` (its own identity if the cluster is secured)."""
     import zenoh
 
-    from aatc.nodes.config import zenoh_config
+    from aatc.config import zenoh_config
 
     conf = zenoh_config("client", connect=list(cfg.routers), extra=cfg.client_extra(role, name))
     return zenoh.open(conf)
@@ -88,8 +88,8 @@ def _client_session(cfg: Any, role: str, name: str):  # type: ignore[no-untyped-
 def _join(cfg: Any, role: str, name: str):  # type: ignore[no-untyped-def]
     """A session on the cluster's routers and the live assignment table read there."""
     from aatc.cli import InputError
+    from aatc.config import ConfigError, zenoh_reason
     from aatc.nodes.cluster import fetch_table
-    from aatc.nodes.config import ConfigError, zenoh_reason
 
     try:
         session = _client_session(cfg, role, name)
@@ -124,8 +124,8 @@ def _issue_first_certificates(cfg: Any) -> None:
 
 def _cmd_cluster(args: argparse.Namespace) -> int:
     from aatc.cli import InputError
+    from aatc.config import ConfigError
     from aatc.nodes.cluster import ClusterLauncher
-    from aatc.nodes.config import ConfigError
 
     try:
         launcher = ClusterLauncher(args.config, args.logs)
@@ -159,8 +159,8 @@ def _cmd_router(args: argparse.Namespace) -> int:
     import zenoh
 
     from aatc.cli import InputError
+    from aatc.config import ConfigError, zenoh_config, zenoh_reason
     from aatc.nodes.cluster import AssignmentServer
-    from aatc.nodes.config import ConfigError, zenoh_config, zenoh_reason
     from aatc.nodes.router import announce_dev_mode, wait_for_signal
     from aatc.security.zconfig import tls_endpoint
 
@@ -240,7 +240,7 @@ def _cmd_probe(args: argparse.Namespace) -> int:
     other node's liveliness token is seen through the routers.  One line either way."""
     import zenoh
 
-    from aatc.nodes.config import zenoh_config, zenoh_reason
+    from aatc.config import zenoh_config, zenoh_reason
     from aatc.wire import keys
 
     cfg = _load(args.config)
@@ -278,7 +278,7 @@ def _cmd_probe(args: argparse.Namespace) -> int:
 
 def _cmd_drill(args: argparse.Namespace) -> int:
     from aatc.cli import InputError
-    from aatc.nodes.config import ConfigError
+    from aatc.config import ConfigError
     from aatc.nodes.drill import DRILLS, format_report, run_drill
 
     if args.name not in DRILLS:

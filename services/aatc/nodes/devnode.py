@@ -15,7 +15,7 @@ from collections.abc import Sequence
 
 import zenoh
 
-from aatc.nodes.config import ConfigError, free_port
+from aatc.config import ConfigError, free_port
 from aatc.nodes.router import open_router
 from aatc.nodes.service import INGEST_DEADLINE_S, ServiceNode
 from aatc.wire.messages import EnvRequest

@@ -31,8 +31,8 @@ from typing import Any
 import zenoh
 
 from aatc.client.lockstep import fly_zenoh
+from aatc.config import ConfigError, zenoh_config
 from aatc.nodes.cluster import ClusterLauncher
-from aatc.nodes.config import ConfigError, zenoh_config
 from aatc.scenario.io import load_scenario
 from aatc.wire import keys
 from aatc.wire.cluster import CommandBatchMsg

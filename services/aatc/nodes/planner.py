@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from aatc.nodes.config import ConfigError, zenoh_config, zenoh_reason
+from aatc.config import ConfigError, zenoh_config, zenoh_reason
 from aatc.planning.longrange import DEFAULT_CACHE_PATCHES, DEFAULT_DIRECT_MAX_M, LongRangePlanner
 from aatc.planning.patches import sphere_distance_m
 from aatc.planning.store import PatchStore, StoreError

@@ -21,7 +21,7 @@ from collections.abc import Sequence
 
 import zenoh
 
-from aatc.nodes.config import ConfigError, is_secured, merged_layers, zenoh_config, zenoh_reason
+from aatc.config import ConfigError, is_secured, merged_layers, zenoh_config, zenoh_reason
 
 __all__ = ["DEFAULT_LISTEN", "main", "open_router"]
 

@@ -24,7 +24,7 @@ from typing import Any
 
 import zenoh
 
-from aatc.nodes.config import free_port, zenoh_config
+from aatc.config import free_port, zenoh_config
 from aatc.security.acl import build_acl
 from aatc.security.bundle import write_bundle
 from aatc.security.identities import Deployment

@@ -68,7 +68,7 @@ def _read_manifest(paths: BundlePaths) -> tuple[Deployment, set[str]]:
 
 
 def load_acl(paths: BundlePaths) -> dict[str, Any]:
-    from aatc.nodes.config import ConfigError, load_config_file
+    from aatc.config import ConfigError, load_config_file
 
     try:
         return load_config_file(paths.acl)

@@ -69,7 +69,7 @@ def register(subparsers: Any) -> None:
 
 def _cmd_certs(args: argparse.Namespace) -> int:
     from aatc.cli import InputError
-    from aatc.nodes.config import ConfigError
+    from aatc.config import ConfigError
     from aatc.scenario.io import ScenarioError, load_scenarios
     from aatc.security.bundle import BundleError, write_bundle
     from aatc.security.identities import IdentityError
@@ -145,8 +145,8 @@ def cluster_deployment(
 
 def _cluster(path: str):  # type: ignore[no-untyped-def]
     """The cluster config's nodes; its ``security`` section is not needed to make certs."""
+    from aatc.config import read_json5
     from aatc.nodes.cluster import ClusterConfig
-    from aatc.nodes.config import read_json5
 
     doc = read_json5(path, "the cluster config")
     if isinstance(doc, dict):

@@ -2,7 +2,7 @@
 
 A cluster config with ``security: {certs: DIR}`` (``aatc.nodes.cluster``) names
 the folder ``aatc certs`` wrote.  Each node finds its identity there by role and
-name and gets the ``extra`` layer of ``aatc.nodes.config.zenoh_config``: TLS
+name and gets the ``extra`` layer of ``aatc.config.zenoh_config``: TLS
 with its own certificate (and, for a router, the ACL).  Paths are resolved from
 where the folder is now, so a folder mounted elsewhere in a container works.
 """
@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from aatc.nodes.config import ConfigError
+from aatc.config import ConfigError
 from aatc.security.bundle import BundleError, load_acl, load_manifest
 from aatc.security.identities import Deployment, Identity
 from aatc.security.zconfig import BundlePaths, client_config, router_config

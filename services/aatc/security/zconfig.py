@@ -1,6 +1,6 @@
 """Zenoh configuration of a secured node: TLS with mutual certificates, the ACL.
 
-Pure builders of the maps ``aatc.nodes.config.zenoh_config`` merges (its
+Pure builders of the maps ``aatc.config.zenoh_config`` merges (its
 ``extra`` layer) or ``aatc certs`` writes as json5 files.  ``BundlePaths`` says
 where a certificate folder keeps each file; the paths are resolved by the
 caller (the folder may be mounted elsewhere in a container).

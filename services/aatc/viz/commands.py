@@ -170,7 +170,7 @@ def _live_link(
         return Area(env, constants=constants), env.local, "in process (no Zenoh)"
     from aatc.client.core import Client, ConnectError, ServiceError, ServiceUnavailableError
     from aatc.client.lockstep import LockstepLink
-    from aatc.nodes.config import ConfigError
+    from aatc.config import ConfigError
 
     try:
         endpoints = args.connect
