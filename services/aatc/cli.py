@@ -227,8 +227,8 @@ def _flyer(args: argparse.Namespace, constants, stack: contextlib.ExitStack):
         return lambda sc: fly_inproc(sc, constants=constants, env=_environment(sc))
 
     from aatc.client.core import ConnectError, ServiceError, ServiceUnavailableError
-    from aatc.client.lockstep import fly_zenoh
     from aatc.config import ConfigError
+    from aatc.harness.lockstep import fly_zenoh
 
     endpoints = args.connect
     try:

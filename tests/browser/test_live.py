@@ -22,7 +22,7 @@ from conftest import ROOT, Page, new_driver
 
 from aatc.bench.sim import open_bench
 from aatc.client.core import Client
-from aatc.client.lockstep import LockstepLink
+from aatc.harness.lockstep import LockstepLink
 from aatc.nodes.devnode import DevNode
 from aatc.scenario.io import load_scenario
 from aatc.viz.live import LiveRun, LiveServer

@@ -19,8 +19,8 @@ import pytest
 from harness import InProcessCluster, write_config, write_secured_config
 
 from aatc.client.core import Client, ServiceError
+from aatc.harness.drill import DRILLS, format_report, run_drill
 from aatc.nodes.cluster import ClusterLauncher
-from aatc.nodes.drill import DRILLS, format_report, run_drill
 from aatc.scenario.io import load_scenario, scenario_to_json
 from aatc.service.types import CommandKind
 

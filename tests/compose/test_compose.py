@@ -7,7 +7,7 @@ healthcheck, flies a scenario through it from the host with
 ``docker kill`` an active backend (and ``docker start`` it again),
 ``docker pause``/``unpause`` one, ``docker network disconnect``/``connect``
 one, ``docker kill`` a router.  Each drill is flown and reported by
-``aatc.nodes.drill.fly_with_fault``: no loss of separation, no drone more
+``aatc.harness.drill.fly_with_fault``: no loss of separation, no drone more
 than the drill's allowed ticks without a command.  ``down -v`` must leave
 no container, volume or network behind.  Without a Docker engine (or the
 compose tool) the module skips, saying which is missing.
@@ -29,7 +29,7 @@ import json5
 import pytest
 from composectl import ROOT, SCENARIO, Cluster, installed_tools, skip_reason
 
-from aatc.nodes.drill import Drill, fly_with_fault, format_report
+from aatc.harness.drill import Drill, fly_with_fault, format_report
 
 PROJECT = f"aatctest{os.getpid()}"
 #: How long a fault lasts before it is undone (pause, disconnect).

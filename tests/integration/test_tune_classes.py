@@ -22,8 +22,8 @@ from zenoh_proc import without_wall_time
 from aatc.bench.inproc import fly_inproc
 from aatc.bench.sim import BenchConfig
 from aatc.cli import main
-from aatc.client.lockstep import fly_zenoh
 from aatc.geo import LocalFrame
+from aatc.harness.lockstep import fly_zenoh
 from aatc.nodes.devnode import DevNode
 from aatc.reactive.constants import APFConstants, ConstantsBook
 from aatc.scenario.io import load_scenario

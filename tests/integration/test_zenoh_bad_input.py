@@ -27,7 +27,7 @@ from zenoh_proc import SCENARIOS, Serve, without_wall_time
 from aatc.bench.sim import BenchConfig, run_scenario
 from aatc.client import ServiceError, connect
 from aatc.client.core import Client
-from aatc.client.lockstep import LockstepLink
+from aatc.harness.lockstep import LockstepLink
 from aatc.scenario.io import load_scenario, scenario_to_json
 from aatc.scenario.local import waypoints_array
 from aatc.wire import keys

@@ -25,7 +25,7 @@ from zenoh_proc import ROOT, SCENARIOS, Serve, aatc, without_wall_time
 from aatc.bench.inproc import fly_inproc
 from aatc.bench.sim import BenchConfig, run_scenario
 from aatc.client import CommandKind, connect
-from aatc.client.lockstep import LockstepLink, fly_zenoh
+from aatc.harness.lockstep import LockstepLink, fly_zenoh
 from aatc.nodes.devnode import DevNode
 from aatc.scenario.io import load_scenario
 from aatc.scenario.local import waypoints_array

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from aatc.nodes.drill import roles_from_events
+from aatc.harness.drill import roles_from_events
 from aatc.wire import keys
 
 

@@ -1,5 +1,5 @@
-"""``aatc.client``: the drone client library (``core``) and the bench's link
-over it (``lockstep``).  See ``docs/protocol.md``."""
+"""``aatc.client``: the drone client library (``core``, ``fleet``, ``planner``).
+The bench's link over it is ``aatc.harness.lockstep``.  See ``docs/protocol.md``."""
 
 from aatc.client.core import (
     Client,

@@ -279,7 +279,7 @@ def _cmd_probe(args: argparse.Namespace) -> int:
 def _cmd_drill(args: argparse.Namespace) -> int:
     from aatc.cli import InputError
     from aatc.config import ConfigError
-    from aatc.nodes.drill import DRILLS, format_report, run_drill
+    from aatc.harness.drill import DRILLS, format_report, run_drill
 
     if args.name not in DRILLS:
         raise InputError(f"unknown drill {args.name!r}; drills: {', '.join(sorted(DRILLS))}")

@@ -169,8 +169,8 @@ def _live_link(
         env = environment(scenario)
         return Area(env, constants=constants), env.local, "in process (no Zenoh)"
     from aatc.client.core import Client, ConnectError, ServiceError, ServiceUnavailableError
-    from aatc.client.lockstep import LockstepLink
     from aatc.config import ConfigError
+    from aatc.harness.lockstep import LockstepLink
 
     try:
         endpoints = args.connect

@@ -30,8 +30,8 @@ from typing import Any
 
 import zenoh
 
-from aatc.client.lockstep import fly_zenoh
 from aatc.config import ConfigError, zenoh_config
+from aatc.harness.lockstep import fly_zenoh
 from aatc.nodes.cluster import ClusterLauncher
 from aatc.scenario.io import load_scenario
 from aatc.wire import keys
