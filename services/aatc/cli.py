@@ -182,8 +182,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         run_failed,
         summarise,
         unexpected_routing,
-        write_outputs,
     )
+    from aatc.viz.report import write_outputs
     from aatc.viz.summary import viewer_command
 
     scenarios = _load_all(args.scenarios)

@@ -25,10 +25,10 @@ from typing import Any
 import pytest
 
 from aatc.bench.inproc import fly_inproc
-from aatc.bench.report import write_outputs
 from aatc.scenario.io import load_scenario
 from aatc.viz.browser import BrowserUnavailableError, open_chromium
 from aatc.viz.compact import encode_compact
+from aatc.viz.report import write_outputs
 from aatc.viz.server import VizServer, missing_libraries
 from aatc.viz.synthetic import big_log
 

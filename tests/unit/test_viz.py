@@ -26,7 +26,6 @@ from aatc.bench.energy import (
     HOVER_POWER_W,
     MASS_KG,
 )
-from aatc.bench.report import write_outputs
 from aatc.viz.compact import (
     CompactError,
     companion_path,
@@ -34,6 +33,7 @@ from aatc.viz.compact import (
     encode_compact,
     write_compact,
 )
+from aatc.viz.report import write_outputs
 from aatc.viz.server import VizServer, install_hint, missing_libraries
 from aatc.viz.summary import separation_series, viewer_command, write_summary_plots
 

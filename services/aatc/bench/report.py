@@ -11,11 +11,13 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 __all__ = [
     "REPORT_VERSION",
+    "PictureWriter",
     "format_table",
     "run_failed",
     "summarise",
@@ -71,16 +73,20 @@ def unexpected_routing(scenarios: list[dict[str, Any]]) -> list[str]:
     return out
 
 
+#: Draws the pictures of a run beside its log: ``(out, reports, logs, log_path)`` ->
+#: the ``visualiser`` entry of ``report.json`` (``aatc.viz.report.write_pictures``).
+PictureWriter = Callable[[Path, list[dict[str, Any]], list[dict[str, Any]], Path], dict[str, Any]]
+
+
 def write_outputs(
     out_dir: str | os.PathLike[str],
     reports: list[dict[str, Any]],
     logs: list[dict[str, Any]],
-    pictures: bool = True,
+    pictures: PictureWriter | None = None,
 ) -> tuple[Path, Path]:
-    """Write ``report.json`` and ``events.json`` (plus, with ``pictures``, the
-    visualiser's compact log ``events.aatcviz``, a summary plot per scenario
-    and ``report.html``; ``report.json`` then says how to open the log in
-    ``aatc viz``)."""
+    """Write ``report.json`` and ``events.json``; with ``pictures``, also what it draws
+    (the visualiser layer's compact log, summary plots and ``report.html``: see
+    ``aatc.viz.report.write_outputs``), recorded under ``visualiser`` in ``report.json``."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     report_path = out / "report.json"
@@ -91,33 +97,10 @@ def write_outputs(
         "summary": summarise(reports),
     }
     _atomic_json(log_path, {"version": REPORT_VERSION, "scenarios": logs}, indent=None)
-    if pictures:
-        doc["visualiser"] = _write_pictures(out, reports, logs, log_path)
+    if pictures is not None:
+        doc["visualiser"] = pictures(out, reports, logs, log_path)
     _atomic_json(report_path, doc, indent=2)
     return report_path, log_path
-
-
-def _write_pictures(
-    out: Path, reports: list[dict[str, Any]], logs: list[dict[str, Any]], log_path: Path
-) -> dict[str, Any]:
-    from aatc.viz.compact import companion_path, write_compact
-    from aatc.viz.summary import (
-        viewer_command,
-        viewer_url,
-        write_report_html,
-        write_summary_plots,
-    )
-
-    compact = write_compact(companion_path(log_path), logs, REPORT_VERSION)
-    plots = write_summary_plots(out, reports, logs)
-    page = write_report_html(out, reports, log_path, plots)
-    return {
-        "command": viewer_command(log_path.resolve()),
-        "url": viewer_url(log_path),
-        "compact_log": compact.name,
-        "summary_plots": [p.name for p in plots],
-        "report_html": page.name,
-    }
 
 
 def format_table(report: dict[str, Any]) -> str:

@@ -529,7 +529,7 @@ class LiveServer:
         if result is not None:
             msg["report"] = result.report
             if self.out_dir is not None:
-                from aatc.bench.report import write_outputs
+                from aatc.viz.report import write_outputs
 
                 _, self.log_path = write_outputs(self.out_dir, [result.report], [result.log])
                 msg["log"] = str(self.log_path)
