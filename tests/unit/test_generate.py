@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import subprocess
 import sys
@@ -13,9 +14,14 @@ import shapely
 from builders import FRAME, square_nfz
 
 from aatc.planning import PlanStatus
-from aatc.scenario.generate import CityOptions, GenerateError, generate_city
+from aatc.planning.exact import ExactPlanner
+from aatc.scenario import generate
+from aatc.scenario.generate import CityOptions, GenerateError
 from aatc.scenario.io import parse_scenario
 from aatc.service.environment import Environment
+
+# The generator receives its planner; the tests give it the production one, as the CLI does.
+generate_city = functools.partial(generate.generate_city, build_planner=ExactPlanner.build)
 
 BBOX = (-0.17, 51.49, -0.085, 51.525)  # about 6 km x 4 km over central London
 

@@ -135,6 +135,7 @@ def _load_manned(path: str) -> list[dict[str, Any]]:
 
 
 def _cmd_generate(args: argparse.Namespace) -> int:
+    from aatc.planning.exact import ExactPlanner
     from aatc.scenario.generate import CityOptions, GenerateError, generate_city
     from aatc.scenario.io import ScenarioError
 
@@ -155,7 +156,7 @@ def _cmd_generate(args: argparse.Namespace) -> int:
     feats = _load_features(args.nfz) if args.nfz else []
     manned = _load_manned(args.manned) if args.manned else []
     try:
-        doc, notes = generate_city(opts, feats, manned)
+        doc, notes = generate_city(opts, feats, manned, build_planner=ExactPlanner.build)
     except (GenerateError, ScenarioError) as exc:
         raise _input_error(f"scenario generate: {exc}") from None
     for line in notes:

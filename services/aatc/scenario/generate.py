@@ -12,8 +12,10 @@ bounding box, reproducibly from ``seed`` (numpy's PCG64):
    ``[min_trip_m, max_trip_m]`` and a uniform bearing from its pad, inside the
    box, at least ``clearance_m`` from every zone that applies in the altitude
    band and 40 m from every pad and other customer, and **reachable**: the
-   production planner (exact, with the scenario's 30 m margin and the
-   altitude rule of ``aatc.geo.bands``) finds a route there and back.  A
+   planner the caller passes (``build_planner``: the commands pass the
+   production one, ``aatc.planning.exact.ExactPlanner.build``, with the
+   scenario's 30 m margin and the altitude rule of ``aatc.geo.bands``) finds a
+   route there and back.  A
    draw that fails is redrawn (up to 200 times, then the drone is an error).
 4. **Missions**: pad -> customer -> pad (``round_trip``) or pad -> customer, at
    one cruise altitude drawn uniformly in ``altitude_band_m``.
@@ -27,8 +29,9 @@ the run, after shifting them by ``manned_shift_s``.  Pure: no I/O.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import shapely
@@ -36,11 +39,25 @@ import shapely
 from aatc.constants import MAX_AREA_SIDE_M, MAX_SPEED_MPS
 from aatc.geo.bands import bands_meet
 from aatc.geo.frame import LocalFrame
-from aatc.planning.exact import ExactPlanner
 from aatc.scenario.io import parse_scenario
 from aatc.scenario.model import ScenarioSettings
 
-__all__ = ["CityOptions", "GenerateError", "generate_city"]
+__all__ = ["CityOptions", "GenerateError", "PlannerFactory", "generate_city"]
+
+
+class _Plan(Protocol):
+    ok: bool
+    length_m: float
+
+
+class _Planner(Protocol):
+    def plan(self, start: np.ndarray, goal: np.ndarray) -> _Plan: ...
+
+
+#: Builds the planner that checks every mission can be flown: ``(zones as local shapely
+#: polygons, margin in metres, (xmin, ymin, xmax, ymax) bounds)`` -> an object whose
+#: ``plan(start, goal)`` answers with ``ok`` and ``length_m`` (``ExactPlanner.build``).
+PlannerFactory = Callable[[Sequence[Any], float, tuple[float, float, float, float]], _Planner]
 
 
 class GenerateError(ValueError):
@@ -96,6 +113,8 @@ def generate_city(
     opts: CityOptions,
     nfz_features: list[dict[str, Any]],
     manned_entries: list[dict[str, Any]] | None = None,
+    *,
+    build_planner: PlannerFactory,
 ) -> tuple[dict[str, Any], list[str]]:
     """(scenario JSON object, notes) for ``opts``; see the module docstring."""
     if opts.drones < 1:
@@ -122,7 +141,7 @@ def generate_city(
     zones_i = _band_zones(nfz_features, opts.altitude_band_m)
     polys = _local_polygons(frame, [nfz_features[i] for i in zones_i])
     bounds = (x0 - 1000.0, y0 - 1000.0, x1 + 1000.0, y1 + 1000.0)
-    planner = ExactPlanner.build(polys, settings.nfz_margin_m, bounds)
+    planner = build_planner(polys, settings.nfz_margin_m, bounds)
     forbidden = shapely.union_all([p.buffer(opts.clearance_m) for p in polys]) if polys else None
     if forbidden is not None:
         shapely.prepare(forbidden)
