@@ -27,7 +27,6 @@ read-only.
 from __future__ import annotations
 
 import contextlib
-import fcntl
 import hashlib
 import json
 import os
@@ -99,6 +98,8 @@ class PatchStore:
             d.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise StoreError(f"{d}: cannot create the store directory: {exc.strerror}") from None
+        import fcntl  # POSIX only, and only a writer needs it: readers open anywhere
+
         fd = os.open(d / LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o644)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
