@@ -2,6 +2,6 @@
 
 import sys
 
-from aatc.loadgen.commands import main
+from aatc.commands.loadtest import main
 
 sys.exit(main())

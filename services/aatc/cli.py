@@ -51,15 +51,15 @@ class InputError(Exception):
 #: has ``register(subparsers)``, adding parsers whose ``func(args) -> int``
 #: raises ``aatc.cli.InputError`` for bad input.
 COMMAND_MODULES: tuple[str, ...] = (
-    "aatc.viz.commands",
-    "aatc.planning.commands",
-    "aatc.tune.commands",
-    "aatc.planning.globalnav_commands",
+    "aatc.commands.viz",
+    "aatc.commands.bench",
+    "aatc.commands.tune",
+    "aatc.commands.navigation",
     "aatc.nodes.planner",
-    "aatc.nodes.cluster_commands",
-    "aatc.scenario.commands",
-    "aatc.loadgen.commands",
-    "aatc.security.commands",
+    "aatc.commands.cluster",
+    "aatc.commands.data",
+    "aatc.commands.loadtest",
+    "aatc.commands.security",
 )
 
 

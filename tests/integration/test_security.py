@@ -512,8 +512,8 @@ def test_cluster_up_issues_the_first_certificates_of_a_secured_config_once(
     folder gets every node's identity; a folder that holds a deployment is left alone."""
     import json5
 
+    from aatc.commands.cluster import _issue_first_certificates
     from aatc.nodes.cluster import ClusterConfig
-    from aatc.nodes.cluster_commands import _issue_first_certificates
 
     local = Path(__file__).resolve().parents[2] / "deploy" / "cluster.local.json5"
     doc = json5.loads(local.read_text())

@@ -108,8 +108,8 @@ def _issue_first_certificates(cfg: Any) -> None:
     A folder that holds a deployment is never changed here: that is ``aatc certs``'s."""
     from pathlib import Path
 
+    from aatc.commands.security import cluster_deployment
     from aatc.security.bundle import write_bundle
-    from aatc.security.commands import cluster_deployment
 
     sec = cfg.security
     if sec is None or Path(sec.paths.manifest).exists():
@@ -295,7 +295,7 @@ def _cmd_drill(args: argparse.Namespace) -> int:
 
 
 if __name__ == "__main__":
-    # `python -m aatc.nodes.cluster_commands probe ...`: the containers' healthchecks.
+    # `python -m aatc.commands.cluster probe ...`: the containers' healthchecks.
     # `aatc` itself imports every command module first (seconds of numba set-up in a
     # fresh container); this parser has only the cluster's commands.
     import sys
