@@ -27,8 +27,16 @@ import json5
 import zenoh
 
 __all__ = [
-    "ConfigError", "free_port", "is_secured", "load_config_file", "merge_maps", "merged_layers",
-    "zenoh_config", "zenoh_reason",
+    "ConfigError",
+    "endpoint_parts",
+    "free_port",
+    "is_secured",
+    "load_config_file",
+    "merge_maps",
+    "merged_layers",
+    "on_protocol",
+    "zenoh_config",
+    "zenoh_reason",
 ]  # fmt: skip
 
 #: The mode-independent defaults (layer 1).
@@ -145,3 +153,23 @@ def free_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
+
+
+def endpoint_parts(endpoint: str) -> tuple[str, str]:
+    """``"tcp/host:port"`` -> ``("tcp", "host:port")``; ValueError if it is not PROTO/ADDRESS."""
+    proto, sep, rest = endpoint.partition("/")
+    if not sep or not proto or not rest:
+        raise ValueError(f"endpoint {endpoint!r}: expected PROTO/HOST:PORT")
+    return proto, rest
+
+
+def on_protocol(endpoint: str, proto: str, only_from: Sequence[str] = ("tcp", "tls")) -> str:
+    """``endpoint``'s address on ``proto`` (``tcp/h:p`` on ``tls`` is ``tls/h:p``, and the
+    other way round); an endpoint whose protocol is not in ``only_from`` is a ValueError.
+    The one place where the cluster's TLS and plain endpoints are rewritten."""
+    have, address = endpoint_parts(endpoint)
+    if have == proto:
+        return endpoint
+    if have not in only_from:
+        raise ValueError(f"endpoint {endpoint!r}: expected one of {', '.join(only_from)}")
+    return f"{proto}/{address}"

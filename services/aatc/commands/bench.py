@@ -1,4 +1,7 @@
-"""The global layer's sub-commands: ``aatc grid-bench`` and ``aatc plan-bench``.
+"""Benchmarks: ``aatc bench grid`` and ``aatc bench plan`` (formerly ``grid-bench`` and
+``plan-bench``) of the global layer, and ``aatc bench viz`` (``viz-bench``) of the
+visualiser.  (``bench suite`` is in ``fly``, ``bench global|region`` in ``navigation``,
+``bench load`` in ``loadtest``.)
 
 * ``grid-bench``: every problem of a Moving AI scenario file through one grid search, checked
   against the file's optimal lengths (``aatc.planning.movingai``); exit code 1 if a problem
@@ -8,7 +11,7 @@
   measured side by side on the hard 34-zone case; a table, optionally JSON and a PNG plot.
 
 They only parse arguments, call the planning core and print; bad input raises
-``aatc.cli.InputError`` (one clear line, exit code 2).
+``UserError`` (one clear line, exit code 2).
 """
 
 from __future__ import annotations
@@ -18,14 +21,14 @@ import json
 import sys
 from pathlib import Path
 
-__all__ = ["register"]
+from aatc.commands.common import checkout_path
+from aatc.commands.errors import UserError
+from aatc.progress import Progress
+
+__all__ = ["add_grid", "add_plan", "add_viz_bench"]
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
-    gb = subparsers.add_parser(
-        "grid-bench",
-        help="Moving AI benchmark: run every problem of a .scen file, compare with its optima",
-    )
+def add_grid(gb: argparse.ArgumentParser) -> None:
     gb.add_argument("--map", required=True, help="Moving AI .map file")
     gb.add_argument("--scen", required=True, help="Moving AI .scen file for that map")
     gb.add_argument(
@@ -34,15 +37,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     gb.add_argument("--json", action="store_true", help="print the result as JSON")
     gb.set_defaults(func=_cmd_grid_bench)
 
-    pb = subparsers.add_parser(
-        "plan-bench",
-        help="the 2017 planner study: every planner over the London scenarios on a 40 km grid",
-    )
+
+def add_plan(pb: argparse.ArgumentParser) -> None:
     pb.add_argument(
         "scenarios",
         nargs="*",
         metavar="SCENARIO",
-        help="scenario files (default: every scenarios/*.json with a no-fly zone)",
+        help="scenario files (default: every scenarios/*.json with a no-fly zone, from a "
+        "checkout of the repository)",
     )
     pb.add_argument("--runs", type=int, default=3, help="repetitions per timing (median)")
     pb.add_argument(
@@ -57,19 +59,37 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     pb.set_defaults(func=_cmd_plan_bench)
 
 
+def add_viz_bench(p: argparse.ArgumentParser) -> None:
+    p.description = (
+        "How fast the visualiser loads and plays a large log: a synthetic log of N drones "
+        "over T ticks, served by aatc viz's server and timed in headless Chromium."
+    )
+    p.add_argument("--drones", type=int, default=1000, help="drones in the log (default 1000)")
+    p.add_argument("--ticks", type=int, default=1000, help="ticks in the log (default 1000)")
+    p.add_argument("--runs", type=int, default=5, help="page loads to time (default 5)")
+    p.set_defaults(func=_cmd_viz_bench)
+
+
+def _cmd_viz_bench(args: argparse.Namespace) -> int:
+    from aatc.viz.bench import run_bench
+
+    for name in ("drones", "ticks", "runs"):
+        if getattr(args, name) < 1:
+            raise UserError(f"--{name} must be at least 1, got {getattr(args, name)}")
+    run_bench(args.drones, args.ticks, args.runs, out=sys.stdout)
+    return 0
+
+
 # --------------------------------------------------------------------------------------------
 
 
 def _cmd_grid_bench(args: argparse.Namespace) -> int:
-    from aatc.cli import InputError
-    from aatc.planning.movingai import MovingAIError, read_map, read_scen, run_problems
+    from aatc.planning.movingai import read_map, read_scen, run_problems
 
-    try:
-        trav = read_map(args.map)
-        problems = read_scen(args.scen)
-        out = run_problems(trav, problems, args.algorithm)
-    except MovingAIError as exc:
-        raise InputError(str(exc)) from None
+    trav = read_map(args.map)
+    problems = read_scen(args.scen)
+    with Progress("grid-bench", len(problems), unit="problems") as bar:
+        out = run_problems(trav, problems, args.algorithm, progress=bar)
     out["map"] = str(args.map)
     if args.json:
         print(json.dumps(out, indent=2))
@@ -89,31 +109,26 @@ def _cmd_grid_bench(args: argparse.Namespace) -> int:
 
 
 def _default_scenarios() -> list[Path]:
-    root = Path(__file__).resolve().parents[3] / "scenarios"
-    return sorted(root.glob("*.json"))
+    return sorted(checkout_path(None, "scenarios", "SCENARIO").glob("*.json"))
 
 
 def _cmd_plan_bench(args: argparse.Namespace) -> int:
-    from aatc.cli import InputError
     from aatc.planning import study
-    from aatc.scenario.io import ScenarioError, load_scenarios
+    from aatc.scenario.io import load_scenarios
 
     if args.runs < 1:
-        raise InputError(f"--runs must be >= 1, got {args.runs}")
+        raise UserError(f"--runs must be >= 1, got {args.runs}")
     if not 1.0 <= args.area_km <= 40.0:
-        raise InputError(
+        raise UserError(
             f"--area-km must be between 1 and 40 (the largest area), got {args.area_km}"
         )
     side = 1000.0 * args.area_km
     paths = [Path(p) for p in args.scenarios] or _default_scenarios()
     if not paths:
-        raise InputError("no scenario files given and none found in scenarios/")
+        raise UserError("no scenario files given and none found in scenarios/")
     scenarios = []
     for path in paths:
-        try:
-            scenarios.extend(load_scenarios(path))
-        except ScenarioError as exc:
-            raise InputError(str(exc)) from None
+        scenarios.extend(load_scenarios(path))
     # Scenarios without zones are straight lines for every planner: nothing to compare.
     if not args.scenarios:
         scenarios = [s for s in scenarios if s.no_fly_zones]
@@ -121,12 +136,12 @@ def _cmd_plan_bench(args: argparse.Namespace) -> int:
         try:
             import matplotlib  # noqa: F401
         except ImportError:
-            raise InputError("--plot needs matplotlib: pip install 'aatc[bench]'") from None
+            raise UserError("--plot needs matplotlib: pip install 'aatc[bench]'") from None
     if not args.no_tcod and not args.no_targets:
         try:
             import tcod  # noqa: F401
         except ImportError:
-            raise InputError(
+            raise UserError(
                 "the libtcod comparison needs tcod: pip install 'aatc[bench]' (or pass --no-tcod)"
             ) from None
 

@@ -1,24 +1,61 @@
-"""Cluster sub-commands: ``aatc cluster up|down|status``, ``aatc frontend``,
-``aatc backend``, ``aatc cluster-router`` and ``aatc drill`` (``docs/cluster.md``)."""
+"""Operating a cluster (``docs/cluster.md``): ``aatc cluster up|down|status|drill`` and
+one node each: ``aatc node frontend|backend|planner|router|probe`` (formerly ``aatc
+frontend``, ``backend``, ``planner``, ``cluster-router``, ``probe`` and ``drill``, which
+still work).
+
+The containers' healthchecks run ``python -m aatc node probe ...``: only this module is
+imported for it, so a probe answers quickly in a fresh container."""
 
 from __future__ import annotations
 
 import argparse
 import json
-import logging
+import os
+import sys
 from typing import Any
 
-__all__ = ["register"]
+from aatc.commands.common import checkout_path, log_to_stderr
+from aatc.commands.errors import UserError, map_errors
+
+__all__ = [
+    "add_backend",
+    "add_down",
+    "add_drill",
+    "add_frontend",
+    "add_planner",
+    "add_probe",
+    "add_router",
+    "add_status",
+    "add_up",
+]
+
+#: The cluster config of a checkout, for cluster up/down/status and drills.
+LOCAL_CLUSTER = "deploy/cluster.local.json5"
+#: The scenario drills fly by default.
+DRILL_SCENARIO = "scenarios/great_london_beehive.json"
 
 
-def register(subparsers: Any) -> None:
-    c = subparsers.add_parser("cluster", help="start, stop or inspect the local cluster")
-    c.add_argument("action", choices=("up", "down", "status"))
-    c.add_argument("--config", default="deploy/cluster.local.json5", help="cluster config (json5)")
+def _add_launcher_arguments(c: argparse.ArgumentParser, action: str) -> None:
+    c.add_argument(
+        "--config", help=f"cluster config (json5; default {LOCAL_CLUSTER} of a checkout)"
+    )
     c.add_argument("--logs", default="out/cluster", help="folder of the nodes' logs and pids")
-    c.set_defaults(func=_cmd_cluster)
+    c.set_defaults(func=_cmd_cluster, action=action)
 
-    r = subparsers.add_parser("cluster-router", help="one router of the cluster (serves the table)")
+
+def add_up(c: argparse.ArgumentParser) -> None:
+    _add_launcher_arguments(c, "up")
+
+
+def add_down(c: argparse.ArgumentParser) -> None:
+    _add_launcher_arguments(c, "down")
+
+
+def add_status(c: argparse.ArgumentParser) -> None:
+    _add_launcher_arguments(c, "status")
+
+
+def add_router(r: argparse.ArgumentParser) -> None:
     r.add_argument("--config", required=True)
     r.add_argument("--index", type=int, required=True, help="which of the config's routers")
     r.add_argument(
@@ -28,51 +65,69 @@ def register(subparsers: Any) -> None:
     )
     r.set_defaults(func=_cmd_router)
 
-    f = subparsers.add_parser("frontend", help="a geo frontend of the cluster")
+
+def add_frontend(f: argparse.ArgumentParser) -> None:
     f.add_argument("--config", required=True)
     f.add_argument("--node", default="fe-1")
     f.set_defaults(func=_cmd_frontend)
 
-    b = subparsers.add_parser("backend", help="one member of an area pair of the cluster")
+
+def add_backend(b: argparse.ArgumentParser) -> None:
     b.add_argument("--config", required=True)
     b.add_argument("--area", required=True)
     b.add_argument("--role", choices=("active", "backup"), required=True)
     b.add_argument("--node", help="this member's name (default AREA-ROLE)")
     b.set_defaults(func=_cmd_backend)
 
-    h = subparsers.add_parser(
-        "probe", help="health check of one cluster node (exit 0: up; used by docker-compose.yml)"
-    )
+
+def add_probe(h: argparse.ArgumentParser) -> None:
     h.add_argument("--config", required=True)
     h.add_argument("role", choices=("router", "frontend", "backend", "planner"))
     h.add_argument("node", help="router index, or the node's name (a backend's: its --node)")
     h.add_argument("--timeout", type=float, default=3.0, help="seconds to wait for an answer")
     h.set_defaults(func=_cmd_probe)
 
-    d = subparsers.add_parser("drill", help="fly a scenario against the local cluster with a fault")
-    d.add_argument("name", help="drill name (aatc drill list: all of them)")
-    d.add_argument("--config", default="deploy/cluster.local.json5")
-    d.add_argument("--scenario", default="scenarios/great_london_beehive.json")
+
+def add_drill(d: argparse.ArgumentParser) -> None:
+    d.add_argument("name", help="drill name (aatc cluster drill list: all of them)")
+    d.add_argument("--config", help=f"cluster config (default {LOCAL_CLUSTER} of a checkout)")
+    d.add_argument("--scenario", help=f"scenario to fly (default {DRILL_SCENARIO} of a checkout)")
     d.add_argument("--logs", default="out/drill")
     d.add_argument("--json", help="write the drill report here too")
     d.set_defaults(func=_cmd_drill)
 
 
-def _load(path: str):  # type: ignore[no-untyped-def]
-    from aatc.cli import InputError
-    from aatc.config import ConfigError
+def add_planner(p: argparse.ArgumentParser) -> None:
+    from aatc.nodes.planner import STORE_ENV
+    from aatc.planning.longrange import DEFAULT_CACHE_PATCHES, DEFAULT_DIRECT_MAX_M
+
+    p.add_argument(
+        "--connect",
+        action="append",
+        default=[],
+        help="router endpoint (repeat for every router; default tcp/127.0.0.1:7447)",
+    )
+    p.add_argument("--config", help="Zenoh json5 config file (default: $ZENOH_CONFIG)")
+    p.add_argument(
+        "--store",
+        help=f"patch store directory (default: ${STORE_ENV}; without one, requests are refused)",
+    )
+    p.add_argument("--node", help="replica name (default planner-<pid>)")
+    p.add_argument("--cache", type=int, default=DEFAULT_CACHE_PATCHES, help="LRU patches")
+    p.add_argument(
+        "--direct-max-m",
+        type=float,
+        default=DEFAULT_DIRECT_MAX_M,
+        help="plan legs up to this long directly (m)",
+    )
+    p.set_defaults(func=_cmd_planner)
+
+
+def _load(path: str) -> Any:
     from aatc.nodes.cluster import ClusterConfig
 
-    try:
+    with map_errors():
         return ClusterConfig.load(path)
-    except ConfigError as exc:
-        raise InputError(str(exc)) from None
-
-
-def _logging() -> None:
-    logging.basicConfig(
-        level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s"
-    )
 
 
 def _client_session(cfg: Any, role: str, name: str):  # type: ignore[no-untyped-def]
@@ -87,7 +142,6 @@ def _client_session(cfg: Any, role: str, name: str):  # type: ignore[no-untyped-
 
 def _join(cfg: Any, role: str, name: str):  # type: ignore[no-untyped-def]
     """A session on the cluster's routers and the live assignment table read there."""
-    from aatc.cli import InputError
     from aatc.config import ConfigError, zenoh_reason
     from aatc.nodes.cluster import fetch_table
 
@@ -95,9 +149,9 @@ def _join(cfg: Any, role: str, name: str):  # type: ignore[no-untyped-def]
         session = _client_session(cfg, role, name)
         return session, fetch_table(session)
     except ConfigError as exc:
-        raise InputError(str(exc)) from None
+        raise UserError(str(exc)) from None
     except Exception as exc:  # zenoh's ZError: no router at those endpoints
-        raise InputError(
+        raise UserError(
             f"cannot reach a router at {', '.join(cfg.routers)}: {zenoh_reason(exc)}"
         ) from None
 
@@ -108,8 +162,8 @@ def _issue_first_certificates(cfg: Any) -> None:
     A folder that holds a deployment is never changed here: that is ``aatc certs``'s."""
     from pathlib import Path
 
-    from aatc.commands.security import cluster_deployment
     from aatc.security.bundle import write_bundle
+    from aatc.security.identities import cluster_deployment
 
     sec = cfg.security
     if sec is None or Path(sec.paths.manifest).exists():
@@ -123,15 +177,16 @@ def _issue_first_certificates(cfg: Any) -> None:
 
 
 def _cmd_cluster(args: argparse.Namespace) -> int:
-    from aatc.cli import InputError
-    from aatc.config import ConfigError
     from aatc.nodes.cluster import ClusterLauncher
+    from aatc.progress import Progress
 
-    try:
-        launcher = ClusterLauncher(args.config, args.logs)
+    config = str(checkout_path(args.config, LOCAL_CLUSTER, "--config"))
+    with map_errors():
+        launcher = ClusterLauncher(config, args.logs)
         if args.action == "up":
             _issue_first_certificates(launcher.config)
-            procs = launcher.up()
+            with Progress("aatc cluster up", unit="") as bar:
+                procs = launcher.up(progress=bar)
             print(f"aatc cluster: {len(procs)} processes up; logs in {args.logs}")
             connect = " ".join(f"--connect {r}" for r in launcher.config.routers)
             sec = launcher.config.security
@@ -150,15 +205,12 @@ def _cmd_cluster(args: argparse.Namespace) -> int:
                 state = "up" if row["alive"] else "DOWN"
                 print(f"  {row['name']:<14} {row['role']:<22} pid {row['pid']:<8} {state}")
             return 0 if all(r["alive"] for r in rows) else 1
-    except ConfigError as exc:
-        raise InputError(str(exc)) from None
     return 0
 
 
 def _cmd_router(args: argparse.Namespace) -> int:
     import zenoh
 
-    from aatc.cli import InputError
     from aatc.config import ConfigError, zenoh_config, zenoh_reason
     from aatc.nodes.cluster import AssignmentServer
     from aatc.nodes.router import announce_dev_mode, wait_for_signal
@@ -166,7 +218,7 @@ def _cmd_router(args: argparse.Namespace) -> int:
 
     cfg = _load(args.config)
     if not 0 <= args.index < len(cfg.routers):
-        raise InputError(f"--index {args.index}: the config lists {len(cfg.routers)} routers")
+        raise UserError(f"--index {args.index}: the config lists {len(cfg.routers)} routers")
     me = cfg.routers[args.index]
     others = [r for r in cfg.routers if r != me]
     listen = args.listen or me
@@ -177,7 +229,7 @@ def _cmd_router(args: argparse.Namespace) -> int:
         conf = zenoh_config("router", listen=[listen], connect=others, extra=extra)
         session = zenoh.open(conf)
     except (ConfigError, Exception) as exc:
-        raise InputError(f"cannot start a router on {listen}: {zenoh_reason(exc)}") from None
+        raise UserError(f"cannot start a router on {listen}: {zenoh_reason(exc)}") from None
     if cfg.security is None:
         announce_dev_mode({"listen": {"endpoints": [listen]}})
     server = AssignmentServer(session, cfg.table)
@@ -196,7 +248,7 @@ def _cmd_frontend(args: argparse.Namespace) -> int:
     from aatc.nodes.frontend import Frontend
     from aatc.nodes.router import wait_for_signal
 
-    _logging()
+    log_to_stderr()
     cfg = _load(args.config)
     session, table = _join(cfg, "frontend", args.node)
     fe = Frontend(session, table, args.node)
@@ -208,14 +260,13 @@ def _cmd_frontend(args: argparse.Namespace) -> int:
 
 
 def _cmd_backend(args: argparse.Namespace) -> int:
-    from aatc.cli import InputError
     from aatc.nodes.backend import AreaMember
     from aatc.nodes.router import wait_for_signal
 
-    _logging()
+    log_to_stderr()
     cfg = _load(args.config)
     if args.area not in cfg.table.areas:
-        raise InputError(
+        raise UserError(
             f"--area {args.area}: not an area of {args.config} "
             f"(areas: {', '.join(cfg.table.areas)})"
         )
@@ -224,7 +275,7 @@ def _cmd_backend(args: argparse.Namespace) -> int:
     try:
         member = AreaMember(session, table, args.area, args.role, name)
     except ValueError as exc:
-        raise InputError(str(exc)) from None
+        raise UserError(str(exc)) from None
     print(
         f"aatc backend {member.node_id}: area {args.area}, {member.role}, term {member.term}",
         flush=True,
@@ -240,7 +291,7 @@ def _cmd_probe(args: argparse.Namespace) -> int:
     other node's liveliness token is seen through the routers.  One line either way."""
     import zenoh
 
-    from aatc.config import zenoh_config, zenoh_reason
+    from aatc.config import endpoint_parts, zenoh_config, zenoh_reason
     from aatc.wire import keys
 
     cfg = _load(args.config)
@@ -250,7 +301,7 @@ def _cmd_probe(args: argparse.Namespace) -> int:
             return 2
         # Inside the router's container its endpoint's port is listened on locally.
         index = int(args.node)
-        proto, _, rest = cfg.routers[index].partition("/")
+        proto, rest = endpoint_parts(cfg.routers[index])
         port = rest.rsplit(":", 1)[-1]
         connect, key = [f"{proto}/127.0.0.1:{port}"], keys.ASSIGN_TABLE
         role, name = "router", cfg.router_name(index)
@@ -277,16 +328,14 @@ def _cmd_probe(args: argparse.Namespace) -> int:
 
 
 def _cmd_drill(args: argparse.Namespace) -> int:
-    from aatc.cli import InputError
-    from aatc.config import ConfigError
     from aatc.harness.drill import DRILLS, format_report, run_drill
 
     if args.name not in DRILLS:
-        raise InputError(f"unknown drill {args.name!r}; drills: {', '.join(sorted(DRILLS))}")
-    try:
-        report = run_drill(args.name, args.config, args.scenario, args.logs)
-    except ConfigError as exc:
-        raise InputError(str(exc)) from None
+        raise UserError(f"unknown drill {args.name!r}; drills: {', '.join(sorted(DRILLS))}")
+    config = str(checkout_path(args.config, LOCAL_CLUSTER, "--config"))
+    scenario = str(checkout_path(args.scenario, DRILL_SCENARIO, "--scenario"))
+    with map_errors():
+        report = run_drill(args.name, config, scenario, args.logs)
     print(format_report(report))
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:
@@ -294,19 +343,60 @@ def _cmd_drill(args: argparse.Namespace) -> int:
     return 0 if report["passed"] else 1
 
 
-if __name__ == "__main__":
-    # `python -m aatc.commands.cluster probe ...`: the containers' healthchecks.
-    # `aatc` itself imports every command module first (seconds of numba set-up in a
-    # fresh container); this parser has only the cluster's commands.
-    import sys
+def _cmd_planner(args: argparse.Namespace) -> int:
+    import zenoh
 
-    from aatc.cli import InputError
+    from aatc.config import ConfigError, zenoh_config, zenoh_reason
+    from aatc.nodes.planner import STORE_ENV, PlannerNode
+    from aatc.nodes.router import wait_for_signal
+    from aatc.planning.store import PatchStore, StoreError
+    from aatc.wire import keys
 
-    parser = argparse.ArgumentParser(prog="aatc")
-    register(parser.add_subparsers(dest="command", required=True))
-    ns = parser.parse_args()
+    store_dir = args.store or os.environ.get(STORE_ENV) or None
+    if args.cache < 1:
+        raise UserError(f"--cache must be >= 1, got {args.cache}")
+    node = args.node or f"planner-{os.getpid()}"
     try:
-        sys.exit(ns.func(ns))
-    except InputError as exc:
-        print(f"aatc: error: {exc}", file=sys.stderr)
-        sys.exit(2)
+        keys.uid_chunk(node)
+    except ValueError as exc:
+        raise UserError(f"--node: {exc}") from None
+    endpoints = args.connect or ["tcp/127.0.0.1:7447"]
+    try:
+        config = zenoh_config("client", connect=endpoints, config_file=args.config)
+    except ConfigError as exc:
+        raise UserError(str(exc)) from None
+    if store_dir is not None:
+        try:
+            # Open the store first: a wrong directory is a clear error before any networking.
+            PatchStore.open_reader(store_dir).close()
+        except StoreError as exc:
+            raise UserError(str(exc)) from None
+    else:
+        print(
+            f"aatc planner {node}: warning: no --store (nor ${STORE_ENV}): every route request "
+            "will be refused with no_store",
+            file=sys.stderr,
+            flush=True,
+        )
+    try:
+        session = zenoh.open(config)
+    except Exception as exc:  # zenoh's ZError: no router there
+        raise UserError(
+            f"cannot reach a router at {', '.join(endpoints)}: {zenoh_reason(exc)}"
+        ) from None
+    try:
+        node_obj = PlannerNode(session, store_dir, node, args.cache, args.direct_max_m)
+    except StoreError as exc:
+        session.close()
+        raise UserError(str(exc)) from None
+    print(
+        f"aatc planner {node} ready: {keys.PLANNER_ROUTE} from store {store_dir or '(none)'} "
+        f"via {', '.join(endpoints)}",
+        flush=True,
+    )
+    try:
+        wait_for_signal()
+    finally:
+        node_obj.close()
+        session.close()
+    return 0

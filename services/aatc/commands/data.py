@@ -14,29 +14,25 @@ import sys
 from pathlib import Path
 from typing import Any
 
-__all__ = ["register"]
+from aatc.commands.errors import UserError, map_errors
 
-
-def _input_error(msg: str) -> Exception:
-    from aatc.cli import InputError
-
-    return InputError(msg)
+__all__ = ["add_adsb", "add_airspace", "add_generate"]
 
 
 def _read_text(path: str) -> str:
     try:
         raw = Path(path).read_bytes()
     except OSError as exc:
-        raise _input_error(f"{path}: cannot read: {exc.strerror or exc}") from None
+        raise UserError(f"{path}: cannot read: {exc.strerror or exc}") from None
     if raw[:2] == b"\x1f\x8b":
         try:
             raw = gzip.decompress(raw)
         except (OSError, EOFError) as exc:
-            raise _input_error(f"{path}: broken gzip file: {exc}") from None
+            raise UserError(f"{path}: broken gzip file: {exc}") from None
     try:
         return raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
-        raise _input_error(f"{path}: not UTF-8 text (bad byte at offset {exc.start})") from None
+        raise UserError(f"{path}: not UTF-8 text (bad byte at offset {exc.start})") from None
 
 
 def _bbox(text: str | None) -> tuple[float, float, float, float] | None:
@@ -45,9 +41,9 @@ def _bbox(text: str | None) -> tuple[float, float, float, float] | None:
     try:
         w, s, e, n = (float(x) for x in text.split(","))
     except ValueError:
-        raise _input_error(f"--bbox: want W,S,E,N in degrees, got {text!r}") from None
+        raise UserError(f"--bbox: want W,S,E,N in degrees, got {text!r}") from None
     if not (-180 <= w < e <= 180 and -90 <= s < n <= 90):
-        raise _input_error(f"--bbox: want W < E and S < N in range, got {text!r}")
+        raise UserError(f"--bbox: want W < E and S < N in range, got {text!r}")
     return (w, s, e, n)
 
 
@@ -55,7 +51,7 @@ def _write_json(path: str, doc: Any) -> None:
     try:
         Path(path).write_text(json.dumps(doc, indent=1, ensure_ascii=False) + "\n")
     except OSError as exc:
-        raise _input_error(f"{path}: cannot write: {exc.strerror or exc}") from None
+        raise UserError(f"{path}: cannot write: {exc.strerror or exc}") from None
 
 
 def _print_skipped(skipped: list[str], limit: int = 20) -> None:
@@ -66,18 +62,17 @@ def _print_skipped(skipped: list[str], limit: int = 20) -> None:
 
 
 def _cmd_airspace(args: argparse.Namespace) -> int:
-    from aatc.scenario.airspace import AirspaceError, guess_format, import_airspace
+    from aatc.scenario.airspace import guess_format, import_airspace
 
     text = _read_text(args.file)
     fmt = args.format or guess_format(args.file, text)
     types = [t.strip() for t in args.types.split(",") if t.strip()] if args.types else None
-    try:
+    bbox = _bbox(args.bbox)
+    with map_errors(f"{args.file}: {fmt}"):
         res = import_airspace(
-            text, fmt, bbox=_bbox(args.bbox), types=types, tolerance_m=args.tolerance_m,
+            text, fmt, bbox=bbox, types=types, tolerance_m=args.tolerance_m,
             source=Path(args.file).name,
         )  # fmt: skip
-    except AirspaceError as exc:
-        raise _input_error(f"{args.file}: {fmt}: {exc}") from None
     _print_skipped(res.skipped)
     _write_json(args.output, {"type": "FeatureCollection", "features": res.features})
     print(f"{args.file}: {res.summary()}")
@@ -86,7 +81,7 @@ def _cmd_airspace(args: argparse.Namespace) -> int:
 
 
 def _cmd_adsb(args: argparse.Namespace) -> int:
-    from aatc.scenario.adsb import AdsbError, import_adsb
+    from aatc.scenario.adsb import import_adsb
 
     text = _read_text(args.file)
     fmt = args.format
@@ -94,13 +89,12 @@ def _cmd_adsb(args: argparse.Namespace) -> int:
         fmt = "csv" if not text.lstrip().startswith(("{", "[")) else "traffic-json"
         if fmt == "traffic-json" and '"states"' in text[:2000]:
             fmt = "opensky"
-    try:
+    bbox = _bbox(args.bbox)
+    with map_errors(f"{args.file}: {fmt}"):
         res = import_adsb(
-            text, fmt, bbox=_bbox(args.bbox), below_ft=args.below_ft, step_s=args.step_s,
+            text, fmt, bbox=bbox, below_ft=args.below_ft, step_s=args.step_s,
             max_gap_s=args.max_gap_s,
         )  # fmt: skip
-    except AdsbError as exc:
-        raise _input_error(f"{args.file}: {fmt}: {exc}") from None
     _print_skipped(res.skipped)
     _write_json(
         args.output,
@@ -116,10 +110,10 @@ def _load_features(path: str) -> list[dict[str, Any]]:
     try:
         doc = json.loads(_read_text(path))
     except json.JSONDecodeError as exc:
-        raise _input_error(f"{path}: not JSON: line {exc.lineno}: {exc.msg}") from None
+        raise UserError(f"{path}: not JSON: line {exc.lineno}: {exc.msg}") from None
     feats = doc.get("features") if isinstance(doc, dict) else doc
     if not isinstance(feats, list):
-        raise _input_error(f"{path}: want a GeoJSON FeatureCollection")
+        raise UserError(f"{path}: want a GeoJSON FeatureCollection")
     return feats
 
 
@@ -127,24 +121,23 @@ def _load_manned(path: str) -> list[dict[str, Any]]:
     try:
         doc = json.loads(_read_text(path))
     except json.JSONDecodeError as exc:
-        raise _input_error(f"{path}: not JSON: line {exc.lineno}: {exc.msg}") from None
+        raise UserError(f"{path}: not JSON: line {exc.lineno}: {exc.msg}") from None
     entries = doc.get("mannedAviation") if isinstance(doc, dict) else doc
     if not isinstance(entries, list):
-        raise _input_error(f"{path}: want an object with 'mannedAviation' (aatc import adsb)")
+        raise UserError(f"{path}: want an object with 'mannedAviation' (aatc import adsb)")
     return entries
 
 
 def _cmd_generate(args: argparse.Namespace) -> int:
     from aatc.planning.exact import ExactPlanner
-    from aatc.scenario.generate import CityOptions, GenerateError, generate_city
-    from aatc.scenario.io import ScenarioError
+    from aatc.scenario.generate import CityOptions, generate_city
 
     bbox = _bbox(args.bbox)
     assert bbox is not None
     try:
         lo, hi = (float(x) for x in args.altitude_band.split(","))
     except ValueError:
-        raise _input_error(
+        raise UserError(
             f"--altitude-band: want LOW,HIGH metres, got {args.altitude_band!r}"
         ) from None
     opts = CityOptions(
@@ -155,10 +148,8 @@ def _cmd_generate(args: argparse.Namespace) -> int:
     )  # fmt: skip
     feats = _load_features(args.nfz) if args.nfz else []
     manned = _load_manned(args.manned) if args.manned else []
-    try:
+    with map_errors("scenario generate"):
         doc, notes = generate_city(opts, feats, manned, build_planner=ExactPlanner.build)
-    except (GenerateError, ScenarioError) as exc:
-        raise _input_error(f"scenario generate: {exc}") from None
     for line in notes:
         print(f"note: {line}", file=sys.stderr)
     _write_json(args.output, doc)
@@ -169,10 +160,7 @@ def _cmd_generate(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    imp = sub.add_parser("import", help="import real airspace or ADS-B traffic")
-    isub = imp.add_subparsers(metavar="WHAT")
-    a = isub.add_parser("airspace", help="airspace file -> no-fly zones (GeoJSON)")
+def add_airspace(a: argparse.ArgumentParser) -> None:
     a.add_argument("file")
     a.add_argument("--format", choices=("geojson", "yaixm", "openair", "kml"))
     a.add_argument("--bbox", metavar="W,S,E,N", help="keep zones that meet this box (degrees)")
@@ -186,7 +174,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     a.add_argument("-o", "--output", required=True, metavar="NFZ.geojson")
     a.set_defaults(func=_cmd_airspace)
 
-    b = isub.add_parser("adsb", help="ADS-B tracks -> mannedAviation entries (JSON)")
+
+def add_adsb(b: argparse.ArgumentParser) -> None:
     b.add_argument("file", help="JSON, JSON lines or CSV; .gz is read transparently")
     b.add_argument("--format", choices=("opensky", "traffic-json", "csv"))
     b.add_argument("--bbox", metavar="W,S,E,N")
@@ -195,11 +184,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     b.add_argument("--max-gap-s", type=float, default=60.0, help="split a track at longer gaps")
     b.add_argument("-o", "--output", required=True, metavar="MANNED.json")
     b.set_defaults(func=_cmd_adsb)
-    imp.set_defaults(func=lambda _a: (imp.print_help(), 2)[1])
 
-    sc = sub.add_parser("scenario", help="make scenarios")
-    ssub = sc.add_subparsers(metavar="WHAT")
-    g = ssub.add_parser("generate", help="delivery missions over real airspace")
+
+def add_generate(g: argparse.ArgumentParser) -> None:
     g.add_argument("--nfz", help="no-fly zones (aatc import airspace output)")
     g.add_argument("--manned", help="manned tracks (aatc import adsb output)")
     g.add_argument("--bbox", required=True, metavar="W,S,E,N")
@@ -217,4 +204,3 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     g.add_argument("--name", default="Generated city scenario")
     g.add_argument("-o", "--output", required=True, metavar="CITY.json")
     g.set_defaults(func=_cmd_generate)
-    sc.set_defaults(func=lambda _a: (sc.print_help(), 2)[1])

@@ -1,16 +1,37 @@
-"""``aatc loadtest`` (also ``python -m loadtest`` from the repository root)."""
+"""``aatc bench load`` (formerly ``aatc loadtest``; also ``python -m loadtest`` from the
+repository root): the real-time load test of ``aatc.loadgen`` (``docs/loadtest.md``)."""
 
 from __future__ import annotations
 
 import argparse
 import sys
 from pathlib import Path
-from typing import Any
 
-__all__ = ["build_parser", "main", "register"]
+from aatc.commands.common import checkout_path
+from aatc.commands.errors import (
+    EXIT_BAD_INPUT,
+    EXIT_INTERRUPTED,
+    ErrorRule,
+    UserError,
+    map_errors,
+)
+from aatc.progress import Progress
+
+__all__ = ["add_loadtest", "build_parser", "main"]
 
 #: The suite's scenarios, whose London zones the random missions avoid.
-_SCENARIOS = Path(__file__).resolve().parents[3] / "scenarios"
+SUITE = "scenarios"
+
+#: The load test's failures, said as the library says them.
+_AS_BEFORE = tuple(
+    ErrorRule(where)
+    for where in (
+        "aatc.loadgen.engine:LoadError",
+        "aatc.loadgen.missions:MissionError",
+        "aatc.client.core:ConnectError",
+        "aatc.client.core:ServiceUnavailableError",
+    )
+)
 
 
 def _add_arguments(p: argparse.ArgumentParser) -> None:
@@ -25,9 +46,9 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--zones-from",
-        default=str(_SCENARIOS),
         metavar="DIR",
-        help="scenarios whose London no-fly zones the random missions avoid",
+        help="scenarios whose London no-fly zones the random missions avoid (default: "
+        f"{SUITE}/ of a checkout of the repository)",
     )
     p.add_argument("--box-km", type=float, default=16.0, help="side of the random missions' box")
     ramp = p.add_argument_group("ramp (raise N until the service falls behind)")
@@ -85,72 +106,54 @@ def build_parser(prog: str = "python -m loadtest") -> argparse.ArgumentParser:
     return p
 
 
-def register(subparsers: Any) -> None:
-    p = subparsers.add_parser("loadtest", help="real-time load test: N drones at 1 Hz")
+def add_loadtest(p: argparse.ArgumentParser) -> None:
     _add_arguments(p)
     p.set_defaults(func=_cmd)
 
 
-def _bad(msg: str) -> Exception:
-    try:
-        from aatc.cli import InputError
-
-        return InputError(msg)
-    except ImportError:  # pragma: no cover
-        return SystemExit(f"loadtest: error: {msg}")
-
-
 def _cmd(args: argparse.Namespace) -> int:
-    from aatc.client.core import ConnectError, ServiceUnavailableError
-    from aatc.loadgen.engine import LoadConfig, LoadError, run_load
-    from aatc.loadgen.missions import (
-        MissionError,
-        RandomCityMissions,
-        ScenarioMissions,
-        suite_zones,
-    )
+    from aatc.loadgen.engine import LoadConfig, run_load
+    from aatc.loadgen.missions import RandomCityMissions, ScenarioMissions, suite_zones
     from aatc.loadgen.report import format_summary, write_json, write_plot
     from aatc.nodes.service import RT_BATCH_S
 
     if args.drones < 1:
-        raise _bad("--drones must be at least 1")
+        raise UserError("--drones must be at least 1")
     if args.duration <= 0:
-        raise _bad("--duration must be positive")
+        raise UserError("--duration must be positive")
     if args.flood_hz < 0 or args.flood_hz > 1e6:
-        raise _bad("--flood-hz must be in 0..1000000 messages/s")
+        raise UserError("--flood-hz must be in 0..1000000 messages/s")
     if args.ramp:
         # A step is judged on the whole seconds after its settling time; the last
         # second is still open.  A shorter step would be judged on no report at all.
         shortest_s = LoadConfig.settle_s + 3.0
         if args.ramp_step_s < shortest_s:
-            raise _bad(
+            raise UserError(
                 f"--ramp-step-s must be at least {shortest_s:g} s: a step's first "
                 f"{LoadConfig.settle_s:g} s are left out of its verdict"
             )
         if args.ramp_step < 1:
-            raise _bad("--ramp-step must be at least 1")
+            raise UserError("--ramp-step must be at least 1")
         if not 0.0 < args.ramp_within <= 1.0:
-            raise _bad("--ramp-within must be a share in (0, 1]")
+            raise UserError("--ramp-within must be a share in (0, 1]")
     if args.keep_env and not args.connect:
-        raise _bad("--keep-env needs --connect (a dev node starts with no environment)")
+        raise UserError("--keep-env needs --connect (a dev node starts with no environment)")
     if args.rt_batch_s is not None and args.connect:
-        raise _bad("--rt-batch-s sets the dev node's period; a --connect service has its own")
+        raise UserError("--rt-batch-s sets the dev node's period; a --connect service has its own")
     watch = {}
     for item in args.watch:
         name, _, pid = item.partition("=")
         if not name or not pid.isdigit():
-            raise _bad(f"--watch {item!r}: expected NAME=PID")
+            raise UserError(f"--watch {item!r}: expected NAME=PID")
         watch[name] = int(pid)
-    try:
+    with map_errors():
         if args.missions:
             source = ScenarioMissions(args.missions)
         else:
-            source = RandomCityMissions(
-                suite_zones(args.zones_from), seed=args.seed, half_width_m=args.box_km * 500.0
-            )
-    except MissionError as exc:
-        raise _bad(str(exc)) from None
+            zones = suite_zones(checkout_path(args.zones_from, SUITE, "--zones-from"))
+            source = RandomCityMissions(zones, seed=args.seed, half_width_m=args.box_km * 500.0)
     quiet = args.quiet or not sys.stdout.isatty()
+    live = _Live()
     cfg = LoadConfig(
         drones=args.drones,
         duration_s=args.duration,
@@ -167,14 +170,11 @@ def _cmd(args: argparse.Namespace) -> int:
         watch=watch,
         flood_hz=args.flood_hz,
         flood_uid=args.flood_uid,
-        progress=None if args.quiet else (_live if not quiet else print),
+        progress=None if args.quiet else (live.show if not quiet else print),
     )
-    try:
+    with map_errors(rules=_AS_BEFORE):
         result = run_load(cfg, source)
-    except (LoadError, MissionError, ConnectError, ServiceUnavailableError) as exc:
-        raise _bad(str(exc)) from None
-    if not quiet and not args.quiet:
-        print()
+    live.bar.close()
     out = Path(args.out)
     j = write_json(result, out / "loadtest.json")
     png = write_plot(result, out / "loadtest.png")
@@ -184,30 +184,28 @@ def _cmd(args: argparse.Namespace) -> int:
     return 0 if s["missed"] == 0 and s["losses_of_separation"] == 0 else 1
 
 
-_last_len = 0
+class _Live:
+    """The load test's lines on a terminal: the per-second figures (``t=...``) redrawn in
+    place on one line (``aatc.progress``), every other message on a line of its own."""
 
+    def __init__(self) -> None:
+        self.bar = Progress("", stream=sys.stdout)
 
-def _live(line: str) -> None:
-    """One progress line, rewritten in place; other messages on lines of their own."""
-    global _last_len
-    if line.startswith("t="):
-        pad = max(0, _last_len - len(line))
-        sys.stdout.write("\r" + line + " " * pad)
-        _last_len = len(line)
-    else:
-        sys.stdout.write(("\n" if _last_len else "") + line + "\n")
-        _last_len = 0
-    sys.stdout.flush()
+    def show(self, line: str) -> None:
+        if line.startswith("t="):
+            self.bar.status(line)
+        else:
+            self.bar.print(line)
 
 
 def main(argv: list[str] | None = None) -> int:
-    from aatc.cli import InputError
-
+    """``python -m loadtest``: the same test under its own name."""
     args = build_parser().parse_args(argv)
     try:
-        return _cmd(args)
-    except InputError as exc:
+        with map_errors():
+            return _cmd(args)
+    except UserError as exc:
         print(f"loadtest: error: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_BAD_INPUT
     except KeyboardInterrupt:
-        return 130
+        return EXIT_INTERRUPTED

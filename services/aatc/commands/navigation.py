@@ -1,4 +1,6 @@
-"""Global-navigation sub-commands: ``precompute``, ``route``, ``synth-nfz``, ``global-bench``.
+"""Global-navigation sub-commands: ``precompute``, ``route``, ``synth-nfz``, and the
+benchmarks ``bench global`` and ``bench region`` (formerly ``global-bench`` and
+``global-region``).
 
 * ``aatc precompute --bbox W,S,E,N --nfz nfz.geojson --store DIR [--workers N]``: every patch
   matrix of the box into the store (``aatc.planning.precompute``): parallel, progress bar,
@@ -7,11 +9,11 @@
   store, printed (or as JSON).
 * ``aatc synth-nfz --bbox ... --out FILE``: a reproducible synthetic NFZ GeoJSON (until real
   airspace is imported).
-* ``aatc global-bench --store DIR --bbox ... --nfz FILE``: the region figures: routes across
+* ``aatc bench global --store DIR --bbox ... --nfz FILE``: the region figures: routes across
   the region against the exact planner run on the whole region, cold and warm times, store
   size (``docs/benchmarks.md``, "Global navigation").
 
-They parse, call the planning core and print; bad input raises ``aatc.cli.InputError``.
+They parse, call the planning core and print; bad input raises ``UserError``.
 """
 
 from __future__ import annotations
@@ -23,39 +25,43 @@ import signal
 import statistics
 import sys
 
-__all__ = ["register"]
+from aatc.commands.errors import ErrorRule, UserError, map_errors
+
+__all__ = [
+    "add_global_bench",
+    "add_global_region",
+    "add_precompute",
+    "add_route",
+    "add_synth",
+]
 
 
 def _floats(text: str, n: int, what: str) -> tuple[float, ...]:
-    from aatc.cli import InputError
-
     try:
         vals = tuple(float(x) for x in text.split(","))
     except ValueError:
-        raise InputError(f"{what}: expected {n} comma-separated numbers, got {text!r}") from None
+        raise UserError(f"{what}: expected {n} comma-separated numbers, got {text!r}") from None
     if len(vals) != n or not all(v == v and abs(v) != float("inf") for v in vals):
-        raise InputError(f"{what}: expected {n} finite comma-separated numbers, got {text!r}")
+        raise UserError(f"{what}: expected {n} finite comma-separated numbers, got {text!r}")
     return vals
 
 
 def _bbox(text: str) -> tuple[float, float, float, float]:
-    from aatc.cli import InputError
-
     w, s, e, n = _floats(text, 4, "--bbox")
     if not (-180 <= w < e <= 180 and -90 <= s < n <= 90):
-        raise InputError(f"--bbox: need -180 <= W < E <= 180 and -90 <= S < N <= 90, got {text!r}")
+        raise UserError(f"--bbox: need -180 <= W < E <= 180 and -90 <= S < N <= 90, got {text!r}")
     return (w, s, e, n)
 
 
 def _params(args: argparse.Namespace):
-    from aatc.cli import InputError
     from aatc.planning.patches import PatchParams
 
-    try:
+    with map_errors(also=_VALUE_ERRORS):
         return PatchParams(args.precision, args.spacing_m, args.margin_m)
-    except ValueError as exc:
-        raise InputError(str(exc)) from None
 
+
+#: ``PatchParams`` and the long-range planner say what is wrong with a ValueError.
+_VALUE_ERRORS = (ErrorRule("builtins:ValueError"),)
 
 #: Named regions: the box (W, S, E, N) and routes (from lng, lat, to lng, lat) through it.
 REGIONS: dict[str, dict[str, tuple]] = {
@@ -72,14 +78,9 @@ REGIONS: dict[str, dict[str, tuple]] = {
 }
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
-    from aatc.planning.longrange import DEFAULT_CACHE_PATCHES
+def add_precompute(pc: argparse.ArgumentParser) -> None:
     from aatc.planning.patches import DEFAULT_PRECISION, DEFAULT_SPACING_M
 
-    pc = subparsers.add_parser(
-        "precompute",
-        help="compute the patch-edge cost matrices of a box into a store (resumable)",
-    )
     pc.add_argument("--bbox", required=True, help="W,S,E,N in degrees")
     pc.add_argument("--nfz", required=True, help="GeoJSON FeatureCollection of no-fly zones")
     pc.add_argument("--store", required=True, help="store directory (created if needed)")
@@ -92,7 +93,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     pc.add_argument("--quiet", action="store_true", help="no progress bar")
     pc.set_defaults(func=_cmd_precompute)
 
-    rt = subparsers.add_parser("route", help="one long-range route from a patch store")
+
+def add_route(rt: argparse.ArgumentParser) -> None:
+    from aatc.planning.longrange import DEFAULT_CACHE_PATCHES
+
     rt.add_argument("--store", required=True, help="store directory")
     rt.add_argument("--from", dest="start", required=True, help="LNG,LAT")
     rt.add_argument("--to", dest="goal", required=True, help="LNG,LAT")
@@ -100,7 +104,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     rt.add_argument("--json", action="store_true", help="print the route as JSON")
     rt.set_defaults(func=_cmd_route)
 
-    sy = subparsers.add_parser("synth-nfz", help="write a reproducible synthetic NFZ GeoJSON")
+
+def add_synth(sy: argparse.ArgumentParser) -> None:
     sy.add_argument("--bbox", required=True, help="W,S,E,N in degrees")
     sy.add_argument("--out", required=True, help="GeoJSON file to write")
     sy.add_argument("--zones", type=int, default=150, help="number of zones")
@@ -110,10 +115,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     sy.set_defaults(func=_cmd_synth)
 
-    gb = subparsers.add_parser(
-        "global-bench",
-        help="routes across a precomputed region against the exact planner on the whole region",
-    )
+
+def add_global_bench(gb: argparse.ArgumentParser) -> None:
     gb.add_argument("--store", required=True, help="store directory (precomputed)")
     gb.add_argument("--nfz", required=True, help="the NFZ GeoJSON the store was built from")
     gb.add_argument("--bbox", required=True, help="W,S,E,N: the region (as precomputed)")
@@ -127,10 +130,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     gb.add_argument("--json", action="store_true", help="print the result as JSON")
     gb.set_defaults(func=_cmd_global_bench)
 
-    gr = subparsers.add_parser(
-        "global-region",
-        help="a named region end to end: NFZ, precompute, routes against the exact planner",
-    )
+
+def add_global_region(gr: argparse.ArgumentParser) -> None:
     gr.add_argument("name", choices=sorted(REGIONS), help="the region")
     src = gr.add_mutually_exclusive_group(required=True)
     src.add_argument("--nfz", help="NFZ GeoJSON (e.g. the output of aatc import airspace)")
@@ -146,36 +147,29 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _cmd_precompute(args: argparse.Namespace) -> int:
-    from aatc.cli import InputError
-    from aatc.planning.nfzset import NfzError, load_nfz_file
+    from aatc.planning.nfzset import load_nfz_file
     from aatc.planning.patches import cells_covering
     from aatc.planning.precompute import precompute
-    from aatc.planning.store import PatchStore, StoreError
+    from aatc.planning.store import PatchStore
 
     bbox = _bbox(args.bbox)
     params = _params(args)
     if args.workers < 1:
-        raise InputError(f"--workers must be >= 1, got {args.workers}")
-    try:
-        zones = load_nfz_file(args.nfz)
-    except NfzError as exc:
-        raise InputError(str(exc)) from None
+        raise UserError(f"--workers must be >= 1, got {args.workers}")
+    zones = load_nfz_file(args.nfz)
     n = len(cells_covering(bbox, params))
     if n > 100_000:
-        raise InputError(f"--bbox covers {n} patches at precision {params.precision}: too many")
+        raise UserError(f"--bbox covers {n} patches at precision {params.precision}: too many")
     # SIGTERM (docker stop, kill) ends the run like Ctrl-C: finished patches stay stored.
     signal.signal(signal.SIGTERM, _raise_interrupt)
-    try:
-        res = precompute(
-            args.store,
-            bbox,
-            zones,
-            params,
-            workers=args.workers,
-            progress=None if args.quiet else sys.stderr,
-        )
-    except StoreError as exc:
-        raise InputError(str(exc)) from None
+    res = precompute(
+        args.store,
+        bbox,
+        zones,
+        params,
+        workers=args.workers,
+        progress=None if args.quiet else sys.stderr,
+    )
     med = statistics.median(res.compute_seconds) if res.compute_seconds else 0.0
     print(
         f"precompute: {res.total} patches in the box, {res.skipped} already stored, "
@@ -204,18 +198,15 @@ def _raise_interrupt(*_: object) -> None:
 
 
 def _cmd_route(args: argparse.Namespace) -> int:
-    from aatc.cli import InputError
     from aatc.planning.longrange import LongRangePlanner
-    from aatc.planning.store import PatchStore, StoreError
+    from aatc.planning.store import PatchStore
 
     a = _floats(args.start, 2, "--from")
     b = _floats(args.goal, 2, "--to")
-    try:
+    with map_errors(also=_VALUE_ERRORS):
         store = PatchStore.open_reader(args.store)
         planner = LongRangePlanner(store, cache_patches=args.cache)
         res = planner.route(a, b)
-    except (StoreError, ValueError) as exc:
-        raise InputError(str(exc)) from None
     if args.json:
         print(
             json.dumps(
@@ -250,22 +241,17 @@ def _cmd_synth(args: argparse.Namespace) -> int:
 
 
 def _cmd_global_bench(args: argparse.Namespace) -> int:
-    from aatc.cli import InputError
     from aatc.planning import globalbench
-    from aatc.planning.nfzset import NfzError, load_nfz_file
-    from aatc.planning.store import StoreError
+    from aatc.planning.nfzset import load_nfz_file
 
     bbox = _bbox(args.bbox)
     pairs = [_floats(p, 4, "--pair") for p in args.pair]
     if args.runs < 1:
-        raise InputError(f"--runs must be >= 1, got {args.runs}")
-    try:
-        zones = load_nfz_file(args.nfz)
-        out = globalbench.run(
-            args.store, bbox, zones, pairs, args.random, 1000.0 * args.min_km, args.runs, args.seed
-        )
-    except (NfzError, StoreError) as exc:
-        raise InputError(str(exc)) from None
+        raise UserError(f"--runs must be >= 1, got {args.runs}")
+    zones = load_nfz_file(args.nfz)
+    out = globalbench.run(
+        args.store, bbox, zones, pairs, args.random, 1000.0 * args.min_km, args.runs, args.seed
+    )
     if args.json:
         print(json.dumps(out, indent=2))
     else:
@@ -276,12 +262,10 @@ def _cmd_global_bench(args: argparse.Namespace) -> int:
 def _cmd_global_region(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from aatc.cli import InputError
     from aatc.planning import globalbench
-    from aatc.planning.nfzset import NfzError, load_nfz_file, synthetic_nfz, write_nfz
+    from aatc.planning.nfzset import load_nfz_file, synthetic_nfz, write_nfz
     from aatc.planning.patches import PatchParams
     from aatc.planning.precompute import precompute
-    from aatc.planning.store import StoreError
 
     region = REGIONS[args.name]
     bbox = region["bbox"]
@@ -295,21 +279,18 @@ def _cmd_global_region(args: argparse.Namespace) -> int:
         write_nfz(zones, nfz_path)
     else:
         nfz_path = Path(args.nfz)
-    try:
-        zones = load_nfz_file(nfz_path)
-        params = PatchParams()
-        res = precompute(str(out / "store"), bbox, zones, params, workers=args.workers)
-        print(
-            f"precompute: {res.computed} computed, {res.skipped} already stored, "
-            f"{res.seconds:.1f} s ({res.patches_per_minute:.1f} patches/min)"
-        )
-        if res.interrupted:
-            return 130
-        bench = globalbench.run(
-            str(out / "store"), bbox, zones, pairs, args.random, 60_000.0, args.runs, 7
-        )
-    except (NfzError, StoreError) as exc:
-        raise InputError(str(exc)) from None
+    zones = load_nfz_file(nfz_path)
+    params = PatchParams()
+    res = precompute(str(out / "store"), bbox, zones, params, workers=args.workers)
+    print(
+        f"precompute: {res.computed} computed, {res.skipped} already stored, "
+        f"{res.seconds:.1f} s ({res.patches_per_minute:.1f} patches/min)"
+    )
+    if res.interrupted:
+        return 130
+    bench = globalbench.run(
+        str(out / "store"), bbox, zones, pairs, args.random, 60_000.0, args.runs, 7
+    )
     bench["nfz_file"] = str(nfz_path)
     bench["precompute"] = {
         "computed": res.computed,

@@ -12,29 +12,27 @@ existing key and certificate, adds new identities and writes the ACL anew.
 from __future__ import annotations
 
 import argparse
-from collections.abc import Sequence
 from typing import Any
 
-__all__ = ["COMPOSE_CLUSTER", "cluster_deployment", "register"]
+from aatc.commands.common import checkout_path
+from aatc.commands.errors import UserError, map_errors
+
+__all__ = ["COMPOSE_CLUSTER", "add_certs"]
 
 #: The cluster config of docker-compose.yml: its routers are router-1 and router-2.
 COMPOSE_CLUSTER = "deploy/cluster.compose.json5"
 
 
-def register(subparsers: Any) -> None:
-    c = subparsers.add_parser(
-        "certs",
-        help="make the CA, certificates, ACL and Zenoh configs of a secured cluster",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+def add_certs(c: argparse.ArgumentParser) -> None:
+    c.description = __doc__
+    c.formatter_class = argparse.RawDescriptionHelpFormatter
     c.add_argument("--out", required=True, help="the certificate folder (created; kept 0700)")
     src = c.add_mutually_exclusive_group()
     src.add_argument("--cluster", help="cluster config (json5): its routers, frontends, pairs")
     src.add_argument(
         "--compose",
         action="store_true",
-        help=f"the identities of docker-compose.yml (= --cluster {COMPOSE_CLUSTER})",
+        help=f"the identities of docker-compose.yml (= --cluster {COMPOSE_CLUSTER} of a checkout)",
     )
     c.add_argument(
         "--drones", action="append", default=[], metavar="SCENARIO",
@@ -68,40 +66,35 @@ def register(subparsers: Any) -> None:
 
 
 def _cmd_certs(args: argparse.Namespace) -> int:
-    from aatc.cli import InputError
-    from aatc.config import ConfigError
-    from aatc.scenario.io import ScenarioError, load_scenarios
-    from aatc.security.bundle import BundleError, write_bundle
-    from aatc.security.identities import IdentityError
+    from aatc.scenario.io import load_scenarios
+    from aatc.security.bundle import write_bundle
+    from aatc.security.identities import cluster_deployment
 
     uids: list[str] = list(args.drone)
     for path in args.drones:
-        try:
+        with map_errors(f"--drones {path}"):
             uids += [d.uid for sc in load_scenarios(path) for d in sc.drones]
-        except ScenarioError as exc:
-            raise InputError(f"--drones {path}: {exc}") from None
     fleets: dict[str, str] = {}
     for spec in args.fleet:
         name, _, prefix = spec.partition("=")
         if name in fleets:
-            raise InputError(f"--fleet {spec}: fleet {name!r} given twice")
+            raise UserError(f"--fleet {spec}: fleet {name!r} given twice")
         fleets[name] = prefix
     cfg = None
-    cluster = COMPOSE_CLUSTER if args.compose else args.cluster
+    cluster = checkout_path(None, COMPOSE_CLUSTER, "--compose") if args.compose else args.cluster
     if cluster:
-        try:
-            cfg = _cluster(cluster)
-        except ConfigError as exc:
-            raise InputError(str(exc)) from None
+        with map_errors():
+            cfg = _cluster(str(cluster))
     try:
-        deployment, connect = cluster_deployment(cfg, args.operator or ["operator"], fleets, uids)
-        report = write_bundle(
-            args.out, deployment, connect, args.mount, args.revoke, embed=args.embed
-        )
-    except (IdentityError, BundleError) as exc:
-        raise InputError(str(exc)) from None
+        with map_errors():
+            deployment, connect = cluster_deployment(
+                cfg, args.operator or ["operator"], fleets, uids
+            )
+            report = write_bundle(
+                args.out, deployment, connect, args.mount, args.revoke, embed=args.embed
+            )
     except OSError as exc:
-        raise InputError(f"{exc.filename or args.out}: {exc.strerror}") from None
+        raise UserError(f"{exc.filename or args.out}: {exc.strerror}") from None
     ca = "new CA" if report.new_ca else "kept the CA"
     print(
         f"aatc certs: {args.out}: {ca}; issued {len(report.issued)}, kept {len(report.kept)} "
@@ -116,36 +109,9 @@ def _cmd_certs(args: argparse.Namespace) -> int:
     return 0
 
 
-def cluster_deployment(
-    cfg: Any,
-    operators: Sequence[str] = ("operator",),
-    fleets: dict[str, str] | None = None,
-    uids: Sequence[str] = (),
-) -> tuple[Any, list[str]]:
-    """The identities of cluster config ``cfg`` (None: none of its nodes) plus the
-    operators, fleets and drones given; and the routers' endpoints for client configs."""
-    from aatc.security.identities import Deployment
-
-    routers: dict[str, list[str]] = {}
-    frontends: list[str] = []
-    backends: list[str] = []
-    planners: list[str] = []
-    connect: list[str] = []
-    if cfg is not None:
-        for i, endpoint in enumerate(cfg.routers):
-            host = endpoint.partition("/")[2].rsplit(":", 1)[0].strip("[]")
-            routers[cfg.router_name(i)] = [host] if host else []
-        frontends, backends, planners = list(cfg.frontends), cfg.backend_names(), list(cfg.planners)
-        connect = list(cfg.routers)
-    deployment = Deployment.build(
-        routers, frontends, backends, planners, operators, fleets or {}, uids
-    )
-    return deployment, connect
-
-
-def _cluster(path: str):  # type: ignore[no-untyped-def]
+def _cluster(path: str) -> Any:
     """The cluster config's nodes; its ``security`` section is not needed to make certs."""
-    from aatc.config import read_json5
+    from aatc.config import on_protocol, read_json5
     from aatc.nodes.cluster import ClusterConfig
 
     doc = read_json5(path, "the cluster config")
@@ -154,7 +120,7 @@ def _cluster(path: str):  # type: ignore[no-untyped-def]
         # Without security a tls/ router is refused: read its address as tcp/ here.
         if isinstance(doc.get("routers"), list):
             doc["routers"] = [
-                "tcp/" + r[4:] if isinstance(r, str) and r.startswith("tls/") else r
+                on_protocol(r, "tcp") if isinstance(r, str) and r.startswith("tls/") else r
                 for r in doc["routers"]
             ]
     return ClusterConfig.from_dict(doc, path)

@@ -1,7 +1,7 @@
 """``aatc tune``: tune the APF constants with the 2017 genetic algorithm.
 
-Thin: parses the options, draws a progress bar per generation on stderr and
-prints a line per generation; the run is ``aatc.tune.runner``, the algorithm
+Thin: parses the options, draws a progress bar per generation on stderr
+(``aatc.progress``) and prints a line per generation; the run is ``aatc.tune.runner``, the algorithm
 ``aatc.tune.ga``.  ``docs/tuning.md`` documents the options and outputs.
 """
 
@@ -9,19 +9,19 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
-from typing import Any, TextIO
+from typing import Any
 
-__all__ = ["TextProgress", "register"]
+from aatc.commands.errors import UserError, map_errors
+from aatc.progress import Progress
+
+__all__ = ["add_tune"]
 
 
-def register(subparsers: Any) -> None:
-    p = subparsers.add_parser(
-        "tune",
-        help="tune the APF constants with the genetic algorithm over training scenarios",
-        description="Tune attraction, repulsion, return gain and influence distance with the "
+def add_tune(p: argparse.ArgumentParser) -> None:
+    p.description = (
+        "Tune attraction, repulsion, return gain and influence distance with the "
         "2017 genetic algorithm (docs/tuning.md). Writes checkpoint.json after every "
-        "generation, and best_constants.json, history.json and history.png, to --out.",
+        "generation, and best_constants.json, history.json and history.png, to --out."
     )
     p.add_argument(
         "--train",
@@ -74,57 +74,24 @@ def register(subparsers: Any) -> None:
     p.set_defaults(func=_cmd_tune)
 
 
-class TextProgress:
-    """A plain-text progress bar for one generation's evaluations.
-
-    On a terminal it redraws one line; otherwise (a log file) it writes a line
-    at every tenth of the way, so that logs stay readable.
-    """
-
-    def __init__(self, label: str, stream: TextIO | None = None, width: int = 30) -> None:
-        self.label = label
-        self.stream = stream or sys.stderr
-        self.width = width
-        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
-        self.t0 = time.perf_counter()
-        self._last_tenth = -1
-
-    def __call__(self, done: int, total: int) -> None:
-        tenth = done * 10 // total if total else 10
-        if not self.tty and tenth == self._last_tenth and done != total:
-            return
-        self._last_tenth = tenth
-        filled = self.width * done // total if total else self.width
-        elapsed = time.perf_counter() - self.t0
-        eta = f", ~{elapsed / done * (total - done):.0f} s left" if 0 < done < total else ""
-        bar = "#" * filled + "." * (self.width - filled)
-        line = f"{self.label} [{bar}] {done}/{total} entities, {elapsed:.0f} s{eta}"
-        if self.tty:
-            end = "\n" if done == total else ""
-            self.stream.write("\r" + line + end)
-        else:
-            self.stream.write(line + "\n")
-        self.stream.flush()
-
-
 def _cmd_tune(args: argparse.Namespace) -> int:
-    from aatc.cli import InputError
-    from aatc.reactive.constants import ConstantsBook, ConstantsError, drone_class_problem
+    from aatc.commands.common import load_constants
+    from aatc.reactive.constants import drone_class_problem
     from aatc.tune.evaluate import default_workers
-    from aatc.tune.runner import TuneError, TuneSettings, load_suite, run_tuning
+    from aatc.tune.runner import TuneSettings, load_suite, run_tuning
 
     workers = args.workers if args.workers is not None else default_workers()
-    try:
-        base = ConstantsBook.load(args.constants) if args.constants else ConstantsBook()
-    except ConstantsError as exc:
-        raise InputError(str(exc)) from None
+    base = load_constants(args.constants)
     if args.drone_class is not None and (why := drone_class_problem(args.drone_class)):
-        raise InputError(f"--drone-class: {why}")
+        raise UserError(f"--drone-class: {why}")
     tuned = f"class {args.drone_class!r}" if args.drone_class else "the default set"
     settings = TuneSettings(args.population, args.elites, args.mutation, args.seed)
 
-    def progress_for(g: int) -> TextProgress:
-        return TextProgress(f"generation {g}/{args.generations}")
+    def progress_for(g: int) -> Progress:
+        # On a terminal one redrawn line; in a log a line every tenth of the way.
+        return Progress(
+            f"generation {g}/{args.generations}", unit="entities", log_lines=True, eta=True
+        )
 
     def report(entry: dict[str, Any], wall_s: float) -> None:
         n = entry["evaluated"]
@@ -140,7 +107,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
                 f"aatc tune: warning: a run raised (counted as not reached): {err}", file=sys.stderr
             )
 
-    try:
+    with map_errors():
         train = load_suite(args.train, "--train")
         validate = load_suite(args.validate, "--validate")
         print(
@@ -163,8 +130,6 @@ def _cmd_tune(args: argparse.Namespace) -> int:
             report=report,
             drone_class=args.drone_class,
         )
-    except TuneError as exc:
-        raise InputError(str(exc)) from None
 
     def change(new: float, old: float) -> str:
         return f"{100.0 * (new - old) / old:+.2f}%" if old else "n/a"

@@ -17,17 +17,23 @@ import argparse
 import contextlib
 import math
 import sys
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-__all__ = ["register"]
+from aatc.commands.common import (
+    OVER_ZENOH,
+    add_service_arguments,
+    environment,
+    load_constants,
+    load_scenarios,
+    open_service,
+)
+from aatc.commands.errors import InputError, map_errors
+
+__all__ = ["add_live", "add_viz"]
 
 
-def register(subparsers: Any) -> None:
-    p = subparsers.add_parser(
-        "viz", help="serve the visualiser: play event logs back in 2D and 3D in a browser"
-    )
+def add_viz(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "logs",
         nargs="*",
@@ -39,14 +45,11 @@ def register(subparsers: Any) -> None:
     p.add_argument("--bind", default="127.0.0.1", help="address to listen on")
     p.set_defaults(func=_cmd_viz)
 
-    from aatc.viz import bench
 
-    bench.register(subparsers)
-
-    lv = subparsers.add_parser(
-        "live",
-        help="fly a scenario in real time and serve the visualiser in live mode "
-        "(browsers watch, start it, and hijack drones)",
+def add_live(lv: argparse.ArgumentParser) -> None:
+    lv.description = (
+        "fly a scenario in real time and serve the visualiser in live mode "
+        "(browsers watch, start it, and hijack drones)"
     )
     lv.add_argument("scenario", metavar="SCENARIO", help="scenario JSON file (its first scenario)")
     lv.add_argument("--port", type=int, default=8000, help="TCP port (0 = any free port)")
@@ -54,18 +57,7 @@ def register(subparsers: Any) -> None:
     lv.add_argument(
         "--speed", type=float, default=1.0, help="simulated seconds per wall second (default 1)"
     )
-    how = lv.add_mutually_exclusive_group()
-    how.add_argument(
-        "--connect",
-        action="append",
-        metavar="ENDPOINT",
-        help="fly against the service at this router endpoint (repeat for every router); "
-        "default: an embedded dev node",
-    )
-    how.add_argument(
-        "--inproc", action="store_true", help="drive the service core in this process (no Zenoh)"
-    )
-    lv.add_argument("--config", help="Zenoh json5 config file (default: $ZENOH_CONFIG)")
+    add_service_arguments(lv, "an embedded dev node")
     lv.add_argument("--constants", help="APF constants JSON (default: built-in)")
     lv.add_argument("--out", help="write the run's report and event log here when it ends")
     lv.add_argument(
@@ -75,7 +67,6 @@ def register(subparsers: Any) -> None:
 
 
 def _cmd_viz(args: argparse.Namespace) -> int:
-    from aatc.cli import InputError
     from aatc.viz.server import VizServer, find_logs, install_hint, missing_libraries
 
     sources = [Path(s) for s in args.logs]
@@ -111,7 +102,6 @@ def _cmd_viz(args: argparse.Namespace) -> int:
 
 def _cmd_live(args: argparse.Namespace) -> int:
     from aatc.bench.sim import open_bench
-    from aatc.cli import InputError, _environment, _load_all, _load_constants
     from aatc.viz.live import LiveRun, LiveServer
     from aatc.viz.server import install_hint, missing_libraries
 
@@ -119,8 +109,8 @@ def _cmd_live(args: argparse.Namespace) -> int:
         raise InputError(f"--port {args.port}: must be 0..65535")
     if not (args.speed > 0 and math.isfinite(args.speed)) or args.speed > 1000:
         raise InputError(f"--speed {args.speed}: must be a number in (0, 1000]")
-    scenario = _load_all([args.scenario])[0]
-    constants = _load_constants(args.constants)
+    scenario = load_scenarios([args.scenario])[0]
+    constants = load_constants(args.constants)
     missing = missing_libraries()
     if missing:
         print(
@@ -128,7 +118,7 @@ def _cmd_live(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
     with contextlib.ExitStack() as stack:
-        link, local, where = _live_link(args, scenario, constants, stack, _environment)
+        link, local, where = _live_link(args, scenario, constants, stack)
         bench = open_bench(scenario, link, local=local)
         run = LiveRun(bench, args.speed)
         try:
@@ -154,38 +144,25 @@ def _cmd_live(args: argparse.Namespace) -> int:
 
 
 def _live_link(
-    args: argparse.Namespace,
-    scenario: Any,
-    constants: Any,
-    stack: contextlib.ExitStack,
-    environment: Callable[[Any], Any],
+    args: argparse.Namespace, scenario: Any, constants: Any, stack: contextlib.ExitStack
 ) -> tuple[Any, Any, str]:
     """The service ``aatc live`` flies against: in process, embedded dev node, or --connect."""
-    from aatc.cli import InputError
+    from aatc.client.core import ServiceError
 
-    if args.inproc:
+    with map_errors(also=OVER_ZENOH):
+        service = open_service(args, stack)
+    if service.inproc:
         from aatc.service.area import Area
 
         env = environment(scenario)
-        return Area(env, constants=constants), env.local, "in process (no Zenoh)"
-    from aatc.client.core import Client, ConnectError, ServiceError, ServiceUnavailableError
-    from aatc.config import ConfigError
+        return Area(env, constants=constants), env.local, service.where
+    from aatc.client.core import Client
     from aatc.harness.lockstep import LockstepLink
 
     try:
-        endpoints = args.connect
-        if not endpoints:
-            from aatc.nodes.devnode import DevNode
-
-            node = stack.enter_context(DevNode.local(config_file=args.config))
-            endpoints = node.endpoints
-            where = f"embedded dev node over Zenoh at {', '.join(endpoints)}"
-        else:
-            where = f"over Zenoh at {', '.join(endpoints)}"
-        client = stack.enter_context(Client(endpoints, args.config))
-        return LockstepLink(client, scenario, constants), None, where
-    except (ConnectError, ConfigError, ServiceUnavailableError) as exc:
-        raise InputError(f"{exc} (is `aatc serve` running there?)") from None
+        with map_errors(also=OVER_ZENOH):
+            client = stack.enter_context(Client(service.endpoints or [], service.config_file))
+            return LockstepLink(client, scenario, constants), None, service.where
     except ServiceError as exc:
         raise InputError(
             f"scenario {scenario.name!r}: the service refused it: {exc.message}"

@@ -44,6 +44,7 @@ import zenoh
 
 from aatc.config import ConfigError, merge_maps, read_json5, zenoh_config
 from aatc.geo.areas import AssignmentError, AssignmentTable
+from aatc.progress import Progress
 from aatc.security.runtime import ClusterSecurity
 from aatc.security.zconfig import tls_endpoint
 from aatc.wire import keys
@@ -254,10 +255,10 @@ class ClusterLauncher:
 
     def plan(self) -> list[Proc]:
         """Every process of the cluster, in start order."""
-        aatc = [sys.executable, "-m", "aatc.cli"]
+        aatc = [sys.executable, "-m", "aatc", "node"]
         cfg = ["--config", self.config_path]
         procs = [
-            Proc(f"router-{i + 1}", "router", [*aatc, "cluster-router", *cfg, "--index", str(i)])
+            Proc(f"router-{i + 1}", "router", [*aatc, "router", *cfg, "--index", str(i)])
             for i in range(len(self.config.routers))
         ]
         for area in self.config.table.areas:
@@ -292,7 +293,9 @@ class ClusterLauncher:
             out += ["--connect", r]
         return out
 
-    def up(self, wait_s: float = 60.0) -> list[Proc]:
+    def up(self, wait_s: float = 60.0, progress: Progress | None = None) -> list[Proc]:
+        """Start every process, then wait until every node is up; ``progress`` is told of
+        the processes started, then of the nodes ready."""
         if self.state_file.exists() and any(_alive(p["pid"]) for p in self._state()):
             raise ConfigError(
                 f"a cluster is already running from {self.state_file}: `aatc cluster down` first"
@@ -308,6 +311,8 @@ class ClusterLauncher:
             )
             log.close()
             p.pid = child.pid
+            if progress is not None:
+                progress.update(i + 1, len(procs), extra=f"started {p.name}")
             if p.role == "router" and i == len(self.config.routers) - 1:
                 # Clients give up at once on a router that is not there yet (exit on
                 # failure), and a router's start (TLS, a large ACL) takes a while on a
@@ -316,7 +321,7 @@ class ClusterLauncher:
             if p.role.endswith(":active"):
                 time.sleep(0.3)  # the active first, so that its pair's backup finds it
         self._save(procs)
-        self.wait_ready(wait_s)
+        self.wait_ready(wait_s, progress)
         return procs
 
     def _wait_routers_listening(self, routers: list[Proc], wait_s: float) -> None:
@@ -337,7 +342,7 @@ class ClusterLauncher:
                     raise ConfigError(f"router {proc.name} does not listen on {endpoint}")
                 time.sleep(0.1)
 
-    def wait_ready(self, wait_s: float) -> None:
+    def wait_ready(self, wait_s: float, progress: Progress | None = None) -> None:
         """Until every node's liveliness token is up (or raise, naming the missing ones)."""
         deadline = time.monotonic() + wait_s
         want = {f"fe:{fe}" for fe in self.config.frontends}
@@ -371,6 +376,8 @@ class ClusterLauncher:
                     if member:
                         seen.add(f"member:{member[1]}")
                 missing = want - seen
+                if progress is not None:
+                    progress.update(len(want) - len(missing), len(want), extra="nodes ready")
                 if not missing:
                     return
                 dead = [p["name"] for p in self._state() if not _alive(p["pid"])]

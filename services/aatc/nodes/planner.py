@@ -1,11 +1,12 @@
 """The global planner replica: stateless routes on a Zenoh queryable, from a shared store.
 
-``aatc planner [--connect ENDPOINT...] [--store DIR] [--node NAME]`` joins the routers as a
-Zenoh client and answers ``aatc/planner/route`` (``docs/protocol.md``, "Global planner
-replicas"): a route request lists a start and goals; each leg is planned by
-``LongRangePlanner`` (directly when the ends are close, otherwise A* over the patch
-matrices of the store, loaded through an LRU cache) and the reply carries the whole route
-with altitudes, its length, the patches it crossed and the replica's name.
+A replica (``aatc node planner [--connect ENDPOINT...] [--store DIR] [--node NAME]``, the
+command being ``aatc.commands.cluster``) joins the routers as a Zenoh client and answers
+``aatc/planner/route`` (``docs/protocol.md``, "Global planner replicas"): a route request
+lists a start and goals; each leg is planned by ``LongRangePlanner`` (directly when the
+ends are close, otherwise A* over the patch matrices of the store, loaded through an LRU
+cache) and the reply carries the whole route with altitudes, its length, the patches it
+crossed and the replica's name.
 
 Several replicas run at once over one store (SQLite, read-only here, many readers): each
 declares the queryable ``complete``, so a query (Zenoh's default target) reaches one of them,
@@ -19,11 +20,8 @@ reply naming the field, and the node keeps serving.
 
 from __future__ import annotations
 
-import argparse
 import logging
-import os
 import queue
-import sys
 import threading
 import time
 from typing import Any
@@ -31,14 +29,13 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from aatc.config import ConfigError, zenoh_config, zenoh_reason
 from aatc.planning.longrange import DEFAULT_CACHE_PATCHES, DEFAULT_DIRECT_MAX_M, LongRangePlanner
 from aatc.planning.patches import sphere_distance_m
 from aatc.planning.store import PatchStore, StoreError
 from aatc.wire import keys
 from aatc.wire.messages import ErrorReply, RouteReply, RouteRequest, WireError
 
-__all__ = ["PlannerNode", "register"]
+__all__ = ["STORE_ENV", "PlannerNode"]
 
 log = logging.getLogger("aatc.nodes.planner")
 
@@ -194,92 +191,3 @@ class PlannerNode:
             self.node_id,
             1e3 * (time.perf_counter() - t0),
         )
-
-
-# --- the command ---------------------------------------------------------------------------
-
-
-def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser(
-        "planner", help="a global planner replica: routes on aatc/planner/route from a store"
-    )
-    p.add_argument(
-        "--connect",
-        action="append",
-        default=[],
-        help="router endpoint (repeat for every router; default tcp/127.0.0.1:7447)",
-    )
-    p.add_argument("--config", help="Zenoh json5 config file (default: $ZENOH_CONFIG)")
-    p.add_argument(
-        "--store",
-        help=f"patch store directory (default: ${STORE_ENV}; without one, requests are refused)",
-    )
-    p.add_argument("--node", help="replica name (default planner-<pid>)")
-    p.add_argument("--cache", type=int, default=DEFAULT_CACHE_PATCHES, help="LRU patches")
-    p.add_argument(
-        "--direct-max-m",
-        type=float,
-        default=DEFAULT_DIRECT_MAX_M,
-        help="plan legs up to this long directly (m)",
-    )
-    p.set_defaults(func=_cmd_planner)
-
-
-def _cmd_planner(args: argparse.Namespace) -> int:
-    from aatc.cli import InputError
-    from aatc.nodes.router import wait_for_signal
-
-    store_dir = args.store or os.environ.get(STORE_ENV) or None
-    if args.cache < 1:
-        raise InputError(f"--cache must be >= 1, got {args.cache}")
-    node = args.node or f"planner-{os.getpid()}"
-    try:
-        keys.uid_chunk(node)
-    except ValueError as exc:
-        raise InputError(f"--node: {exc}") from None
-    endpoints = args.connect or ["tcp/127.0.0.1:7447"]
-    try:
-        config = zenoh_config("client", connect=endpoints, config_file=args.config)
-    except ConfigError as exc:
-        raise InputError(str(exc)) from None
-    if store_dir is not None:
-        try:
-            # Open the store first: a wrong directory is a clear error before any networking.
-            PatchStore.open_reader(store_dir).close()
-        except StoreError as exc:
-            raise InputError(str(exc)) from None
-    else:
-        print(
-            f"aatc planner {node}: warning: no --store (nor ${STORE_ENV}): every route request "
-            "will be refused with no_store",
-            file=sys.stderr,
-            flush=True,
-        )
-    try:
-        session = zenoh.open(config)
-    except Exception as exc:  # zenoh's ZError: no router there
-        raise InputError(
-            f"cannot reach a router at {', '.join(endpoints)}: {zenoh_reason(exc)}"
-        ) from None
-    try:
-        node_obj = PlannerNode(session, store_dir, node, args.cache, args.direct_max_m)
-    except StoreError as exc:
-        session.close()
-        raise InputError(str(exc)) from None
-    print(
-        f"aatc planner {node} ready: {keys.PLANNER_ROUTE} from store {store_dir or '(none)'} "
-        f"via {', '.join(endpoints)}",
-        flush=True,
-    )
-    try:
-        wait_for_signal()
-    finally:
-        node_obj.close()
-        session.close()
-    return 0
-
-
-if __name__ == "__main__":  # pragma: no cover
-    from aatc.cli import main
-
-    sys.exit(main(["planner", *sys.argv[1:]]))

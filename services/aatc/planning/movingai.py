@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -135,7 +136,12 @@ def read_scen(path: str | Path) -> Problems:
     )
 
 
-def run_problems(trav: np.ndarray, problems: Problems, algorithm: str = "astar") -> dict:
+def run_problems(
+    trav: np.ndarray,
+    problems: Problems,
+    algorithm: str = "astar",
+    progress: Callable[[int, int], None] | None = None,
+) -> dict:
     """Solve every problem with one grid search; compare with the optimal lengths.
 
     Returns ``problems``, ``solved``, ``max_abs_error`` and ``max_rel_error`` (path length vs
@@ -144,6 +150,7 @@ def run_problems(trav: np.ndarray, problems: Problems, algorithm: str = "astar")
     ``mean_ratio`` / ``max_ratio`` (length over optimal; any-angle searches come out at or
     below 1), ``expanded`` (total), ``seconds`` (wall time of the searches alone) and
     ``setup_seconds`` (the clearance map and search arrays, made once per map).
+    ``progress(done, total)`` is told about every hundredth of the way.
     """
     if algorithm not in SEARCHES:
         raise ValueError(f"unknown grid search {algorithm!r}; choose one of {', '.join(SEARCHES)}")
@@ -176,12 +183,15 @@ def run_problems(trav: np.ndarray, problems: Problems, algorithm: str = "astar")
     n = len(problems)
     length = np.full(n, np.nan)
     expanded = 0
+    every = max(1, n // 100)
     t0 = time.perf_counter()
     for i in range(n):
         res = search(trav, problems.start_rc[i], problems.goal_rc[i], clearance, ws)
         expanded += res.expanded
         if res.found:
             length[i] = res.length_cells
+        if progress is not None and ((i + 1) % every == 0 or i + 1 == n):
+            progress(i + 1, n)
     seconds = time.perf_counter() - t0
     solved = np.isfinite(length)
     opt = problems.optimal

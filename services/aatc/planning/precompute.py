@@ -31,6 +31,7 @@ from aatc.planning.patches import (
     zone_query_box,
 )
 from aatc.planning.store import PatchStore
+from aatc.progress import Progress
 
 __all__ = ["PrecomputeResult", "patch_zones", "precompute"]
 
@@ -78,35 +79,27 @@ def _work(args: tuple[str, dict, bytes]) -> tuple[str, object]:
 
 
 class _Progress:
-    """A one-line progress bar on a terminal; a line every few seconds otherwise."""
+    """The precompute's bar (``aatc.progress``): patches done, the rate and the time left;
+    redrawn on a terminal, a line every few seconds otherwise."""
 
     def __init__(self, total: int, out: TextIO | None) -> None:
-        self.total = total
-        self.out = out
+        self.bar = (
+            Progress("precompute", total, "patches", out, log_lines=True, log_every_s=5.0)
+            if out is not None
+            else None
+        )
         self.t0 = time.monotonic()
-        self.last = 0.0
-        self.tty = bool(out is not None and getattr(out, "isatty", lambda: False)())
 
     def show(self, done: int, computed: int, final: bool = False) -> None:
-        if self.out is None:
+        if self.bar is None:
             return
-        now = time.monotonic()
-        if not final and not self.tty and now - self.last < 5.0:
-            return
-        self.last = now
-        el = now - self.t0
+        el = time.monotonic() - self.t0
         rate = 60.0 * computed / el if el > 0 else 0.0
-        left = self.total - done
+        left = (self.bar.total or 0) - done
         eta = f"{left / (rate / 60.0):.0f} s" if rate > 0 and left else "-"
-        width = 30
-        fill = int(width * done / max(self.total, 1))
-        bar = "#" * fill + "." * (width - fill)
-        text = f"precompute [{bar}] {done}/{self.total} patches, {rate:.1f} patches/min, ETA {eta}"
-        if self.tty:
-            self.out.write("\r" + text + ("\n" if final else ""))
-        else:
-            self.out.write(text + "\n")
-        self.out.flush()
+        self.bar.update(done, extra=f"{rate:.1f} patches/min, ETA {eta}")
+        if final:
+            self.bar.close()
 
 
 def precompute(

@@ -18,10 +18,18 @@ from __future__ import annotations
 import re
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 from aatc.wire import keys
 
-__all__ = ["CN_PREFIX", "ROLES", "Deployment", "Identity", "IdentityError"]
+__all__ = [
+    "CN_PREFIX",
+    "ROLES",
+    "Deployment",
+    "Identity",
+    "IdentityError",
+    "cluster_deployment",
+]
 
 CN_PREFIX = "aatc"
 #: Every role, in the order ``aatc certs`` lists them.
@@ -148,3 +156,29 @@ class Deployment:
         have = {(i.role, i.name) for i in self.identities}
         extra = tuple(i for i in other.identities if (i.role, i.name) not in have)
         return Deployment(self.identities + extra)
+
+
+def cluster_deployment(
+    cfg: Any,
+    operators: Sequence[str] = ("operator",),
+    fleets: dict[str, str] | None = None,
+    uids: Sequence[str] = (),
+) -> tuple[Any, list[str]]:
+    """The identities of cluster config ``cfg`` (an ``aatc.nodes.cluster.ClusterConfig``;
+    None: none of its nodes) plus the operators, fleets and drones given; and the
+    routers' endpoints for client configs."""
+    routers: dict[str, list[str]] = {}
+    frontends: list[str] = []
+    backends: list[str] = []
+    planners: list[str] = []
+    connect: list[str] = []
+    if cfg is not None:
+        for i, endpoint in enumerate(cfg.routers):
+            host = endpoint.partition("/")[2].rsplit(":", 1)[0].strip("[]")
+            routers[cfg.router_name(i)] = [host] if host else []
+        frontends, backends, planners = list(cfg.frontends), cfg.backend_names(), list(cfg.planners)
+        connect = list(cfg.routers)
+    deployment = Deployment.build(
+        routers, frontends, backends, planners, operators, fleets or {}, uids
+    )
+    return deployment, connect

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import PurePath
 from typing import Any
 
+from aatc.config import endpoint_parts, on_protocol
 from aatc.security.identities import Identity
 
 __all__ = ["BundlePaths", "client_config", "embedded", "router_config", "tls_endpoint"]
@@ -121,11 +122,7 @@ def embedded(doc: Mapping[str, Any], read: Callable[[str], bytes]) -> dict[str, 
 
 def tls_endpoint(endpoint: str) -> str:
     """``endpoint`` on TLS: ``tcp/host:port`` becomes ``tls/host:port``; ``tls/`` stays."""
-    proto, sep, rest = endpoint.partition("/")
-    if not sep or not rest:
-        raise ValueError(f"endpoint {endpoint!r}: expected PROTO/HOST:PORT")
-    if proto == "tls":
-        return endpoint
-    if proto == "tcp":
-        return TLS + rest
-    raise ValueError(f"endpoint {endpoint!r}: a secured cluster uses tls/ (or tcp/, made tls/)")
+    proto, _ = endpoint_parts(endpoint)
+    if proto not in ("tcp", "tls"):
+        raise ValueError(f"endpoint {endpoint!r}: a secured cluster uses tls/ (or tcp/, made tls/)")
+    return on_protocol(endpoint, "tls")

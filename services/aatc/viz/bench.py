@@ -1,4 +1,4 @@
-"""``aatc viz-bench``: how fast the visualiser loads and plays a large log.
+"""``aatc bench viz`` (formerly ``viz-bench``): how fast the visualiser loads and plays a large log.
 
 Builds a synthetic log of N drones over T ticks (``aatc.viz.synthetic``),
 writes it in the compact companion format, serves it with ``aatc viz``'s own
@@ -12,44 +12,17 @@ every run and the medians (``docs/benchmarks.md`` has the figures).
 
 from __future__ import annotations
 
-import argparse
 import statistics
-import sys
 import tempfile
 import time
 from pathlib import Path
 from typing import Any
 
-__all__ = ["register", "run_bench"]
+__all__ = ["run_bench"]
 
 #: Frames drawn per run's playback measurement.
 PLAY_FRAMES = 30
 WAIT_S = 120.0
-
-
-def register(subparsers: Any) -> None:
-    p = subparsers.add_parser(
-        "viz-bench",
-        help="benchmark the visualiser: load and play a synthetic N-drone log in headless Chromium",
-    )
-    p.add_argument("--drones", type=int, default=1000, help="drones in the log (default 1000)")
-    p.add_argument("--ticks", type=int, default=1000, help="ticks in the log (default 1000)")
-    p.add_argument("--runs", type=int, default=5, help="page loads to time (default 5)")
-    p.set_defaults(func=_cmd_viz_bench)
-
-
-def _cmd_viz_bench(args: argparse.Namespace) -> int:
-    from aatc.cli import InputError
-    from aatc.viz.browser import BrowserUnavailableError
-
-    for name in ("drones", "ticks", "runs"):
-        if getattr(args, name) < 1:
-            raise InputError(f"--{name} must be at least 1, got {getattr(args, name)}")
-    try:
-        run_bench(args.drones, args.ticks, args.runs, out=sys.stdout)
-    except BrowserUnavailableError as exc:
-        raise InputError(str(exc)) from None
-    return 0
 
 
 def run_bench(drones: int, ticks: int, runs: int, out: Any = None) -> dict[str, Any]:

@@ -1,0 +1,247 @@
+"""Flying scenarios: ``aatc run``, ``aatc validate``, ``aatc serve`` (the dev node) and
+``aatc bench suite`` (formerly ``bench-suite``)."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import statistics
+import sys
+import time
+from collections.abc import Callable
+from typing import Any
+
+from aatc.commands.common import (
+    OVER_ZENOH,
+    add_service_arguments,
+    environment,
+    load_constants,
+    load_scenarios,
+    open_service,
+)
+from aatc.commands.errors import (
+    EXIT_BAD_INPUT,
+    EXIT_OK,
+    EXIT_UNROUTED,
+    EXIT_UNSAFE,
+    UserError,
+    map_errors,
+)
+
+__all__ = ["add_bench_suite", "add_run", "add_serve", "add_validate"]
+
+
+def add_run(run: argparse.ArgumentParser) -> None:
+    run.add_argument("scenarios", nargs="+", metavar="SCENARIO", help="scenario JSON file(s)")
+    run.add_argument("--out", default="out", help="directory for report.json and events.json")
+    run.add_argument("--constants", help="APF constants JSON (default: built-in)")
+    run.add_argument("--quiet", action="store_true", help="print only the summary lines")
+    add_service_arguments(run, "over Zenoh against an embedded dev node")
+    run.set_defaults(func=_cmd_run)
+
+
+def add_serve(serve: argparse.ArgumentParser) -> None:
+    serve.add_argument(
+        "--listen",
+        action="append",
+        metavar="ENDPOINT",
+        help="router endpoint to listen on (repeatable; default tcp/127.0.0.1:7447: "
+        "dev mode is open, so by default it stays on this machine)",
+    )
+    serve.add_argument(
+        "--connect",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="other routers to join; with --no-router, the routers this service uses",
+    )
+    serve.add_argument(
+        "--no-router", action="store_true", help="run the service only, as a client of --connect"
+    )
+    serve.add_argument("--config", help="Zenoh json5 config file (default: $ZENOH_CONFIG)")
+    serve.add_argument("--node-id", default="svc-1", help="this service node's name")
+    serve.add_argument("--term", type=int, default=1, help="term stamped on every command")
+    serve.add_argument("--scenario", help="load this scenario's environment at start")
+    serve.add_argument(
+        "--clock",
+        choices=("realtime", "lockstep"),
+        default="realtime",
+        help="clock for --scenario (a bench loads its own environment, lockstep)",
+    )
+    serve.add_argument("--constants", help="APF constants JSON for --scenario")
+    serve.set_defaults(func=_cmd_serve)
+
+
+def add_validate(val: argparse.ArgumentParser) -> None:
+    val.add_argument("scenarios", nargs="+", metavar="SCENARIO")
+    val.set_defaults(func=_cmd_validate)
+
+
+def add_bench_suite(bench: argparse.ArgumentParser) -> None:
+    bench.add_argument("scenarios", nargs="+", metavar="SCENARIO")
+    bench.add_argument("--runs", type=int, default=3, help="repetitions (median reported)")
+    bench.add_argument("--constants", help="APF constants JSON")
+    bench.set_defaults(func=_cmd_bench_suite)
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from aatc.bench.report import format_table, run_failed, summarise, unexpected_routing
+    from aatc.progress import Progress
+    from aatc.viz.report import write_outputs
+    from aatc.viz.summary import viewer_command
+
+    scenarios = load_scenarios(args.scenarios)
+    constants = load_constants(args.constants)
+    reports, logs = [], []
+    with contextlib.ExitStack() as stack:
+        fly = _flyer(args, constants, stack)
+        progress = Progress("aatc run", len(scenarios), unit="scenarios")
+        for sc in scenarios:
+            progress.note(sc.name)
+            result = fly(sc)
+            progress.advance()
+            reports.append(result.report)
+            logs.append(result.log)
+            if args.quiet:
+                progress.print(format_table(result.report).splitlines()[-1])
+            else:
+                progress.print(format_table(result.report), end="\n\n")
+        progress.close()
+    report_path, log_path = write_outputs(args.out, reports, logs)
+    s = summarise(reports)
+    print(
+        f"{s['scenarios']} scenario(s), {s['drones_total']} drones: {s['drones_landed']} landed, "
+        f"{s['drones_dead']} dead, {s['drones_stuck']} stuck, {s['drones_unreachable']} "
+        f"unreachable; losses of separation {s['losses_of_separation']}, NFZ intrusions "
+        f"{s['nfz_intrusions']}; missed commands {s['missed_commands']}; "
+        f"mean path efficiency {s['mean_path_efficiency']}"
+    )
+    print(f"report: {report_path}\nevent log: {log_path}")
+    print(f"visualiser: {viewer_command(log_path)}")
+    unrouted = unexpected_routing(reports)
+    for line in unrouted:
+        print(f"aatc: no route: {line}", file=sys.stderr)
+    if run_failed(reports):
+        return EXIT_UNSAFE
+    return EXIT_UNROUTED if unrouted else EXIT_OK
+
+
+def _flyer(
+    args: argparse.Namespace, constants: Any, stack: contextlib.ExitStack
+) -> Callable[[Any], Any]:
+    """How ``aatc run`` flies each scenario: in process, or over Zenoh (embedded or --connect)."""
+    service = open_service(args, stack)
+    print(f"service: {service.where}")
+    if service.inproc:
+        from aatc.bench.inproc import fly_inproc
+
+        return lambda sc: fly_inproc(sc, constants=constants, env=environment(sc))
+
+    from aatc.client.core import ServiceError
+    from aatc.harness.lockstep import fly_zenoh
+
+    endpoints = service.endpoints or []
+
+    def fly(sc: Any) -> Any:
+        try:
+            with map_errors(also=OVER_ZENOH):
+                return fly_zenoh(sc, endpoints, constants, config_file=service.config_file)
+        except ServiceError as exc:
+            raise UserError(
+                f"scenario {sc.name!r}: the service refused it: {exc.message}"
+            ) from None
+
+    return fly
+
+
+def _cmd_serve(args: argparse.Namespace) -> int:
+    import logging
+
+    from aatc.config import ConfigError, zenoh_config
+    from aatc.nodes.router import DEFAULT_LISTEN, open_router, wait_for_signal
+    from aatc.nodes.service import ServiceNode
+    from aatc.wire.messages import EnvRequest, WireError
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    if not 1 <= len(args.node_id) <= 64 or not args.node_id.isprintable():
+        raise UserError("--node-id: 1..64 printable characters")
+    if args.term < 0:
+        raise UserError("--term: a whole number >= 0")
+    initial = None
+    if args.scenario:
+        from aatc.scenario.io import scenario_to_json
+
+        sc = load_scenarios([args.scenario])[0]
+        consts = load_constants(args.constants) if args.constants else None
+        initial = EnvRequest(
+            scenario_to_json(sc), args.clock, consts.to_dict() if consts is not None else None
+        )
+    listen = args.listen or [DEFAULT_LISTEN]
+    if args.no_router and not args.connect:
+        raise UserError("--no-router needs --connect ENDPOINT (the routers to use)")
+    try:
+        if args.no_router:
+            import zenoh
+
+            session = zenoh.open(
+                zenoh_config("client", connect=args.connect, config_file=args.config)
+            )
+            where = f"client of {', '.join(args.connect)}"
+        else:
+            session = open_router(listen, args.connect, args.config)
+            where = f"router listening on {', '.join(listen)}"
+        node = ServiceNode(session, args.node_id, args.term, initial_env=initial)
+    except (ConfigError, WireError) as exc:
+        raise UserError(str(exc)) from None
+    except Exception as exc:  # zenoh's ZError when no router answers --connect
+        raise UserError(f"cannot start: {exc}") from None
+    print(f"aatc serve: {where}; service node {args.node_id!r} term {args.term} ready", flush=True)
+    try:
+        wait_for_signal()
+    finally:
+        node.close()
+        session.close()
+    return EXIT_OK
+
+
+def _cmd_validate(args: argparse.Namespace) -> int:
+    from aatc.scenario.io import ScenarioError
+    from aatc.scenario.io import load_scenarios as load
+
+    bad = 0
+    for path in args.scenarios:
+        try:
+            found = load(path)
+        except ScenarioError as exc:
+            bad += 1
+            print(exc)
+            continue
+        names = ", ".join(s.name for s in found)
+        print(f"{path}: ok ({names})")
+    return EXIT_BAD_INPUT if bad else EXIT_OK
+
+
+def _cmd_bench_suite(args: argparse.Namespace) -> int:
+    from aatc.bench.inproc import fly_inproc
+    from aatc.bench.sim import BenchConfig
+
+    scenarios = load_scenarios(args.scenarios)
+    constants = load_constants(args.constants)
+    envs = [environment(sc) for sc in scenarios]
+    cfg = BenchConfig(record_frames=False)
+    # One warm-up run compiles the planners; it is not counted.
+    fly_inproc(scenarios[0], constants, cfg, envs[0])
+    totals = []
+    sim_s = 0.0
+    for _ in range(max(1, args.runs)):
+        t0 = time.perf_counter()
+        sim_s = 0.0
+        for sc, env in zip(scenarios, envs, strict=True):
+            sim_s += fly_inproc(sc, constants, cfg, env).report["duration_s"]
+        totals.append(time.perf_counter() - t0)
+    med = statistics.median(totals)
+    print(
+        f"{len(scenarios)} scenarios, {sim_s:.0f} simulated seconds: median {med:.2f} s wall "
+        f"over {len(totals)} runs ({', '.join(f'{t:.2f}' for t in totals)})"
+    )
+    return EXIT_OK
