@@ -23,7 +23,7 @@ x-node: &node
     - certs:/etc/aatc/certs:ro
   networks: [aatc]
 
-# The probe is `aatc probe` without the import of every other command (fast in a
+# The probe is `aatc node probe`: `aatc` imports only the command it runs (fast in a
 # fresh container); the slack is for a loaded machine, where a start takes a while.
 x-health: &health
   interval: 5s
@@ -61,7 +61,7 @@ services:
     depends_on: {certs: {condition: service_completed_successfully}}
     healthcheck:
       <<: *health
-      test: [CMD, python3, -m, aatc.commands.cluster, probe, --config, /etc/aatc/cluster.json5, router, "0"]
+      test: [CMD, python3, -m, aatc, node, probe, --config, /etc/aatc/cluster.json5, router, "0"]
 
   router-2:
     <<: *node
@@ -70,7 +70,7 @@ services:
     depends_on: {certs: {condition: service_completed_successfully}}
     healthcheck:
       <<: *health
-      test: [CMD, python3, -m, aatc.commands.cluster, probe, --config, /etc/aatc/cluster.json5, router, "1"]
+      test: [CMD, python3, -m, aatc, node, probe, --config, /etc/aatc/cluster.json5, router, "1"]
 
   # Both members of a pair see every input; the active is started first so that its
   # backup finds it and starts as backup.
@@ -80,7 +80,7 @@ services:
     depends_on: {router-1: {condition: service_healthy}, router-2: {condition: service_healthy}}
     healthcheck:
       <<: *health
-      test: [CMD, python3, -m, aatc.commands.cluster, probe, --config, /etc/aatc/cluster.json5, backend, a1-a]
+      test: [CMD, python3, -m, aatc, node, probe, --config, /etc/aatc/cluster.json5, backend, a1-a]
 
   a1-b:
     <<: *node
@@ -88,7 +88,7 @@ services:
     depends_on: {a1-a: {condition: service_healthy}}
     healthcheck:
       <<: *health
-      test: [CMD, python3, -m, aatc.commands.cluster, probe, --config, /etc/aatc/cluster.json5, backend, a1-b]
+      test: [CMD, python3, -m, aatc, node, probe, --config, /etc/aatc/cluster.json5, backend, a1-b]
 
   a2-a:
     <<: *node
@@ -96,7 +96,7 @@ services:
     depends_on: {router-1: {condition: service_healthy}, router-2: {condition: service_healthy}}
     healthcheck:
       <<: *health
-      test: [CMD, python3, -m, aatc.commands.cluster, probe, --config, /etc/aatc/cluster.json5, backend, a2-a]
+      test: [CMD, python3, -m, aatc, node, probe, --config, /etc/aatc/cluster.json5, backend, a2-a]
 
   a2-b:
     <<: *node
@@ -104,7 +104,7 @@ services:
     depends_on: {a2-a: {condition: service_healthy}}
     healthcheck:
       <<: *health
-      test: [CMD, python3, -m, aatc.commands.cluster, probe, --config, /etc/aatc/cluster.json5, backend, a2-b]
+      test: [CMD, python3, -m, aatc, node, probe, --config, /etc/aatc/cluster.json5, backend, a2-b]
 
   fe-1:
     <<: *node
@@ -112,7 +112,7 @@ services:
     depends_on: {a1-a: {condition: service_healthy}, a2-a: {condition: service_healthy}}
     healthcheck:
       <<: *health
-      test: [CMD, python3, -m, aatc.commands.cluster, probe, --config, /etc/aatc/cluster.json5, frontend, fe-1]
+      test: [CMD, python3, -m, aatc, node, probe, --config, /etc/aatc/cluster.json5, frontend, fe-1]
 
   fe-2:
     <<: *node
@@ -120,7 +120,7 @@ services:
     depends_on: {a1-a: {condition: service_healthy}, a2-a: {condition: service_healthy}}
     healthcheck:
       <<: *health
-      test: [CMD, python3, -m, aatc.commands.cluster, probe, --config, /etc/aatc/cluster.json5, frontend, fe-2]
+      test: [CMD, python3, -m, aatc, node, probe, --config, /etc/aatc/cluster.json5, frontend, fe-2]
 
   # One-shot: fills the shared patch store (resumable: a re-run keeps finished patches).
   precompute:
@@ -156,7 +156,7 @@ services:
       router-2: {condition: service_healthy}
     healthcheck:
       <<: *health
-      test: [CMD, python3, -m, aatc.commands.cluster, probe, --config, /etc/aatc/cluster.json5, planner, planner-1]
+      test: [CMD, python3, -m, aatc, node, probe, --config, /etc/aatc/cluster.json5, planner, planner-1]
 
   planner-2:
     <<: *node
@@ -174,7 +174,7 @@ services:
       router-2: {condition: service_healthy}
     healthcheck:
       <<: *health
-      test: [CMD, python3, -m, aatc.commands.cluster, probe, --config, /etc/aatc/cluster.json5, planner, planner-2]
+      test: [CMD, python3, -m, aatc, node, probe, --config, /etc/aatc/cluster.json5, planner, planner-2]
 
   # `docker-compose --profile bench run --rm bench`: flies a scenario through the
   # cluster from inside the compose network and prints the report's summary.

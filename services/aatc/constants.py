@@ -1,7 +1,8 @@
 """Physical constants of the drone model and of the airspace rules.
 
-These are the numbers DESIGN.md section 2 fixes.  Every module that needs one
-imports it from here; none spells the value again.  A scenario may override
+These are the numbers of the drone model and of the airspace rules that
+``docs/architecture.md`` and ``docs/scenario-format.md`` describe.  Every module
+that needs one imports it from here; none spells the value again.  A scenario may override
 the service-side settings through its ``settings`` object (see
 ``aatc.scenario.model.ScenarioSettings``), never the drone model itself.
 """

@@ -1,7 +1,7 @@
 """The scenario data model: what a scenario file says, as frozen dataclasses.
 
-The JSON format is the 2017 one (DESIGN.md section 3), extended only by the
-optional keys documented in ``docs/scenario-format.md``.  ``aatc.scenario.io``
+The JSON format is the 2017 one, extended only by optional keys; both are
+documented in ``docs/scenario-format.md``.  ``aatc.scenario.io``
 turns JSON into these classes (validating every field, naming its path) and
 back; nothing else in the system parses scenario JSON.
 
