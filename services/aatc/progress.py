@@ -51,6 +51,7 @@ class Progress:
         self.extra = ""
         self.t0 = time.monotonic()
         self._drawn = False
+        self._shown = ""
         self._last_tenth = -1
         self._last_line_at = -1.0
 
@@ -145,9 +146,12 @@ class Progress:
             self._line(self.line())
 
     def _draw(self, text: str) -> None:
+        if self._drawn and text == self._shown:
+            return  # polled often: redraw only what changed
         self.stream.write(_CLEAR + text)
         self.stream.flush()
         self._drawn = True
+        self._shown = text
 
     def _line(self, text: str) -> None:
         self._last_line_at = self.elapsed_s()

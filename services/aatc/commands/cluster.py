@@ -334,8 +334,10 @@ def _cmd_drill(args: argparse.Namespace) -> int:
         raise UserError(f"unknown drill {args.name!r}; drills: {', '.join(sorted(DRILLS))}")
     config = str(checkout_path(args.config, LOCAL_CLUSTER, "--config"))
     scenario = str(checkout_path(args.scenario, DRILL_SCENARIO, "--scenario"))
-    with map_errors():
-        report = run_drill(args.name, config, scenario, args.logs)
+    from aatc.progress import Progress
+
+    with map_errors(), Progress(f"aatc cluster drill {args.name}") as bar:
+        report = run_drill(args.name, config, scenario, args.logs, progress=bar)
     print(format_report(report))
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:

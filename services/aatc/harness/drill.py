@@ -33,6 +33,7 @@ import zenoh
 from aatc.config import ConfigError, zenoh_config
 from aatc.harness.lockstep import fly_zenoh
 from aatc.nodes.cluster import ClusterLauncher
+from aatc.progress import Progress
 from aatc.scenario.io import load_scenario
 from aatc.wire import keys
 from aatc.wire.cluster import CommandBatchMsg
@@ -134,7 +135,10 @@ def run_drill(
     config_path: str,
     scenario_path: str,
     logs: str | os.PathLike[str] | None = None,
+    progress: Progress | None = None,
 ) -> dict[str, Any]:
+    """Start the cluster of ``config_path``, fly ``scenario_path`` with the fault ``name``
+    and stop it; ``progress`` is told of the start and of the ticks commanded."""
     drill = DRILLS[name]
     logs = Path(logs or tempfile.mkdtemp(prefix=f"aatc-drill-{name}-"))
     launcher = ClusterLauncher(config_path, logs)
@@ -144,7 +148,7 @@ def run_drill(
             "(aatc precompute) in the config"
         )
     scenario = load_scenario(scenario_path)
-    launcher.up()
+    launcher.up(progress=progress)
     routers = list(launcher.config.routers)
     # A secured cluster (``security`` in its config) admits the drill as its operator.
     sec = launcher.config.security
@@ -163,11 +167,21 @@ def run_drill(
 
         flight = threading.Thread(target=fly, name="drill-bench", daemon=True)
         flight.start()
+
+        def show(what: str) -> None:
+            if progress is not None:
+                progress.status(f"drill {name}: tick {watcher.last_tick()} commanded; {what}")
+
         while flight.is_alive() and watcher.last_tick() < FAULT_TICK:
+            show(f"the fault comes at tick {FAULT_TICK}")
             time.sleep(0.02)
         if flight.is_alive():
             fault = _do_fault(name, launcher, watcher, routes)
-        flight.join()
+        while flight.is_alive():
+            show(f"{name} done, flying on")
+            flight.join(0.2)
+        if progress is not None:
+            progress.close()
         if routes is not None:
             fault["routes"] = routes.stop()
         if "error" in result:
