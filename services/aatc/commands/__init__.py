@@ -26,7 +26,7 @@ import importlib
 import sys
 import textwrap
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from typing import NamedTuple
 
 from aatc import __version__
 from aatc.commands.errors import EXIT_BAD_INPUT, EXIT_INTERRUPTED, UserError, map_errors
@@ -34,8 +34,7 @@ from aatc.commands.errors import EXIT_BAD_INPUT, EXIT_INTERRUPTED, UserError, ma
 __all__ = ["ALIASES", "COMMANDS", "Command", "Group", "build_parser", "main", "resolve_aliases"]
 
 
-@dataclass(frozen=True)
-class Command:
+class Command(NamedTuple):
     """A sub-command: ``aatc.commands.<module>.<setup>(parser)`` adds its arguments and
     sets ``func(args) -> int``."""
 
@@ -48,12 +47,11 @@ class Command:
         getattr(module, self.setup)(parser)
 
 
-@dataclass(frozen=True)
-class Group:
+class Group(NamedTuple):
     """A command of sub-commands (``aatc bench ...``)."""
 
     help: str
-    commands: dict[str, Command] = field(default_factory=dict)
+    commands: dict[str, Command]
 
 
 #: Every command, in the sections ``aatc --help`` shows.

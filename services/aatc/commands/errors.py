@@ -17,7 +17,7 @@ from __future__ import annotations
 import sys
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from typing import NamedTuple
 
 __all__ = [
     "ERROR_TABLE",
@@ -77,14 +77,13 @@ def _os_error(exc: BaseException) -> str:
     return str(exc)
 
 
-@dataclass(frozen=True)
-class ErrorRule:
+class ErrorRule(NamedTuple):
     """One library exception class (``"module:Class"``, subclasses included) and what
     the user is told: ``message(exc)``, with exit code ``exit_code``."""
 
     where: str
     exit_code: int = EXIT_BAD_INPUT
-    message: Callable[[BaseException], str] = field(default=_message)
+    message: Callable[[BaseException], str] = _message
 
     def exception_class(self) -> type[BaseException] | None:
         """The class if its module is loaded (else no exception can be one of it)."""
