@@ -109,7 +109,11 @@ def _cmd_grid_bench(args: argparse.Namespace) -> int:
 
 
 def _default_scenarios() -> list[Path]:
-    return sorted(checkout_path(None, "scenarios", "SCENARIO").glob("*.json"))
+    return sorted(
+        checkout_path(None, "scenarios", "SCENARIO", "the SCENARIO files to plan over").glob(
+            "*.json"
+        )
+    )
 
 
 def _cmd_plan_bench(args: argparse.Namespace) -> int:

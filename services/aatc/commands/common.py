@@ -127,10 +127,11 @@ def open_service(args: argparse.Namespace, stack: contextlib.ExitStack) -> Servi
 CHECKOUT = Path(__file__).resolve().parents[3]
 
 
-def checkout_path(given: str | None, default: str, flag: str) -> Path:
+def checkout_path(given: str | None, default: str, flag: str, instead: str | None = None) -> Path:
     """The file or folder the user gave, else the repository's own ``default`` (relative to
     the working directory, then to the checkout this package is in).  Installed from a
-    wheel there is no checkout: the error then says exactly what to pass."""
+    wheel there is no checkout: the error then says exactly what to pass (``instead``,
+    or ``flag PATH``)."""
     if given is not None:
         return Path(given)
     for base in (Path.cwd(), CHECKOUT):
@@ -139,5 +140,6 @@ def checkout_path(given: str | None, default: str, flag: str) -> Path:
             return candidate
     raise UserError(
         f"{flag}: the default, {default}, is part of a checkout of the AATC repository and "
-        f"there is none here (an installed package has no {default}): pass {flag} PATH"
+        f"there is none here (an installed package has no {default}): pass "
+        f"{instead or flag + ' PATH'}"
     )

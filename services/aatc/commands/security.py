@@ -81,7 +81,13 @@ def _cmd_certs(args: argparse.Namespace) -> int:
             raise UserError(f"--fleet {spec}: fleet {name!r} given twice")
         fleets[name] = prefix
     cfg = None
-    cluster = checkout_path(None, COMPOSE_CLUSTER, "--compose") if args.compose else args.cluster
+    cluster = (
+        checkout_path(
+            None, COMPOSE_CLUSTER, "--compose", "--cluster FILE (your compose cluster's config)"
+        )
+        if args.compose
+        else args.cluster
+    )
     if cluster:
         with map_errors():
             cfg = _cluster(str(cluster))
