@@ -9,15 +9,13 @@ from pathlib import Path
 
 from aatc.commands.common import checkout_path
 from aatc.commands.errors import (
-    EXIT_BAD_INPUT,
-    EXIT_INTERRUPTED,
     ErrorRule,
     UserError,
     map_errors,
 )
 from aatc.progress import Progress
 
-__all__ = ["add_loadtest", "build_parser", "main"]
+__all__ = ["add_loadtest"]
 
 #: The suite's scenarios, whose London zones the random missions avoid.
 SUITE = "scenarios"
@@ -96,14 +94,6 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--flood-uid", default=None, help="the flooding drone's uid")
     p.add_argument("--out", default="out/loadtest", help="directory for loadtest.json and .png")
     p.add_argument("--quiet", action="store_true", help="no live progress line")
-
-
-def build_parser(prog: str = "python -m loadtest") -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog=prog, description="Real-time load test: N drones at 1 Hz against the service"
-    )
-    _add_arguments(p)
-    return p
 
 
 def add_loadtest(p: argparse.ArgumentParser) -> None:
@@ -196,16 +186,3 @@ class _Live:
             self.bar.status(line)
         else:
             self.bar.print(line)
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``python -m loadtest``: the same test under its own name."""
-    args = build_parser().parse_args(argv)
-    try:
-        with map_errors():
-            return _cmd(args)
-    except UserError as exc:
-        print(f"loadtest: error: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    except KeyboardInterrupt:
-        return EXIT_INTERRUPTED

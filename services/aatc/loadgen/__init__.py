@@ -1,6 +1,6 @@
 """The real-time load generator: thousands of simulated drones against a live service.
 
-``aatc loadtest`` (or ``python -m loadtest`` from the repository root) flies N
+``aatc bench load`` (or ``python -m loadtest`` from the repository root) flies N
 drones on city missions at 1 Hz, each report spread evenly over the second,
 through the client library's bulk path (``aatc.client.fleet``), against a
 dev node it starts in a separate process or, with ``--connect``, any service
