@@ -15,7 +15,7 @@ import sys
 from typing import Any
 
 from aatc.commands.common import checkout_path, log_to_stderr
-from aatc.commands.errors import UserError, map_errors
+from aatc.commands.errors import ErrorRule, UserError, map_errors, translate
 
 __all__ = [
     "add_backend",
@@ -142,17 +142,16 @@ def _client_session(cfg: Any, role: str, name: str):  # type: ignore[no-untyped-
 
 def _join(cfg: Any, role: str, name: str):  # type: ignore[no-untyped-def]
     """A session on the cluster's routers and the live assignment table read there."""
-    from aatc.config import ConfigError, zenoh_reason
+    from aatc.config import zenoh_reason
     from aatc.nodes.cluster import fetch_table
 
     try:
         session = _client_session(cfg, role, name)
         return session, fetch_table(session)
-    except ConfigError as exc:
-        raise UserError(str(exc)) from None
-    except Exception as exc:  # zenoh's ZError: no router at those endpoints
-        raise UserError(
-            f"cannot reach a router at {', '.join(cfg.routers)}: {zenoh_reason(exc)}"
+    except Exception as exc:  # the table's, else zenoh's ZError: no router at those endpoints
+        where = ", ".join(cfg.routers)
+        raise translate(exc) or UserError(
+            f"cannot reach a router at {where}: {zenoh_reason(exc)}"
         ) from None
 
 
@@ -272,10 +271,8 @@ def _cmd_backend(args: argparse.Namespace) -> int:
         )
     name = args.node or f"{args.area}-{args.role}"
     session, table = _join(cfg, "backend", name)
-    try:
+    with map_errors(also=(ErrorRule("builtins:ValueError"),)):
         member = AreaMember(session, table, args.area, args.role, name)
-    except ValueError as exc:
-        raise UserError(str(exc)) from None
     print(
         f"aatc backend {member.node_id}: area {args.area}, {member.role}, term {member.term}",
         flush=True,
@@ -348,10 +345,10 @@ def _cmd_drill(args: argparse.Namespace) -> int:
 def _cmd_planner(args: argparse.Namespace) -> int:
     import zenoh
 
-    from aatc.config import ConfigError, zenoh_config, zenoh_reason
+    from aatc.config import zenoh_config, zenoh_reason
     from aatc.nodes.planner import STORE_ENV, PlannerNode
     from aatc.nodes.router import wait_for_signal
-    from aatc.planning.store import PatchStore, StoreError
+    from aatc.planning.store import PatchStore
     from aatc.wire import keys
 
     store_dir = args.store or os.environ.get(STORE_ENV) or None
@@ -363,17 +360,12 @@ def _cmd_planner(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise UserError(f"--node: {exc}") from None
     endpoints = args.connect or ["tcp/127.0.0.1:7447"]
-    try:
+    with map_errors():
         config = zenoh_config("client", connect=endpoints, config_file=args.config)
-    except ConfigError as exc:
-        raise UserError(str(exc)) from None
-    if store_dir is not None:
-        try:
+        if store_dir is not None:
             # Open the store first: a wrong directory is a clear error before any networking.
             PatchStore.open_reader(store_dir).close()
-        except StoreError as exc:
-            raise UserError(str(exc)) from None
-    else:
+    if store_dir is None:
         print(
             f"aatc planner {node}: warning: no --store (nor ${STORE_ENV}): every route request "
             "will be refused with no_store",
@@ -387,10 +379,11 @@ def _cmd_planner(args: argparse.Namespace) -> int:
             f"cannot reach a router at {', '.join(endpoints)}: {zenoh_reason(exc)}"
         ) from None
     try:
-        node_obj = PlannerNode(session, store_dir, node, args.cache, args.direct_max_m)
-    except StoreError as exc:
+        with map_errors():
+            node_obj = PlannerNode(session, store_dir, node, args.cache, args.direct_max_m)
+    except UserError:
         session.close()
-        raise UserError(str(exc)) from None
+        raise
     print(
         f"aatc planner {node} ready: {keys.PLANNER_ROUTE} from store {store_dir or '(none)'} "
         f"via {', '.join(endpoints)}",

@@ -26,6 +26,7 @@ from aatc.commands.errors import (
     EXIT_UNSAFE,
     UserError,
     map_errors,
+    translate,
 )
 
 __all__ = ["add_bench_suite", "add_run", "add_serve", "add_validate"]
@@ -157,10 +158,10 @@ def _flyer(
 def _cmd_serve(args: argparse.Namespace) -> int:
     import logging
 
-    from aatc.config import ConfigError, zenoh_config
+    from aatc.config import zenoh_config
     from aatc.nodes.router import DEFAULT_LISTEN, open_router, wait_for_signal
     from aatc.nodes.service import ServiceNode
-    from aatc.wire.messages import EnvRequest, WireError
+    from aatc.wire.messages import EnvRequest
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     if not 1 <= len(args.node_id) <= 64 or not args.node_id.isprintable():
@@ -191,10 +192,8 @@ def _cmd_serve(args: argparse.Namespace) -> int:
             session = open_router(listen, args.connect, args.config)
             where = f"router listening on {', '.join(listen)}"
         node = ServiceNode(session, args.node_id, args.term, initial_env=initial)
-    except (ConfigError, WireError) as exc:
-        raise UserError(str(exc)) from None
-    except Exception as exc:  # zenoh's ZError when no router answers --connect
-        raise UserError(f"cannot start: {exc}") from None
+    except Exception as exc:  # the table's (config, wire), else zenoh's ZError
+        raise translate(exc) or UserError(f"cannot start: {exc}") from None
     print(f"aatc serve: {where}; service node {args.node_id!r} term {args.term} ready", flush=True)
     try:
         wait_for_signal()
