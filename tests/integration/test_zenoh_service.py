@@ -27,7 +27,7 @@ from zenoh_proc import ROOT, SCENARIOS, Serve, aatc, without_wall_time
 from aatc.bench.inproc import fly_inproc
 from aatc.bench.sim import BenchConfig, run_scenario
 from aatc.client import CommandKind, connect
-from aatc.client.lockstep import LockstepLink, fly_zenoh
+from aatc.harness.lockstep import LockstepLink, fly_zenoh
 from aatc.nodes.devnode import DevNode
 from aatc.scenario.io import load_scenario
 from aatc.scenario.local import waypoints_array
@@ -114,7 +114,7 @@ def test_router_service_and_bench_as_three_processes(tmp_path: Path) -> None:
 
 
 def test_run_connect_to_nothing_is_a_clear_error(tmp_path: Path) -> None:
-    from aatc.nodes.config import free_port
+    from aatc.config import free_port
 
     port = free_port()
     proc = aatc("run", str(SCENARIOS / "demo.json"), "--connect", f"tcp/127.0.0.1:{port}",

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from aatc.cli import _parser
-from aatc.commands_formats import NumberFriendlyParser
+from aatc.commands import build_parser
+from aatc.commands.parsing import NumberFriendlyParser
 
 
 @pytest.mark.parametrize(
@@ -22,7 +22,7 @@ from aatc.commands_formats import NumberFriendlyParser
     ],
 )
 def test_negative_number_lists_are_values(argv: list[str]) -> None:
-    args = _parser().parse_args(argv)
+    args = build_parser(argv).parse_args(argv)
     flag = argv.index("--bbox") if "--bbox" in argv else argv.index("--from")
     value = argv[flag + 1]
     assert value in (getattr(args, "bbox", None), getattr(args, "start", None))

@@ -19,7 +19,6 @@ from typing import Any
 import numpy as np
 import pytest
 
-from aatc.bench.report import write_outputs
 from aatc.viz.compact import (
     CompactError,
     companion_path,
@@ -27,6 +26,7 @@ from aatc.viz.compact import (
     encode_compact,
     write_compact,
 )
+from aatc.viz.report import write_outputs
 from aatc.viz.server import VizServer, install_hint, missing_libraries
 from aatc.viz.summary import separation_series, viewer_command, write_summary_plots
 

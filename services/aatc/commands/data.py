@@ -8,99 +8,56 @@ skipped, write the result.
 from __future__ import annotations
 
 import argparse
-import gzip
 import json
 import sys
-from pathlib import Path
 from typing import Any
 
-from aatc.commands_formats import cmd_import_adsb, cmd_import_airspace
+from aatc.commands.errors import UserError, map_errors
+from aatc.commands.formats import (
+    bbox_arg,
+    cmd_import_adsb,
+    cmd_import_airspace,
+    read_text,
+    write_json,
+)
 from aatc.scenario.adsb import FORMATS as FORMATS_ADSB
 from aatc.scenario.airspace import FORMATS as FORMATS_AIRSPACE
 
-__all__ = ["register"]
-
-
-def _input_error(msg: str) -> Exception:
-    from aatc.cli import InputError
-
-    return InputError(msg)
-
-
-def _read_text(path: str) -> str:
-    try:
-        raw = Path(path).read_bytes()
-    except OSError as exc:
-        raise _input_error(f"{path}: cannot read: {exc.strerror or exc}") from None
-    if raw[:2] == b"\x1f\x8b":
-        try:
-            raw = gzip.decompress(raw)
-        except (OSError, EOFError) as exc:
-            raise _input_error(f"{path}: broken gzip file: {exc}") from None
-    try:
-        return raw.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise _input_error(f"{path}: not UTF-8 text (bad byte at offset {exc.start})") from None
-
-
-def _bbox(text: str | None) -> tuple[float, float, float, float] | None:
-    if text is None:
-        return None
-    try:
-        w, s, e, n = (float(x) for x in text.split(","))
-    except ValueError:
-        raise _input_error(f"--bbox: want W,S,E,N in degrees, got {text!r}") from None
-    if not (-180 <= w < e <= 180 and -90 <= s < n <= 90):
-        raise _input_error(f"--bbox: want W < E and S < N in range, got {text!r}")
-    return (w, s, e, n)
-
-
-def _write_json(path: str, doc: Any) -> None:
-    try:
-        Path(path).write_text(json.dumps(doc, indent=1, ensure_ascii=False) + "\n")
-    except OSError as exc:
-        raise _input_error(f"{path}: cannot write: {exc.strerror or exc}") from None
-
-
-def _print_skipped(skipped: list[str], limit: int = 20) -> None:
-    for line in skipped[:limit]:
-        print(f"skipped: {line}", file=sys.stderr)
-    if len(skipped) > limit:
-        print(f"skipped: ... and {len(skipped) - limit} more", file=sys.stderr)
+__all__ = ["add_adsb", "add_airspace", "add_generate"]
 
 
 def _load_features(path: str) -> list[dict[str, Any]]:
     try:
-        doc = json.loads(_read_text(path))
+        doc = json.loads(read_text(path))
     except json.JSONDecodeError as exc:
-        raise _input_error(f"{path}: not JSON: line {exc.lineno}: {exc.msg}") from None
+        raise UserError(f"{path}: not JSON: line {exc.lineno}: {exc.msg}") from None
     feats = doc.get("features") if isinstance(doc, dict) else doc
     if not isinstance(feats, list):
-        raise _input_error(f"{path}: want a GeoJSON FeatureCollection")
+        raise UserError(f"{path}: want a GeoJSON FeatureCollection")
     return feats
 
 
 def _load_manned(path: str) -> list[dict[str, Any]]:
     try:
-        doc = json.loads(_read_text(path))
+        doc = json.loads(read_text(path))
     except json.JSONDecodeError as exc:
-        raise _input_error(f"{path}: not JSON: line {exc.lineno}: {exc.msg}") from None
+        raise UserError(f"{path}: not JSON: line {exc.lineno}: {exc.msg}") from None
     entries = doc.get("mannedAviation") if isinstance(doc, dict) else doc
     if not isinstance(entries, list):
-        raise _input_error(f"{path}: want an object with 'mannedAviation' (aatc import adsb)")
+        raise UserError(f"{path}: want an object with 'mannedAviation' (aatc import adsb)")
     return entries
 
 
 def _cmd_generate(args: argparse.Namespace) -> int:
-    from aatc.scenario.generate import CityOptions, GenerateError, generate_city
-    from aatc.scenario.io import ScenarioError
+    from aatc.planning.exact import ExactPlanner
+    from aatc.scenario.generate import CityOptions, generate_city
 
-    bbox = _bbox(args.bbox)
+    bbox = bbox_arg(args.bbox)
     assert bbox is not None
     try:
         lo, hi = (float(x) for x in args.altitude_band.split(","))
     except ValueError:
-        raise _input_error(
+        raise UserError(
             f"--altitude-band: want LOW,HIGH metres, got {args.altitude_band!r}"
         ) from None
     opts = CityOptions(
@@ -111,13 +68,11 @@ def _cmd_generate(args: argparse.Namespace) -> int:
     )  # fmt: skip
     feats = _load_features(args.nfz) if args.nfz else []
     manned = _load_manned(args.manned) if args.manned else []
-    try:
-        doc, notes = generate_city(opts, feats, manned)
-    except (GenerateError, ScenarioError) as exc:
-        raise _input_error(f"scenario generate: {exc}") from None
+    with map_errors("scenario generate"):
+        doc, notes = generate_city(opts, feats, manned, build_planner=ExactPlanner.build)
     for line in notes:
         print(f"note: {line}", file=sys.stderr)
-    _write_json(args.output, doc)
+    write_json(args.output, doc)
     print(
         f"wrote {args.output}: {len(doc['drones'])} drones, {len(doc['noFlyZones'])} no-fly "
         f"zones, {len(doc['mannedAviation'])} manned, timeLimit {doc['timeLimit']:g} s"
@@ -125,10 +80,7 @@ def _cmd_generate(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    imp = sub.add_parser("import", help="import real airspace or ADS-B traffic")
-    isub = imp.add_subparsers(metavar="WHAT")
-    a = isub.add_parser("airspace", help="airspace file -> no-fly zones (GeoJSON)")
+def add_airspace(a: argparse.ArgumentParser) -> None:
     a.add_argument("file")
     a.add_argument("--format", choices=FORMATS_AIRSPACE, help="default: from the file")
     a.add_argument("--bbox", metavar="W,S,E,N", help="keep zones that meet this box (degrees)")
@@ -142,7 +94,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     a.add_argument("-o", "--output", required=True, metavar="NFZ.geojson")
     a.set_defaults(func=cmd_import_airspace)
 
-    b = isub.add_parser("adsb", help="ADS-B tracks -> mannedAviation entries (JSON)")
+
+def add_adsb(b: argparse.ArgumentParser) -> None:
     b.add_argument("file", help="JSON, CSV, SBS text or readsb snapshot(s); .gz is read too")
     b.add_argument("--format", choices=FORMATS_ADSB, help="default: from the file")
     b.add_argument("--bbox", metavar="W,S,E,N")
@@ -151,11 +104,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     b.add_argument("--max-gap-s", type=float, default=60.0, help="split a track at longer gaps")
     b.add_argument("-o", "--output", required=True, metavar="MANNED.json")
     b.set_defaults(func=cmd_import_adsb)
-    imp.set_defaults(func=lambda _a: (imp.print_help(), 2)[1])
 
-    sc = sub.add_parser("scenario", help="make scenarios")
-    ssub = sc.add_subparsers(metavar="WHAT")
-    g = ssub.add_parser("generate", help="delivery missions over real airspace")
+
+def add_generate(g: argparse.ArgumentParser) -> None:
     g.add_argument("--nfz", help="no-fly zones (aatc import airspace output)")
     g.add_argument("--manned", help="manned tracks (aatc import adsb output)")
     g.add_argument("--bbox", required=True, metavar="W,S,E,N")
@@ -173,4 +124,3 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     g.add_argument("--name", default="Generated city scenario")
     g.add_argument("-o", "--output", required=True, metavar="CITY.json")
     g.set_defaults(func=_cmd_generate)
-    sc.set_defaults(func=lambda _a: (sc.print_help(), 2)[1])

@@ -1,10 +1,10 @@
 """Command line of the data formats: ``aatc import airspace|adsb|bluesky``, ``aatc export``,
-``aatc adsb-feed``, and the parser class that lets flags take negative numbers.
+``aatc adsb-feed``, and the file helpers the other data commands share.
 
 Thin: read files, call the pure readers and writers (``aatc.scenario.airspace``,
 ``aatc.scenario.adsb``, ``aatc.scenario.formats``, ``aatc.scenario.export``),
 print what was kept and left out, write the result.  Bad input is an
-``InputError`` naming the file (exit 2); an import that keeps nothing says why
+``UserError`` naming the file (exit 2); an import that keeps nothing says why
 and exits 2 without writing.
 """
 
@@ -13,37 +13,27 @@ from __future__ import annotations
 import argparse
 import gzip
 import json
-import re
 import sys
 from pathlib import Path
 from typing import Any
 
-__all__ = ["NumberFriendlyParser", "cmd_import_adsb", "cmd_import_airspace", "register"]
+from aatc.commands.errors import UserError
 
-
-class NumberFriendlyParser(argparse.ArgumentParser):
-    """An ArgumentParser that reads ``--bbox -0.4,51.3,0.2,51.7`` and ``--from -0.1,51.5``.
-
-    argparse takes any word starting with ``-`` for a flag unless it is a plain
-    negative number, so a comma list starting with one was "expected one
-    argument".  Here a word that is a negative number followed by more numbers
-    (``,`` or ``:`` separated) counts as a value too; no flag of ours looks like
-    that.  Sub-parsers inherit the class (``add_subparsers`` uses the parent's).
-    """
-
-    _NUMBERS = re.compile(
-        r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?([,:][-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?)*$"
-    )
-
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
-        super().__init__(*args, **kwargs)
-        self._negative_number_matcher = self._NUMBERS
+__all__ = [
+    "add_adsb_feed",
+    "add_bluesky",
+    "add_export",
+    "bbox_arg",
+    "cmd_import_adsb",
+    "cmd_import_airspace",
+    "print_skipped",
+    "read_text",
+    "write_json",
+]
 
 
 def _input_error(msg: str) -> Exception:
-    from aatc.cli import InputError
-
-    return InputError(msg)
+    return UserError(msg)
 
 
 def _read_bytes(path: str) -> bytes:
@@ -66,11 +56,11 @@ def _decode(path: str, raw: bytes) -> str:
         raise _input_error(f"{path}: not UTF-8 text (bad byte at offset {exc.start})") from None
 
 
-def _read_text(path: str) -> str:
+def read_text(path: str) -> str:
     return _decode(path, _read_bytes(path))
 
 
-def _bbox(text: str | None) -> tuple[float, float, float, float] | None:
+def bbox_arg(text: str | None) -> tuple[float, float, float, float] | None:
     if text is None:
         return None
     try:
@@ -89,11 +79,11 @@ def _write_text(path: str, text: str) -> None:
         raise _input_error(f"{path}: cannot write: {exc.strerror or exc}") from None
 
 
-def _write_json(path: str, doc: Any) -> None:
+def write_json(path: str, doc: Any) -> None:
     _write_text(path, json.dumps(doc, indent=1, ensure_ascii=False) + "\n")
 
 
-def _print_skipped(skipped: list[str], limit: int = 20) -> None:
+def print_skipped(skipped: list[str], limit: int = 20) -> None:
     for line in skipped[:limit]:
         print(f"skipped: {line}", file=sys.stderr)
     if len(skipped) > limit:
@@ -118,12 +108,12 @@ def cmd_import_airspace(args: argparse.Namespace) -> int:
             fmt = fmt or guess_format(args.file, text)
         types = [t.strip() for t in args.types.split(",") if t.strip()] if args.types else None
         res = import_airspace(
-            text, fmt, bbox=_bbox(args.bbox), types=types, tolerance_m=args.tolerance_m,
+            text, fmt, bbox=bbox_arg(args.bbox), types=types, tolerance_m=args.tolerance_m,
             source=Path(args.file).name,
         )  # fmt: skip
     except AirspaceError as exc:
         raise _input_error(f"{args.file}: {fmt}: {exc}") from None
-    _print_skipped(res.skipped)
+    print_skipped(res.skipped)
     print(f"{args.file}: {fmt}: {res.summary()}")
     if not res.features:
         raise _input_error(
@@ -131,7 +121,7 @@ def cmd_import_airspace(args: argparse.Namespace) -> int:
             + (" (see --types: ALL keeps every type)" if res.other_types else "")
             + (" (see --bbox)" if res.outside_bbox else "")
         )
-    _write_json(args.output, {"type": "FeatureCollection", "features": res.features})
+    write_json(args.output, {"type": "FeatureCollection", "features": res.features})
     print(f"wrote {args.output}")
     return 0
 
@@ -148,7 +138,7 @@ def _readsb_folder(path: Path) -> str:
     docs = []
     for f in files:
         try:
-            docs.append(json.loads(_read_text(str(f))))
+            docs.append(json.loads(read_text(str(f))))
         except json.JSONDecodeError as exc:
             raise _input_error(f"{f}: not JSON: line {exc.lineno}: {exc.msg}") from None
     return json.dumps(docs)
@@ -163,16 +153,16 @@ def cmd_import_adsb(args: argparse.Namespace) -> int:
         if fmt != "readsb":
             raise _input_error(f"{args.file}: a folder is read as readsb snapshots only")
     else:
-        text = _read_text(args.file)
+        text = read_text(args.file)
         fmt = args.format or guess_format(args.file, text)
     try:
         res = import_adsb(
-            text, fmt, bbox=_bbox(args.bbox), below_ft=args.below_ft, step_s=args.step_s,
+            text, fmt, bbox=bbox_arg(args.bbox), below_ft=args.below_ft, step_s=args.step_s,
             max_gap_s=args.max_gap_s,
         )  # fmt: skip
     except AdsbError as exc:
         raise _input_error(f"{args.file}: {fmt}: {exc}") from None
-    _print_skipped(res.skipped)
+    print_skipped(res.skipped)
     print(f"{args.file}: {fmt}: {res.summary()}")
     if not res.entries:
         left = ", ".join(f"{v} {k}" for k, v in sorted(res.filtered.items()) if v)
@@ -187,7 +177,7 @@ def cmd_import_adsb(args: argparse.Namespace) -> int:
             else "the file holds no position"
         )
         raise _input_error(f"{args.file}: no track kept, nothing written: {why}")
-    _write_json(
+    write_json(
         args.output,
         {"t0Epoch": res.t0_epoch_s, "source": src.name, "mannedAviation": res.entries},
     )
@@ -195,21 +185,7 @@ def cmd_import_adsb(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    """Add ``export``, ``adsb-feed`` and ``import bluesky`` (``import`` itself is
-    registered by ``aatc.scenario.commands``, before this)."""
-    _register_export(sub)
-    _register_feed(sub)
-    # `aatc import`'s sub-parsers are built in aatc.scenario.commands; `bluesky` joins them
-    # from here so that all of this issue's parsing stays in one file.
-    imp = sub.choices.get("import")
-    isub = next(
-        (a for a in getattr(imp, "_actions", []) if isinstance(a, argparse._SubParsersAction)),
-        None,
-    )
-    if isub is None:
-        raise RuntimeError("aatc.commands_formats must be registered after `aatc import`")
-    bs = isub.add_parser("bluesky", help="BlueSky .scn traffic -> mannedAviation entries (JSON)")
+def add_bluesky(bs: argparse.ArgumentParser) -> None:
     bs.add_argument("file", help="a BlueSky scenario file (.scn)")
     bs.add_argument("-o", "--output", required=True, metavar="MANNED.json")
     bs.set_defaults(func=cmd_import_bluesky)
@@ -223,16 +199,16 @@ def cmd_import_bluesky(args: argparse.Namespace) -> int:
     from aatc.scenario.formats.bluesky import BlueskyError, read_scn
 
     try:
-        res = read_scn(_read_text(args.file))
+        res = read_scn(read_text(args.file))
     except BlueskyError as exc:
         raise _input_error(f"{args.file}: bluesky: {exc}") from None
-    _print_skipped(res.skipped)
+    print_skipped(res.skipped)
     print(f"{args.file}: bluesky: {res.summary()}")
     if not res.entries:
         raise _input_error(
             f"{args.file}: no aircraft kept, nothing written (see the skipped lines)"
         )
-    _write_json(args.output, {"source": Path(args.file).name, "mannedAviation": res.entries})
+    write_json(args.output, {"source": Path(args.file).name, "mannedAviation": res.entries})
     print(f"wrote {args.output}")
     return 0
 
@@ -247,7 +223,7 @@ def _cmd_export(args: argparse.Namespace) -> int:
     from aatc.scenario.export import ExportError, export_log
 
     try:
-        doc = json.loads(_read_text(args.file))
+        doc = json.loads(read_text(args.file))
     except json.JSONDecodeError as exc:
         raise _input_error(f"{args.file}: not JSON: line {exc.lineno}: {exc.msg}") from None
     try:
@@ -286,12 +262,9 @@ def _export_bluesky(args: argparse.Namespace) -> int:
     return 0
 
 
-def _register_export(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def add_export(ex: argparse.ArgumentParser) -> None:
     from aatc.constants import MAX_SPEED_MPS
 
-    ex = sub.add_parser(
-        "export", help="flown tracks (an event log) or a scenario out, for other tools"
-    )
     ex.add_argument(
         "file", help="events.json of `aatc run` (geojson|kml|czml|csv) or a scenario (bluesky)"
     )
@@ -325,8 +298,8 @@ def _cmd_adsb_feed(args: argparse.Namespace) -> int:
 
     import zenoh
 
+    from aatc.config import ConfigError, zenoh_config
     from aatc.nodes.adsb_feed import AdsbFeed
-    from aatc.nodes.config import ConfigError, zenoh_config
     from aatc.nodes.router import wait_for_signal
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
@@ -354,11 +327,7 @@ def _cmd_adsb_feed(args: argparse.Namespace) -> int:
     return 0
 
 
-def _register_feed(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    fd = sub.add_parser(
-        "adsb-feed",
-        help="publish a receiver's live ADS-B traffic to the service (manned obstacles)",
-    )
+def add_adsb_feed(fd: argparse.ArgumentParser) -> None:
     src = fd.add_mutually_exclusive_group()
     src.add_argument("--sbs", metavar="HOST:PORT", help="SBS-1/BaseStation TCP stream (port 30003)")
     src.add_argument("--readsb", metavar="URL|FILE", help="readsb/dump1090 aircraft.json, polled")
