@@ -19,13 +19,17 @@ import pytest
 from harness import InProcessCluster, write_config, write_secured_config
 
 from aatc.client.core import Client, ServiceError
-from aatc.harness.drill import DRILLS, format_report, run_drill
+from aatc.harness.drill import DRILLS, SHORT_AFTER_FAULT_S, format_report, run_drill
 from aatc.nodes.cluster import ClusterLauncher
 from aatc.scenario.io import load_scenario, scenario_to_json
 from aatc.service.types import CommandKind
 
 ROOT = Path(__file__).resolve().parents[2]
 SUITE = sorted((ROOT / "scenarios").glob("*.json"))
+#: The plain flights check what the cluster answers, not how fast: a drone waits this
+#: long for its command, so a busy machine's slow tick is not counted as a miss.  The
+#: drills keep the one-tick deadline: their point is the time to recover.
+PATIENT = ("--command-deadline-s", "10")
 
 
 def _aatc(*args: str, timeout_s: float = 1500.0) -> subprocess.CompletedProcess[str]:
@@ -50,7 +54,7 @@ def test_the_suite_flies_clean_through_the_local_cluster(tmp_path: Path) -> None
         routers = json.loads(config.read_text())["routers"]
         connect = [a for r in routers for a in ("--connect", r)]
         out = tmp_path / "out"
-        run = _aatc("run", *map(str, SUITE), *connect, "--out", str(out))
+        run = _aatc("run", *map(str, SUITE), *connect, *PATIENT, "--out", str(out))
         assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
     finally:
         _aatc("cluster", "down", "--config", str(config), "--logs", str(tmp_path / "logs"))
@@ -84,7 +88,7 @@ def test_a_secured_cluster_flies_and_refuses_strangers(tmp_path: Path) -> None:
         operator = str(tmp_path / "certs" / "zenoh" / "operator.json5")
         out = tmp_path / "out"
         run = _aatc("run", str(ROOT / "scenarios" / "demo.json"), *connect, "--config", operator,
-                    "--out", str(out), timeout_s=300.0)  # fmt: skip
+                    *PATIENT, "--out", str(out), timeout_s=300.0)  # fmt: skip
         assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
         # Without a certificate nobody gets in, not even with the right endpoints.
         stranger = _aatc("run", str(ROOT / "scenarios" / "demo.json"), *connect,
@@ -183,7 +187,9 @@ def test_failover_drill(name: str, tmp_path: Path) -> None:
         config = write_config(tmp_path / "cluster.json5", planners=2, store=str(_store(tmp_path)))
     else:
         config = write_config(tmp_path / "cluster.json5")
-    report = run_drill(name, str(config), str(BEEHIVE), tmp_path / "logs")
+    report = run_drill(
+        name, str(config), str(BEEHIVE), tmp_path / "logs", after_fault_s=SHORT_AFTER_FAULT_S
+    )
     print(format_report(report))
     assert report["fault"], "the fault never happened"
     assert report["losses_of_separation"] == 0

@@ -29,7 +29,7 @@ import json5
 import pytest
 from composectl import ROOT, SCENARIO, Cluster, installed_tools, skip_reason
 
-from aatc.harness.drill import Drill, fly_with_fault, format_report
+from aatc.harness.drill import SHORT_AFTER_FAULT_S, Drill, fly_with_fault, format_report
 
 PROJECT = f"aatctest{os.getpid()}"
 #: How long a fault lasts before it is undone (pause, disconnect).
@@ -80,7 +80,9 @@ def test_every_container_is_healthy_and_only_the_routers_publish_ports(cluster: 
 def test_a_scenario_flies_through_the_containers_from_the_host(
     cluster: Cluster, tmp_path: Path
 ) -> None:
-    run = _aatc("run", str(SCENARIO), *cluster.connect_args(), "--out", str(tmp_path), "--quiet")
+    # Patient: the point is what the containers answer; the drills judge the deadline.
+    run = _aatc("run", str(SCENARIO), *cluster.connect_args(), "--command-deadline-s", "10",
+                "--out", str(tmp_path), "--quiet")  # fmt: skip
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
     report = json.loads((tmp_path / "report.json").read_text())
     sc = report["scenarios"][0]
@@ -214,7 +216,7 @@ def _drill(
     try:
         report = fly_with_fault(
             name, drill, str(SCENARIO), cluster.endpoints, action,
-            config_file=cluster.operator_config,
+            config_file=cluster.operator_config, after_fault_s=SHORT_AFTER_FAULT_S,
         )  # fmt: skip
     finally:
         if undo is not None:

@@ -38,7 +38,8 @@ def test_the_compose_file_also_flies_under_the_other_compose_tool(tmp_path: Path
     cluster.make_certs()
     try:
         cluster.up()
-        argv = ["run", str(DEMO), *cluster.connect_args(), "--out", str(tmp_path), "--quiet"]
+        argv = ["run", str(DEMO), *cluster.connect_args(), "--command-deadline-s", "10",
+                "--out", str(tmp_path), "--quiet"]  # fmt: skip
         run = subprocess.run(
             [sys.executable, "-m", "aatc.cli", *argv],
             cwd=ROOT,

@@ -281,3 +281,39 @@ def test_progress_redraws_one_line_on_a_terminal_and_steps_aside_for_output(
     assert out.count("\r\x1b[K") >= 3 and out.endswith("2/2 scenarios, done\n")
     assert "1/2 scenarios" in out
     assert capsys.readouterr().out == "a table\n"
+
+
+@pytest.mark.parametrize(
+    ("argv", "flag"),
+    [
+        (["run", "scenarios/demo.json", "--command-deadline-s", "0"], "--command-deadline-s"),
+        (["run", "scenarios/demo.json", "--command-deadline-s", "nan"], "--command-deadline-s"),
+        (["cluster", "drill", "kill-active", "--after-fault-s", "-5"], "--after-fault-s"),
+    ],
+)
+def test_a_deadline_or_window_that_is_not_positive_is_refused_by_name(
+    argv: list[str], flag: str, capsys: pytest.CaptureFixture[str], monkeypatch
+) -> None:
+    monkeypatch.chdir(Path(__file__).resolve().parents[2])
+    assert main(argv) == EXIT_BAD_INPUT
+    err = capsys.readouterr().err
+    assert flag in err and "> 0" in err, err
+
+
+def test_the_health_probe_reads_its_endpoints_without_the_heavy_libraries() -> None:
+    # Every container runs the probe every few seconds: it must not pay for numpy, the
+    # assignment table or cryptography (about 0.9 s of CPU a probe before, 0.3 s after).
+    code = (
+        "import sys\n"
+        "from aatc.nodes.endpoints import read_endpoints\n"
+        "routers, security = read_endpoints('deploy/cluster.compose.json5')\n"
+        "assert routers and all(r.startswith('tls/') for r in routers), routers\n"
+        "assert security is not None\n"
+        "loaded = sorted({'numpy', 'cryptography', 'shapely', 'aatc.geo'} & set(sys.modules))\n"
+        "assert not loaded, loaded\n"
+    )
+    root = Path(__file__).resolve().parents[2]
+    res = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=ENV, cwd=root
+    )
+    assert res.returncode == 0, res.stderr

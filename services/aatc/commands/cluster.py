@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 from typing import Any
@@ -94,6 +95,10 @@ def add_drill(d: argparse.ArgumentParser) -> None:
     d.add_argument("--scenario", help=f"scenario to fly (default {DRILL_SCENARIO} of a checkout)")
     d.add_argument("--logs", default="out/drill")
     d.add_argument("--json", help="write the drill report here too")
+    d.add_argument(
+        "--after-fault-s", type=float, metavar="S",
+        help="end the flight S simulated seconds after the fault (default: fly it all)",
+    )  # fmt: skip
     d.set_defaults(func=_cmd_drill)
 
 
@@ -289,21 +294,25 @@ def _cmd_probe(args: argparse.Namespace) -> int:
     import zenoh
 
     from aatc.config import endpoint_parts, zenoh_config, zenoh_reason
+    from aatc.nodes.endpoints import read_endpoints, router_name
     from aatc.wire import keys
 
-    cfg = _load(args.config)
+    # Only the routers and the security of the config (not the whole cluster config):
+    # the probe runs every few seconds in every container.
+    with map_errors():
+        routers, security = read_endpoints(args.config)
     if args.role == "router":
-        if not args.node.isdigit() or int(args.node) >= len(cfg.routers):
-            print(f"probe: router index {args.node!r}: the config lists {len(cfg.routers)}")
+        if not args.node.isdigit() or int(args.node) >= len(routers):
+            print(f"probe: router index {args.node!r}: the config lists {len(routers)}")
             return 2
         # Inside the router's container its endpoint's port is listened on locally.
         index = int(args.node)
-        proto, rest = endpoint_parts(cfg.routers[index])
+        proto, rest = endpoint_parts(routers[index])
         port = rest.rsplit(":", 1)[-1]
         connect, key = [f"{proto}/127.0.0.1:{port}"], keys.ASSIGN_TABLE
-        role, name = "router", cfg.router_name(index)
+        role, name = "router", router_name(index)
     else:
-        connect = list(cfg.routers)
+        connect = list(routers)
         key = {
             "frontend": keys.alive_fe(args.node),
             "planner": keys.alive_planner(args.node),
@@ -312,7 +321,7 @@ def _cmd_probe(args: argparse.Namespace) -> int:
         role, name = args.role, args.node
     try:
         # The probe runs in the node's own container: with the node's own identity.
-        extra = cfg.security.client_extra(role, name) if cfg.security else None
+        extra = security.client_extra(role, name) if security else None
         with zenoh.open(zenoh_config("client", connect=connect, extra=extra)) as session:
             get = session.get if args.role == "router" else session.liveliness().get
             ok = any(r.ok is not None for r in get(key, timeout=args.timeout))
@@ -329,12 +338,17 @@ def _cmd_drill(args: argparse.Namespace) -> int:
 
     if args.name not in DRILLS:
         raise UserError(f"unknown drill {args.name!r}; drills: {', '.join(sorted(DRILLS))}")
+    after = args.after_fault_s
+    if after is not None and not (math.isfinite(after) and after > 0):
+        raise UserError(f"--after-fault-s: want a number of seconds > 0, got {after:g}")
     config = str(checkout_path(args.config, LOCAL_CLUSTER, "--config"))
     scenario = str(checkout_path(args.scenario, DRILL_SCENARIO, "--scenario"))
     from aatc.progress import Progress
 
     with map_errors(), Progress(f"aatc cluster drill {args.name}") as bar:
-        report = run_drill(args.name, config, scenario, args.logs, progress=bar)
+        report = run_drill(
+            args.name, config, scenario, args.logs, progress=bar, after_fault_s=after
+        )
     print(format_report(report))
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import math
 import statistics
 import sys
 import time
@@ -38,6 +39,11 @@ def add_run(run: argparse.ArgumentParser) -> None:
     run.add_argument("--constants", help="APF constants JSON (default: built-in)")
     run.add_argument("--quiet", action="store_true", help="print only the summary lines")
     add_service_arguments(run, "over Zenoh against an embedded dev node")
+    run.add_argument(
+        "--command-deadline-s", type=float, default=None, metavar="S",
+        help="over Zenoh: how long a drone waits for its command after a tick before it "
+        "counts as missed (default: one tick, 1 s; a busy machine's checks may give more)",
+    )  # fmt: skip
     run.set_defaults(func=_cmd_run)
 
 
@@ -131,6 +137,9 @@ def _flyer(
     args: argparse.Namespace, constants: Any, stack: contextlib.ExitStack
 ) -> Callable[[Any], Any]:
     """How ``aatc run`` flies each scenario: in process, or over Zenoh (embedded or --connect)."""
+    wait_s = args.command_deadline_s
+    if wait_s is not None and not (math.isfinite(wait_s) and wait_s > 0):
+        raise UserError(f"--command-deadline-s: want a number of seconds > 0, got {wait_s:g}")
     service = open_service(args, stack)
     print(f"service: {service.where}")
     if service.inproc:
@@ -139,14 +148,18 @@ def _flyer(
         return lambda sc: fly_inproc(sc, constants=constants, env=environment(sc))
 
     from aatc.client.core import ServiceError
-    from aatc.harness.lockstep import fly_zenoh
+    from aatc.harness.lockstep import COMMAND_DEADLINE_S, fly_zenoh
 
     endpoints = service.endpoints or []
+    deadline_s = COMMAND_DEADLINE_S if args.command_deadline_s is None else args.command_deadline_s
 
     def fly(sc: Any) -> Any:
         try:
             with map_errors(also=OVER_ZENOH):
-                return fly_zenoh(sc, endpoints, constants, config_file=service.config_file)
+                return fly_zenoh(
+                    sc, endpoints, constants, command_deadline_s=deadline_s,
+                    config_file=service.config_file,
+                )  # fmt: skip
         except ServiceError as exc:
             raise UserError(
                 f"scenario {sc.name!r}: the service refused it: {exc.message}"

@@ -39,11 +39,27 @@ from aatc.wire import keys
 from aatc.wire.cluster import CommandBatchMsg
 from aatc.wire.messages import WireError
 
-__all__ = ["DRILLS", "FAULT_TICK", "Drill", "fly_with_fault", "format_report", "run_drill"]
+__all__ = [
+    "DRILLS",
+    "FAULT_TICK",
+    "SHORT_AFTER_FAULT_S",
+    "Drill",
+    "fly_with_fault",
+    "format_report",
+    "run_drill",
+]
 
 #: The fault happens once this many ticks have been commanded.
 FAULT_TICK = 40.0
 STOP_S = 5.0
+#: A short drill flies this many simulated seconds after its fault is done (and a
+#: restarted member is back), then ends the flight: long enough for detection, the
+#: takeover, the first commands at the new term and a minute of normal service, without
+#: flying the rest of a long scenario whose outcome the fault no longer touches.  The
+#: tests use it; ``aatc cluster drill`` flies the whole scenario unless told otherwise.
+SHORT_AFTER_FAULT_S = 60.0
+#: How long a drill waits for a restarted member's token before it ends the flight.
+REJOIN_WAIT_S = 60.0
 
 
 @dataclass(frozen=True)
@@ -136,9 +152,12 @@ def run_drill(
     scenario_path: str,
     logs: str | os.PathLike[str] | None = None,
     progress: Progress | None = None,
+    after_fault_s: float | None = None,
 ) -> dict[str, Any]:
     """Start the cluster of ``config_path``, fly ``scenario_path`` with the fault ``name``
-    and stop it; ``progress`` is told of the start and of the ticks commanded."""
+    and stop it; ``progress`` is told of the start and of the ticks commanded.
+    ``after_fault_s``: end the flight that many simulated seconds after the fault (None:
+    fly the whole scenario)."""
     drill = DRILLS[name]
     logs = Path(logs or tempfile.mkdtemp(prefix=f"aatc-drill-{name}-"))
     launcher = ClusterLauncher(config_path, logs)
@@ -156,12 +175,13 @@ def run_drill(
     routes = _RouteStream(routers, scenario, op_file) if name == "kill-planner" else None
     watcher = _Watcher(routers, launcher.config.operator_config())
     fault: dict[str, Any] = {}
+    until = _FlightEnd()
     try:
         result: dict[str, Any] = {}
 
         def fly() -> None:
             try:
-                result["run"] = fly_zenoh(scenario, routers, config_file=op_file)
+                result["run"] = fly_zenoh(scenario, routers, config_file=op_file, stop=until)
             except Exception as exc:  # reported, not raised from a thread
                 result["error"] = f"{type(exc).__name__}: {exc}"
 
@@ -177,6 +197,10 @@ def run_drill(
             time.sleep(0.02)
         if flight.is_alive():
             fault = _do_fault(name, launcher, watcher, routes)
+            if "restarted_s" in fault:
+                _wait_for_rejoin(watcher, fault, flight)
+            if after_fault_s is not None:
+                until.after(watcher.last_tick(), after_fault_s)
         while flight.is_alive():
             show(f"{name} done, flying on")
             flight.join(0.2)
@@ -202,6 +226,7 @@ def fly_with_fault(
     action: Callable[[dict[str, Any]], None],
     logs: str = "-",
     config_file: str | None = None,
+    after_fault_s: float | None = None,
 ) -> dict[str, Any]:
     """A drill against a cluster someone else runs (e.g. containers: ``tests/compose``).
 
@@ -211,19 +236,21 @@ def fly_with_fault(
     (from the live tokens); the action does the fault (``docker kill`` ...),
     sets ``fault["target"]`` and returns.  The report is ``run_drill``'s.
     ``config_file``: the Zenoh config of both sessions (an operator's identity on a
-    secured cluster).
+    secured cluster).  ``after_fault_s``: as ``run_drill``'s, counted from the action's
+    return.
     """
     scenario = load_scenario(scenario_path)
     watcher = _Watcher(
         endpoints, zenoh_config("client", connect=endpoints, config_file=config_file)
     )
     fault: dict[str, Any] = {}
+    until = _FlightEnd()
     try:
         result: dict[str, Any] = {}
 
         def fly() -> None:
             try:
-                result["run"] = fly_zenoh(scenario, endpoints, config_file=config_file)
+                result["run"] = fly_zenoh(scenario, endpoints, config_file=config_file, stop=until)
             except Exception as exc:  # reported, not raised from a thread
                 result["error"] = f"{type(exc).__name__}: {exc}"
 
@@ -237,12 +264,43 @@ def fly_with_fault(
             fault.update(area=area, at_tick=watcher.last_tick(), wall_s=watcher.now())
             fault.update(active=roles.get("active", ""), backup=roles.get("backup", ""))
             action(fault)
+            if after_fault_s is not None:
+                until.after(watcher.last_tick(), after_fault_s)
         flight.join()
         if "error" in result:
             raise RuntimeError(f"drill {name}: the bench failed: {result['error']}")
         return _report(name, drill, scenario_path, result["run"], fault, watcher, Path(logs))
     finally:
         watcher.close()
+
+
+class _FlightEnd:
+    """When a drill's flight ends: ``fly_zenoh``'s ``stop``, set from the drill's thread."""
+
+    def __init__(self) -> None:
+        self._end_t = float("inf")
+
+    def after(self, tick_t: float, after_s: float) -> None:
+        self._end_t = tick_t + after_s
+
+    def __call__(self, t: float) -> bool:
+        return t >= self._end_t
+
+
+def _wait_for_rejoin(watcher: _Watcher, fault: dict[str, Any], flight: threading.Thread) -> None:
+    """Until the restarted member's token is seen (or ``REJOIN_WAIT_S``), while the flight
+    goes on: a short drill must not end before the rejoin it checks has happened."""
+    deadline = time.monotonic() + REJOIN_WAIT_S
+    while flight.is_alive() and time.monotonic() < deadline:
+        with watcher.lock:
+            back = any(
+                kind == "PUT" and w >= fault["restarted_s"]
+                and (parsed := keys.parse_alive_area(key)) and parsed[1] == fault["target"]
+                for w, kind, key in watcher.alive_events
+            )  # fmt: skip
+        if back:
+            return
+        time.sleep(0.1)
 
 
 def _do_fault(

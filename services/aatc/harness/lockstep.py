@@ -14,12 +14,12 @@ contract (its last command for ``LINK_LOSS_HOLD_S``, then hover).
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
 
-from aatc.bench.sim import BenchConfig, ScenarioRun, run_scenario
+from aatc.bench.sim import BenchConfig, ScenarioRun, open_bench, run_scenario
 from aatc.client.core import QUERY_TIMEOUT_S, Client, ServiceError, ServiceUnavailableError
 from aatc.constants import TICK_S
 from aatc.reactive.constants import APFConstants, ConstantsBook
@@ -130,8 +130,19 @@ def fly_zenoh(
     config: BenchConfig | None = None,
     command_deadline_s: float = COMMAND_DEADLINE_S,
     config_file: str | None = None,
+    stop: Callable[[float], bool] | None = None,
 ) -> ScenarioRun:
-    """Fly ``scenario`` against the service reachable at ``endpoints``, lockstep."""
+    """Fly ``scenario`` against the service reachable at ``endpoints``, lockstep.
+
+    ``stop(t)``, asked after each tick ``t``: True ends the flight there (the drones
+    still flying count as timed out), as a drill does once it has seen enough after its
+    fault; None flies the scenario to its end."""
     with Client(endpoints, config_file) as client:
         link = LockstepLink(client, scenario, constants, command_deadline_s)
-        return run_scenario(scenario, link, config)
+        if stop is None:
+            return run_scenario(scenario, link, config)
+        bench = open_bench(scenario, link, config)
+        bench.start()
+        while bench.step() and not stop(bench.t):
+            pass
+        return bench.finish()

@@ -35,7 +35,7 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -44,9 +44,9 @@ import zenoh
 
 from aatc.config import ConfigError, merge_maps, read_json5, zenoh_config
 from aatc.geo.areas import AssignmentError, AssignmentTable
+from aatc.nodes.endpoints import names_of, parse_endpoints, router_name
 from aatc.progress import Progress
 from aatc.security.runtime import ClusterSecurity
-from aatc.security.zconfig import tls_endpoint
 from aatc.wire import keys
 
 __all__ = [
@@ -79,7 +79,7 @@ class ClusterConfig:
 
     def router_name(self, index: int) -> str:
         """Router ``index``'s name: its identity, log and process name."""
-        return f"router-{index + 1}"
+        return router_name(index)
 
     def backend_names(self) -> list[str]:
         """Every area member's name, as the launcher and compose name them."""
@@ -133,17 +133,10 @@ class ClusterConfig:
             if key not in doc:
                 raise ConfigError(f"{where}: missing {key}")
 
-        def names(key: str, default: Sequence[str]) -> tuple[str, ...]:
-            v = doc.get(key, list(default))
-            if not isinstance(v, list) or not all(isinstance(x, str) and x for x in v):
-                raise ConfigError(f"{where}: {key} must be a list of non-empty strings")
-            if len(set(v)) != len(v):
-                raise ConfigError(f"{where}: {key} lists a name twice")
-            return tuple(v)
+        def names(key: str, default: tuple[str, ...]) -> tuple[str, ...]:
+            return names_of(doc, key, default, where)
 
-        routers = names("routers", ())
-        if not routers:
-            raise ConfigError(f"{where}: routers must list at least one endpoint")
+        routers, security = parse_endpoints(doc, where, base_dir)
         lease = doc.get("lease_ms", 500)
         if not isinstance(lease, int) or isinstance(lease, bool) or not 100 <= lease <= 60_000:
             raise ConfigError(f"{where}: lease_ms must be a whole number 100..60000, got {lease!r}")
@@ -156,19 +149,6 @@ class ClusterConfig:
         store = doc.get("store")
         if store is not None and (not isinstance(store, str) or not store):
             raise ConfigError(f"{where}: store must be a directory path, got {store!r}")
-        security = _security(doc.get("security"), where, base_dir)
-        if security is not None:
-            try:
-                routers = tuple(tls_endpoint(r) for r in routers)
-            except ValueError as exc:
-                raise ConfigError(f"{where}: routers: {exc}") from None
-        else:
-            bad = [r for r in routers if r.startswith("tls/")]
-            if bad:
-                raise ConfigError(
-                    f"{where}: routers {', '.join(bad)} are tls/ but the config has no "
-                    "security: {certs: DIR} (aatc certs makes DIR)"
-                )
         return cls(
             where,
             routers,
@@ -179,20 +159,6 @@ class ClusterConfig:
             store,
             security,
         )
-
-
-def _security(value: Any, where: str, base_dir: Path | None) -> ClusterSecurity | None:
-    if value is None:
-        return None
-    if not isinstance(value, Mapping) or set(value) != {"certs"}:
-        raise ConfigError(f"{where}: security must be {{certs: DIR}}, got {value!r}")
-    certs = value["certs"]
-    if not isinstance(certs, str) or not certs:
-        raise ConfigError(f"{where}: security.certs must be a directory path, got {certs!r}")
-    path = Path(certs)
-    if not path.is_absolute():
-        path = (base_dir or Path.cwd()) / path
-    return ClusterSecurity(path.resolve())
 
 
 def member_extra(lease_ms: int) -> dict[str, Any]:

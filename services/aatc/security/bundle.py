@@ -22,12 +22,14 @@ import os
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path, PurePath
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from aatc.security import certs
 from aatc.security.acl import build_acl
 from aatc.security.identities import Deployment, Identity, IdentityError
 from aatc.security.zconfig import BundlePaths, client_config, embedded, router_config
+
+if TYPE_CHECKING:
+    from aatc.security import certs
 
 __all__ = ["BundleError", "BundleReport", "load_acl", "load_manifest", "write_bundle"]
 
@@ -77,6 +79,8 @@ def load_acl(paths: BundlePaths) -> dict[str, Any]:
 
 
 def _authority(paths: BundlePaths) -> tuple[certs.Authority, bool]:
+    from aatc.security import certs  # cryptography: only where keys are made or read
+
     key, cert = Path(paths.ca_key), Path(paths.ca_cert)
     if key.exists() and cert.exists():
         try:
@@ -93,6 +97,8 @@ def _authority(paths: BundlePaths) -> tuple[certs.Authority, bool]:
 
 
 def _check_leaf(ca: certs.Authority, ident: Identity, key_path: Path, cert_path: Path) -> None:
+    from aatc.security import certs  # cryptography: only where keys are made or read
+
     try:
         key, cert = certs.load_key(key_path), certs.load_cert(cert_path)
     except certs.CertError as exc:
@@ -126,6 +132,8 @@ def write_bundle(
     ``embed``: the Zenoh configs hold the CA, certificate and key inline (base64), so
     they work wherever they are copied (written 0600, like the keys).
     """
+    from aatc.security import certs  # cryptography: only where keys are made or read
+
     root = Path(out)
     root.mkdir(parents=True, exist_ok=True)
     os.chmod(root, 0o700)
