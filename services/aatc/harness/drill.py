@@ -175,18 +175,8 @@ def run_drill(
     routes = _RouteStream(routers, scenario, op_file) if name == "kill-planner" else None
     watcher = _Watcher(routers, launcher.config.operator_config())
     fault: dict[str, Any] = {}
-    until = _FlightEnd()
     try:
-        result: dict[str, Any] = {}
-
-        def fly() -> None:
-            try:
-                result["run"] = fly_zenoh(scenario, routers, config_file=op_file, stop=until)
-            except Exception as exc:  # reported, not raised from a thread
-                result["error"] = f"{type(exc).__name__}: {exc}"
-
-        flight = threading.Thread(target=fly, name="drill-bench", daemon=True)
-        flight.start()
+        flight = _Flight(scenario, routers, op_file)
 
         def show(what: str) -> None:
             if progress is not None:
@@ -200,7 +190,7 @@ def run_drill(
             if "restarted_s" in fault:
                 _wait_for_rejoin(watcher, fault, flight)
             if after_fault_s is not None:
-                until.after(watcher.last_tick(), after_fault_s)
+                flight.end_after(watcher.last_tick(), after_fault_s)
         while flight.is_alive():
             show(f"{name} done, flying on")
             flight.join(0.2)
@@ -208,9 +198,7 @@ def run_drill(
             progress.close()
         if routes is not None:
             fault["routes"] = routes.stop()
-        if "error" in result:
-            raise RuntimeError(f"drill {name}: the bench failed: {result['error']}")
-        return _report(name, drill, scenario_path, result["run"], fault, watcher, logs)
+        return _report(name, drill, scenario_path, flight.run(name), fault, watcher, logs)
     finally:
         if routes is not None and not routes.stopped:
             routes.stop()
@@ -244,18 +232,8 @@ def fly_with_fault(
         endpoints, zenoh_config("client", connect=endpoints, config_file=config_file)
     )
     fault: dict[str, Any] = {}
-    until = _FlightEnd()
     try:
-        result: dict[str, Any] = {}
-
-        def fly() -> None:
-            try:
-                result["run"] = fly_zenoh(scenario, endpoints, config_file=config_file, stop=until)
-            except Exception as exc:  # reported, not raised from a thread
-                result["error"] = f"{type(exc).__name__}: {exc}"
-
-        flight = threading.Thread(target=fly, name="drill-bench", daemon=True)
-        flight.start()
+        flight = _Flight(scenario, endpoints, config_file)
         while flight.is_alive() and watcher.last_tick() < FAULT_TICK:
             time.sleep(0.02)
         if flight.is_alive():
@@ -265,29 +243,51 @@ def fly_with_fault(
             fault.update(active=roles.get("active", ""), backup=roles.get("backup", ""))
             action(fault)
             if after_fault_s is not None:
-                until.after(watcher.last_tick(), after_fault_s)
+                flight.end_after(watcher.last_tick(), after_fault_s)
         flight.join()
-        if "error" in result:
-            raise RuntimeError(f"drill {name}: the bench failed: {result['error']}")
-        return _report(name, drill, scenario_path, result["run"], fault, watcher, Path(logs))
+        return _report(name, drill, scenario_path, flight.run(name), fault, watcher, Path(logs))
     finally:
         watcher.close()
 
 
-class _FlightEnd:
-    """When a drill's flight ends: ``fly_zenoh``'s ``stop``, set from the drill's thread."""
+class _Flight:
+    """The drill's lockstep flight, in a thread of its own while the drill does its fault."""
 
-    def __init__(self) -> None:
+    def __init__(self, scenario: Any, endpoints: list[str], config_file: str | None) -> None:
         self._end_t = float("inf")
+        self._result: dict[str, Any] = {}
+        self._thread = threading.Thread(
+            target=self._fly, args=(scenario, endpoints, config_file), name="drill-bench",
+            daemon=True,
+        )  # fmt: skip
+        self._thread.start()
 
-    def after(self, tick_t: float, after_s: float) -> None:
+    def _fly(self, scenario: Any, endpoints: list[str], config_file: str | None) -> None:
+        try:
+            self._result["run"] = fly_zenoh(
+                scenario, endpoints, config_file=config_file, stop=lambda t: t >= self._end_t
+            )
+        except Exception as exc:  # reported by run(), not raised from a thread
+            self._result["error"] = f"{type(exc).__name__}: {exc}"
+
+    def end_after(self, tick_t: float, after_s: float) -> None:
+        """End the flight ``after_s`` simulated seconds after tick ``tick_t``."""
         self._end_t = tick_t + after_s
 
-    def __call__(self, t: float) -> bool:
-        return t >= self._end_t
+    def is_alive(self) -> bool:
+        return self._thread.is_alive()
+
+    def join(self, timeout_s: float | None = None) -> None:
+        self._thread.join(timeout_s)
+
+    def run(self, drill: str) -> Any:
+        """The flown ``ScenarioRun`` (after ``join``); the bench's failure raised."""
+        if "error" in self._result:
+            raise RuntimeError(f"drill {drill}: the bench failed: {self._result['error']}")
+        return self._result["run"]
 
 
-def _wait_for_rejoin(watcher: _Watcher, fault: dict[str, Any], flight: threading.Thread) -> None:
+def _wait_for_rejoin(watcher: _Watcher, fault: dict[str, Any], flight: _Flight) -> None:
     """Until the restarted member's token is seen (or ``REJOIN_WAIT_S``), while the flight
     goes on: a short drill must not end before the rejoin it checks has happened."""
     deadline = time.monotonic() + REJOIN_WAIT_S

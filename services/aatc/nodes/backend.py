@@ -40,6 +40,7 @@ import zenoh
 
 from aatc.constants import TICK_S
 from aatc.geo.areas import AssignmentTable
+from aatc.nodes.live_manned import take_live_manned
 from aatc.reactive.constants import ConstantsBook, ConstantsError
 from aatc.scenario.io import ScenarioError, parse_scenario
 from aatc.service.area import Area, DroneStatus
@@ -56,7 +57,7 @@ from aatc.wire.cluster import (
     MemberReply,
     SnapshotReply,
 )
-from aatc.wire.live_manned import LIVE_MANNED, decode_live
+from aatc.wire.live_manned import LIVE_MANNED
 from aatc.wire.messages import (
     EnvReply,
     EnvRequest,
@@ -446,18 +447,9 @@ class AreaMember:
 
     def _on_live_manned(self, payload: bytes) -> None:
         """Live manned positions: kept by the area (real-time clock) as obstacles."""
-        try:
-            _src, reports = decode_live(payload)
-        except WireError as exc:
-            self.drops[f"live_manned_{exc.code}"] += 1
-            log.warning("area %s: live manned message dropped: %s", self.area, exc.message)
-            return
-        core = self._area_core
-        if core is None or core.live_manned is None:
-            self.drops["live_manned_unused"] += 1
-            return
-        core.live_manned.update(reports)
-        self.served["live_manned"] += len(reports)
+        bad = take_live_manned(self._area_core, payload, self.drops, self.served)
+        if bad is not None:
+            log.warning("area %s: live manned message dropped: %s", self.area, bad.message)
 
     def _on_register(self, payload: bytes) -> bytes:
         area = self._need()

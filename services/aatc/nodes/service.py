@@ -47,6 +47,7 @@ import zenoh
 
 from aatc.constants import MAX_ACCEL_MPS2, MAX_SPEED_MPS, TICK_S
 from aatc.nodes.gate import TelemetryGate
+from aatc.nodes.live_manned import take_live_manned
 from aatc.reactive.constants import ConstantsBook, ConstantsError
 from aatc.scenario.io import ScenarioError, parse_scenario
 from aatc.service.area import Area
@@ -55,7 +56,7 @@ from aatc.service.live_manned import LiveManned
 from aatc.service.types import CommandBatch, Registration, TelemetryBatch
 from aatc.wire import keys
 from aatc.wire.guard import DroneGuard, DropLog
-from aatc.wire.live_manned import LIVE_MANNED, decode_live
+from aatc.wire.live_manned import LIVE_MANNED
 from aatc.wire.messages import (
     ClockTick,
     EnvReply,
@@ -450,18 +451,9 @@ class ServiceNode:
 
     def _on_live_manned(self, payload: bytes) -> None:
         """Live manned positions: kept by the area (real-time clock) as obstacles."""
-        try:
-            _src, reports = decode_live(payload)
-        except WireError as exc:
-            self.drops[f"live_manned_{exc.code}"] += 1
-            self._log_bad("live manned message dropped", exc, self.drops[f"live_manned_{exc.code}"])
-            return
-        area = self._area
-        if area is None or area.live_manned is None:
-            self.drops["live_manned_unused"] += 1
-            return
-        area.live_manned.update(reports)
-        self.served["live_manned"] += len(reports)
+        bad = take_live_manned(self._area, payload, self.drops, self.served)
+        if bad is not None:
+            self._log_bad("live manned message dropped", bad, self.drops[f"live_manned_{bad.code}"])
 
     # --- registration -----------------------------------------------------------------
 
