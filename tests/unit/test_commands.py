@@ -96,6 +96,14 @@ def test_aliases_leave_other_command_lines_alone() -> None:
     assert resolve_aliases([]) == []
 
 
+def test_the_cluster_actions_old_order_with_options_first_still_parses() -> None:
+    old = ["cluster", "--config", "c.json5", "--logs", "L", "status"]
+    assert resolve_aliases(old) == ["cluster", "status", "--config", "c.json5", "--logs", "L"]
+    args = build_parser(resolve_aliases(old)).parse_args(resolve_aliases(old))
+    assert (args.config, args.logs) == ("c.json5", "L")
+    assert args.func is build_parser(["cluster", "status"]).parse_args(["cluster", "status"]).func
+
+
 def test_version(capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(SystemExit) as stop:
         main(["--version"])

@@ -185,9 +185,18 @@ ALIASES: dict[tuple[str, ...], tuple[str, ...]] = {
 }
 
 
+#: ``aatc cluster`` took its action as a positional argument once, so its options could
+#: come first (``aatc cluster --config X up``); the action is a sub-command now.
+_CLUSTER_ACTIONS = ("up", "down", "status")
+
+
 def resolve_aliases(argv: Sequence[str]) -> list[str]:
     """``argv`` in today's spelling: an old command's words replaced by the new ones."""
     args = list(argv)
+    if args[:1] == ["cluster"] and len(args) > 2 and args[1].startswith("-"):
+        at = next((i for i, a in enumerate(args) if a in _CLUSTER_ACTIONS), None)
+        if at is not None:
+            return ["cluster", args[at], *args[1:at], *args[at + 1 :]]
     for old in sorted(ALIASES, key=len, reverse=True):
         if tuple(args[: len(old)]) == old:
             return [*ALIASES[old], *args[len(old) :]]
