@@ -30,8 +30,13 @@ format: $(STAMP)
 # TEST_WORKERS processes, then the tests that judge wall-clock deadlines under load of
 # their own, alone.  The planners' numba kernels are compiled first, once, so the workers
 # load them from the cache instead of each compiling them at the same time.
+# Where Docker answers, the image the compose tests use is built first, while nothing
+# else runs (3 minutes cold; seconds once built): built by the compose tests themselves
+# it took four times as long beside the other workers and held up the whole pass.  A
+# failed build here is not fatal: the compose tests build again and report what fails.
 TEST_WORKERS ?= 3
 test: lint
+	@if docker info >/dev/null 2>&1; then $(MAKE) --no-print-directory images || true; fi
 	$(BIN)/python -m aatc.planning.warmup
 	$(BIN)/python -m pytest tests -q -n $(TEST_WORKERS) --dist loadgroup -m "not serial" --durations=25
 	$(BIN)/python -m pytest tests -q -m serial --durations=10

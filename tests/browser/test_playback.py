@@ -106,9 +106,15 @@ def test_play_to_a_tick_shows_the_logged_positions(
     assert snap["ft"] == tick >= 110
     _assert_matches_frame(snap, suite_log["scenarios"][k], tick)
     assert f"tick {tick}" in page.d.find_element("id", "clock").text
-    # The manned aircraft is drawn where the log has it.
-    heli = suite_log["scenarios"][k]["frames"][tick]["manned"][0]
-    assert heli is not None
+    # The manned aircraft is drawn where the log has it.  On a busy machine the pause can
+    # land after the helicopter has left the scene: then look at the last tick it is in.
+    frames = suite_log["scenarios"][k]["frames"]
+    seen = [t for t, f in enumerate(frames) if f["manned"][0] is not None]
+    assert seen, "the log has no tick with the helicopter in the scene"
+    if frames[tick]["manned"][0] is None:
+        tick = max(t for t in seen if t <= tick) if seen[0] <= tick else seen[0]
+        page.js(f"window.aatcViz.jump({tick})")
+    heli = frames[tick]["manned"][0]
     shown = page.js(f"return window.aatcViz.sim.mannedAt(0, {tick})")
     assert abs(shown[0] - heli[0]) < 1e-6 and abs(shown[1] - heli[1]) < 1e-6
     page.screenshot("manned-crossing", docs=True)

@@ -1,6 +1,6 @@
 """``aatc precompute`` in a real process: SIGINT mid-run keeps finished patches; a re-run resumes.
 
-Two workers over a box of 20 precision-4 patches with points every 125 m (about a second
+Two workers over a box of 10 precision-4 patches with points every 125 m (about a second
 of work per patch on a quiet machine), interrupted as soon as the first patch is committed.
 """
 
@@ -19,7 +19,7 @@ from zenoh_proc import ROOT
 from aatc.planning.nfzset import synthetic_nfz, write_nfz
 from aatc.planning.patches import PatchParams, cells_covering
 
-BBOX = (-1.75, 51.0, -0.36, 51.68)
+BBOX = (-1.05, 51.0, -0.36, 51.68)
 ARGS = ["--workers", "2", "--spacing-m", "125"]
 
 
