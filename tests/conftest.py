@@ -33,9 +33,10 @@ def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo):  # type
 #   The two compose modules share a group because they bring up the same compose project
 #   on the same host ports.
 # - SERIAL: tests that measure service under real time with their own load (floods, the
-#   load test, live sessions at 1 Hz, the real-time clock) judge wall-clock deadlines; on a
-#   2-core machine they run in a second pass of their own, with nothing beside them, so a
-#   miss means the code missed and not that a neighbour took the CPU.
+#   load test, live sessions at 1 Hz, the real-time clock, the failover drills) judge
+#   wall-clock deadlines; on a 2-core machine they run in a second pass of their own,
+#   with nothing beside them, so a miss means the code missed and not that a neighbour
+#   took the CPU.
 GROUPS: dict[str, str] = {
     "tests/browser/test_playback.py": "browser",
     "tests/browser/test_viz_bench.py": "browser",
@@ -59,6 +60,11 @@ SERIAL: tuple[str, ...] = (
     "tests/integration/test_live_ws.py",
     "tests/integration/test_loadtest.py",
     "tests/cluster/test_cluster.py::test_the_real_time_clock_answers_each_report",
+    # The failover drills judge each drone's commands against the one-tick deadline;
+    # beside the other workers (a local cluster's 14 processes next to ten containers)
+    # ticks before the fault ran late in a clean-clone run: they run alone.
+    "tests/cluster/test_cluster.py::test_failover_drill",
+    "tests/compose/test_compose.py::test_drill_",
 )
 
 
