@@ -38,8 +38,8 @@ TEST_WORKERS ?= 3
 test: lint
 	@if docker info >/dev/null 2>&1; then $(MAKE) --no-print-directory images || true; fi
 	$(BIN)/python -m aatc.planning.warmup
-	$(BIN)/python -m pytest tests -q -n $(TEST_WORKERS) --dist loadgroup -m "not serial" --durations=25
-	$(BIN)/python -m pytest tests -q -m serial --durations=10
+	$(BIN)/python -m pytest tests -q -n $(TEST_WORKERS) --dist loadgroup -m "not serial" --durations=80
+	$(BIN)/python -m pytest tests -q -m serial --durations=40
 
 test-fast: $(STAMP)
 	$(BIN)/python -m pytest tests/unit -q -x -n 2

@@ -124,8 +124,15 @@ def test_two_browsers_watch_one_hijack_steer_release_and_nobody_is_hurt(
 
     # B sees it hijacked, and by whom; its path leaves its route.
     b.wait(f"window.aatcViz.sim.statusOf({i}, window.aatcViz.sim.T - 1) === 'hijacked'")
-    # Turning round takes a few seconds (2 m/s² at most): give it 24 ticks.
-    b.wait(f"window.aatcViz.sim.T >= {f0 + 24}")
+    # Turning round takes a few seconds (2 m/s² at most), and the steering starts when
+    # the page's first steer message is flown, not when the hold is granted: wait until
+    # the drone flies north-west at full speed, then 8 ticks more (40 m at 5 m/s).
+    nw = (
+        f"(v => v[0] < -2.0 && v[1] > 2.0 && Math.abs(Math.hypot(v[0], v[1]) - 5.0) < 0.3)"
+        f"(window.aatcViz.sim.droneVel({i}, window.aatcViz.sim.T - 1))"
+    )
+    f_nw = b.wait(f"{nw} && window.aatcViz.sim.T")
+    b.wait(f"window.aatcViz.sim.T >= {f_nw + 8}")
     b.js(f"window.aatcViz.select({{kind: 'drone', index: {i}}})")
     details = b.d.find_element("id", "details").text
     assert f"by {me_a}" in details and "hijacked" in details
