@@ -24,8 +24,15 @@ SEPARATION_M = 10.0
 TICK_S = 1.0
 #: Reference cell size of the global-layer grid.
 CELL_SIZE_M = 10.0
-#: Largest global-layer area the grid must hold: 40 km x 40 km.
+#: Largest global-layer area the grid must hold: 40 km x 40 km.  A scenario's drone
+#: waypoints fit in a square of this side round its reference point, as in 2017, unless the
+#: scenario is for a region (``settings.region``).
 MAX_AREA_SIDE_M = 40_000.0
+#: Largest square a region scenario (``settings.region: true``) may span round its reference
+#: point.  Its one UTM frame (the zone of that point) then keeps a scale error below about
+#: 0.2 % and lng/lat round trips within centimetres at mid-latitudes; the report says how
+#: much the frame distorts over each scenario (``frame.max_scale_distortion``).
+MAX_REGION_SIDE_M = 400_000.0
 #: The drone's link-loss contract: with no command for this long it stops
 #: using the last one and hovers.  The service dead-reckons silent drones by
 #: the same rule, so both sides agree on where a silent drone can be.

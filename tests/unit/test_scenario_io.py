@@ -468,6 +468,43 @@ def test_waypoint_30_km_out() -> None:
     assert "10.0 km outside" in issues[0].message
 
 
+def test_a_region_scenario_may_go_beyond_40_km_and_round_trips() -> None:
+    data = valid()
+    data["drones"][0]["waypoints"][0] = wp(-300, 0)
+    data["drones"][0]["waypoints"][2] = wp(300, 0)
+    # Without the key the 40 km square holds, and the message says how to lift it.
+    issue = issues_of(data)[0]
+    assert issue.path == "drones[0].waypoints[0]"
+    assert "drone 'd1'" in issue.message and '"region": true' in issue.message
+    data["settings"]["region"] = True
+    s = parse_scenario(data)
+    assert s.settings.region
+    assert scenario_to_json(s)["settings"]["region"] is True
+    assert parse_scenario(scenario_to_json(s)) == s
+    # False is the default and is not written back.
+    data["settings"]["region"] = False
+    with pytest.raises(ScenarioError):
+        parse_scenario(data)
+    assert "region" not in scenario_to_json(parse_scenario(valid())).get("settings", {})
+
+
+def test_a_region_scenario_still_has_a_limit_and_the_flag_is_a_boolean() -> None:
+    data = valid()
+    data["settings"]["region"] = True
+    # 500 km north: the reference point moves half-way, and both ends are 50 km too far.
+    data["drones"][1]["waypoints"][1] = wp(0, 5000)
+    issues = issues_of(data)
+    assert "drones[1].waypoints[1]" in [i.path for i in issues]
+    issue = next(i for i in issues if i.path == "drones[1].waypoints[1]")
+    assert "drone 'd2'" in issue.message
+    assert "400 km x 400 km square a region scenario may span" in issue.message
+    data = valid()
+    data["settings"]["region"] = "yes"
+    issue = only_issue(data)
+    assert issue.path == "settings.region"
+    assert issue.message == 'must be true or false, got string "yes"'
+
+
 def test_rogue_target_out_of_the_area() -> None:
     data = valid()
     data["drones"][1]["actions"][0]["target"] = wp(0, 300)

@@ -11,7 +11,9 @@ Checks happen in two passes.  The first checks each part on its own (types,
 ranges, required and unknown keys, polygon validity).  The second, run only on
 the parts that passed the first, checks them against each other: unique uids,
 no drone start or goal inside a no-fly zone, and every drone waypoint inside
-the 40 km x 40 km square around the scenario's reference point.
+the 40 km x 40 km square around the scenario's reference point (a scenario for a
+region, ``settings.region: true``, may span up to ``MAX_REGION_SIDE_M`` instead; the
+region that serves it is checked when it is flown, ``aatc.planning.region``).
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ import shapely
 from shapely.geometry import Polygon
 from shapely.validation import explain_validity
 
-from aatc.constants import MAX_AREA_SIDE_M
+from aatc.constants import MAX_AREA_SIDE_M, MAX_REGION_SIDE_M
 from aatc.geo.bands import bands_meet, zone_bands
 from aatc.geo.frame import LocalFrame
 from aatc.reactive.constants import drone_class_problem
@@ -66,7 +68,14 @@ ACTION_KINDS = ("move", "silence")
 
 _TOP_KEYS = ("name", "timeLimit", "drones")
 _TOP_OPTIONAL = ("noFlyZones", "mannedAviation", "description", "settings")
-_SETTINGS_KEYS = ("cellSizeM", "nfzMarginM", "waypointRadiusM", "stuckTimeoutS", "planner")
+_SETTINGS_KEYS = (
+    "cellSizeM",
+    "nfzMarginM",
+    "waypointRadiusM",
+    "stuckTimeoutS",
+    "planner",
+    "region",
+)
 _DRONE_KEYS = ("uid", "startTime", "waypoints")
 _WAYPOINT_KEYS = ("lng", "lat", "alt")
 _MANNED_KEYS = ("startTime", "waypoints")
@@ -496,6 +505,12 @@ class _Parser:
                     f"must be one of {', '.join(map(repr, PLANNER_ALGORITHMS))}, "
                     f"got {_describe(planner)}",
                 )
+        if "region" in obj:
+            region = obj["region"]
+            if isinstance(region, bool):
+                vals["region"] = region
+            else:
+                self.add(_key(path, "region"), f"must be true or false, got {_describe(region)}")
         if len(self.issues) > n0:
             return None
         return ScenarioSettings(**vals)
@@ -696,7 +711,7 @@ class _Parser:
         self.check_uids(prefix, drone_items, manned_items)
         self.check_drones_vs_zones(prefix, drones, zones)
         if drones and all(d is not None for _, d in drones):
-            self.check_extent(prefix, [d for _, d in drones if d is not None])
+            self.check_extent(prefix, [d for _, d in drones if d is not None], settings.region)
 
         if self.issues:
             return None
@@ -774,31 +789,39 @@ class _Parser:
                         f"no-fly zone {label}",
                     )
 
-    def check_extent(self, prefix: str, drones: list[DroneSpec]) -> None:
+    def check_extent(self, prefix: str, drones: list[DroneSpec], region: bool = False) -> None:
+        """Every drone waypoint and ``move`` target within the square round the reference
+        point: 40 km a side, or ``MAX_REGION_SIDE_M`` for a region scenario."""
         ref = Scenario("", 1.0, tuple(drones)).reference_lnglat()
         frame = LocalFrame.around(*ref)
-        half = MAX_AREA_SIDE_M / 2.0
-        points: list[tuple[str, Waypoint]] = []
+        side_m = MAX_REGION_SIDE_M if region else MAX_AREA_SIDE_M
+        half = side_m / 2.0
+        points: list[tuple[str, str, Waypoint]] = []
         for i, d in enumerate(drones):
             dpath = _index(_key(prefix, "drones"), i)
             for j, w in enumerate(d.waypoints):
-                points.append((_index(_key(dpath, "waypoints"), j), w))
+                points.append((_index(_key(dpath, "waypoints"), j), d.uid, w))
             for j, a in enumerate(d.actions):
                 if a.target is not None:
-                    points.append((_key(_index(_key(dpath, "actions"), j), "target"), a.target))
+                    apath = _key(_index(_key(dpath, "actions"), j), "target")
+                    points.append((apath, d.uid, a.target))
         xy = frame.xy(
-            np.array([w.lng for _, w in points]), np.array([w.lat for _, w in points])
+            np.array([w.lng for _, _, w in points]), np.array([w.lat for _, _, w in points])
         ).reshape(-1, 2)
-        side_km = MAX_AREA_SIDE_M / 1000.0
-        for (path, _w), (x, y) in zip(points, xy, strict=True):
+        square = f"{side_m / 1000.0:g} km x {side_m / 1000.0:g} km"
+        if region:
+            where, hint = f"{square} square a region scenario may span, centred on its", ""
+        else:
+            where = f"{square} area centred on the scenario's"
+            hint = '; a scenario for a whole region says so with "settings": {"region": true}'
+        for (path, drone, _w), (x, y) in zip(points, xy, strict=True):
             out = max(abs(x), abs(y)) - half if np.isfinite(x) and np.isfinite(y) else math.inf
             if out > 0.0:
                 self.add(
                     path,
-                    f"lies {out / 1000.0:.1f} km outside the {side_km:g} km x {side_km:g} km "
-                    f"area centred on the scenario's reference point (lng {ref[0]:.6f}, "
-                    f"lat {ref[1]:.6f}): local x = {x / 1000.0:.1f} km, y = {y / 1000.0:.1f} km "
-                    f"(limit +/-{half / 1000.0:g} km)",
+                    f"drone {drone!r}: lies {out / 1000.0:.1f} km outside the {where} reference "
+                    f"point (lng {ref[0]:.6f}, lat {ref[1]:.6f}): local x = {x / 1000.0:.1f} km, "
+                    f"y = {y / 1000.0:.1f} km (limit +/-{half / 1000.0:g} km){hint}",
                 )
 
 
@@ -938,6 +961,8 @@ def scenario_to_json(s: Scenario) -> dict[str, Any]:
             settings[key] = _num(getattr(s.settings, attr))
     if s.settings.planner != default.planner:
         settings["planner"] = s.settings.planner
+    if s.settings.region:
+        settings["region"] = True
     if settings:
         out["settings"] = settings
     drones = []

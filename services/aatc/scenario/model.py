@@ -143,6 +143,10 @@ class ScenarioSettings:
     #: Global-layer algorithm (PLANNER_ALGORITHMS).  "exact" is the production choice: the true
     #: shortest route at the margin, and faster than any grid search (docs/benchmarks.md).
     planner: str = "exact"
+    #: The scenario is for a region (``settings.region``): its drone waypoints may lie
+    #: beyond the 40 km square (up to ``MAX_REGION_SIDE_M``), and it is flown with the
+    #: long-range planner over a patch store when it does not fit the grid planner.
+    region: bool = False
 
 
 @dataclass(frozen=True)
