@@ -5,9 +5,11 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+import pytest
 from builders import drone, scenario, square_nfz, wp
 
 from aatc.bench.inproc import fly_inproc
+from aatc.bench.report import format_table
 from aatc.bench.sim import BenchConfig, run_scenario
 from aatc.constants import SEPARATION_M
 from aatc.service.types import (
@@ -157,3 +159,24 @@ def test_bench_without_frames_gives_the_same_report() -> None:
     for r in (with_frames, without):
         r.pop("wall_time_s")
     assert with_frames == without
+
+
+def test_a_region_scenarios_report_states_its_frames_scale_distortion() -> None:
+    drones = [drone("a", (0, 0), (200, 0)), drone("b", (200, 30), (0, 30))]
+    plain = fly_inproc(scenario(drones, time_limit=200)).report
+    assert "frame" not in plain  # a 40 km scenario's report is as it always was
+    sc = scenario(drones, time_limit=200, settings={"region": True})
+    rep = fly_inproc(sc).report
+    assert rep["drones_reached"] == 2
+    frame = rep["frame"]
+    assert frame["projection"] == "utm" and frame["utm_zone"] == "30N"
+    assert 0 < frame["extent_m"][0] < 250 and frame["extent_m"][1] < 50
+    # Central London is 2.87 degrees east of zone 30's central meridian: k about 1.0000.
+    assert frame["scale_factor_min"] <= frame["scale_factor_max"]
+    k = frame["scale_factor_max"]
+    assert frame["max_scale_distortion"] == pytest.approx(abs(k - 1.0), rel=1e-2, abs=1e-9)
+    assert frame["max_scale_distortion"] < 1e-4
+    assert "frame: UTM 30N" in format_table(rep)
+    assert {k: v for k, v in rep.items() if k not in ("frame", "wall_time_s", "name")} == {
+        k: v for k, v in plain.items() if k not in ("wall_time_s", "name")
+    }

@@ -67,3 +67,37 @@ def test_polyline_track_positions_velocities_and_airborne() -> None:
     pos, _, air = tracks.state_at(np.array([-1.0, 25.0]))
     assert not air[0, 0] and not air[1, 0] and not air[1, 1]
     assert np.allclose(tracks.end_time_s, [20.0, 15.0])
+
+
+def _utm_scale(lng: np.ndarray, lat: np.ndarray, central_lng: float) -> np.ndarray:
+    """The UTM point scale factor by its series (Snyder, Map Projections, 8-25), to A^4."""
+    k0, e2 = 0.9996, 0.00669438
+    ep2 = e2 / (1.0 - e2)
+    phi = np.radians(lat)
+    a = np.radians(lng - central_lng) * np.cos(phi)
+    c = ep2 * np.cos(phi) ** 2
+    t = np.tan(phi) ** 2
+    return k0 * (1 + (1 + c) * a**2 / 2 + (5 - 4 * t + 42 * c + 13 * c**2 - 28 * ep2) * a**4 / 24)
+
+
+def test_the_scale_factor_is_utms_least_on_the_central_meridian_and_grows_off_it() -> None:
+    frame = LocalFrame.around(-0.69, 51.6)
+    assert frame.zone_name == "30N" and frame.central_lng == -3.0
+    lng = np.array([-3.0, -1.5, 0.0, 2.0, 4.0])
+    lat = np.array([0.0, 30.0, 51.5, 60.0, 51.5])
+    k = frame.scale_factor(lng, lat)
+    # (to 1e-7: the series left out its A^6 term, a few 1e-8 at 7 degrees off the meridian)
+    assert np.allclose(k, _utm_scale(lng, lat, -3.0), rtol=0, atol=1e-7)
+    assert k[0] == pytest.approx(0.9996, abs=1e-9)
+    south = LocalFrame.around(151.2, -33.9)  # Sydney: zone 56, southern
+    assert south.zone_name == "56S"
+    assert south.scale_factor(153.0, -33.9) == pytest.approx(0.9996, abs=1e-9)
+
+
+def test_the_scale_range_of_a_box_finds_the_central_meridian_and_the_far_edge() -> None:
+    frame = LocalFrame.around(-2.0, 51.5)  # zone 30, central meridian -3
+    lo, hi = frame.scale_range(-4.0, 51.0, 0.5, 52.0)
+    assert lo == pytest.approx(0.9996, abs=1e-9)  # the meridian crosses the box
+    assert hi == pytest.approx(float(_utm_scale(np.array(0.5), np.array(51.0), -3.0)), abs=1e-8)
+    lo2, hi2 = frame.scale_range(-1.26, 51.45, -0.13, 51.76)  # London to Oxford
+    assert 0.9996 < lo2 < hi2 < 1.0002

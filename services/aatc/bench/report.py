@@ -126,6 +126,13 @@ def format_table(report: dict[str, Any]) -> str:
             f"{d['flight_time_s']:>7.0f} {d['distance_m']:>9.1f} {d['route_length_m']:>9.1f} "
             f"{eff:>6} {d['energy_j'] / 1000:>9.1f} {sep:>9}  {note}"
         )
+    frame = report.get("frame")
+    if frame is not None:  # a region scenario: its one frame and its scale error
+        lines.append(
+            f"frame: UTM {frame['utm_zone']} over {frame['extent_m'][0] / 1000:.1f} km x "
+            f"{frame['extent_m'][1] / 1000:.1f} km, scale distortion at most "
+            f"{frame['max_scale_distortion']:.2e}"
+        )
     eff = report["mean_path_efficiency"]
     lines.append(
         f"-- {report['drones_total']} drones: {report['drones_landed']} landed, "

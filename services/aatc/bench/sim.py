@@ -661,7 +661,7 @@ class _Bench:
             )
         effs = [d["path_efficiency"] for d in drones if d["path_efficiency"] is not None]
         count = lambda st: int((self.state == st).sum())  # noqa: E731
-        return {
+        report = {
             "name": self.s.name,
             "duration_s": end_t,
             "wall_time_s": round(wall_s, 3),
@@ -680,6 +680,11 @@ class _Bench:
             "total_energy_j": round(float(self.energy.sum()), 1),
             "drones": drones,
         }
+        if self.s.settings.region:
+            # A region scenario's one frame spans far more than 40 km: say how far from
+            # metric it is over the scenario (40 km scenarios' reports stay as they were).
+            report["frame"] = self.local.frame_summary()
+        return report
 
     def _log(self, report: dict[str, Any]) -> dict[str, Any]:
         from aatc.scenario.io import scenario_to_json

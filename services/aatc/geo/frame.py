@@ -8,6 +8,11 @@ a zone boundary (London sits on the 0 deg meridian, between zones 30 and 31)
 stays one continuous, undistorted plane instead of jumping by hundreds of km.
 
 Altitude passes through unchanged (metres above the scenario's datum).
+
+A UTM frame is not exactly metric: its point scale factor is 0.9996 on the zone's
+central meridian and grows with the distance from it (about 1.0010 at a zone's edge
+on the equator).  ``scale_factor`` measures it, and ``scale_range`` bounds it over a
+lng/lat box: what a region scenario's report states about its one frame.
 """
 
 from __future__ import annotations
@@ -18,6 +23,12 @@ import numpy as np
 import utm
 
 __all__ = ["LocalFrame"]
+
+#: WGS84, the ellipsoid ``utm`` projects: semi-major axis and first eccentricity squared.
+WGS84_A_M = 6_378_137.0
+WGS84_E2 = 0.00669438
+#: Half the step (degrees of longitude) of the central difference ``scale_factor`` takes.
+_SCALE_STEP_DEG = 5e-5
 
 
 @dataclass(frozen=True)
@@ -83,3 +94,46 @@ class LocalFrame:
         if p.shape[-1] > 2:
             out[..., 2] = p[..., 2]
         return out
+
+    @property
+    def zone_name(self) -> str:
+        """The UTM zone and hemisphere, e.g. ``"30N"``."""
+        return f"{self.zone_number}{'N' if self.northern else 'S'}"
+
+    @property
+    def central_lng(self) -> float:
+        """Longitude of the zone's central meridian (degrees), where the scale is least."""
+        return float(utm.zone_number_to_central_longitude(self.zone_number))
+
+    def scale_factor(self, lng: np.ndarray, lat: np.ndarray) -> np.ndarray:
+        """The frame's point scale factor at each lng/lat: local metres per metre on the
+        ellipsoid.  UTM is conformal, so one direction gives it: the projected length of a
+        short step along the parallel over that step's length on the ellipsoid
+        (``N cos(lat) dlng``), by a central difference of the frame's own conversion."""
+        lng_a = np.asarray(lng, dtype=np.float64)
+        lat_a = np.asarray(lat, dtype=np.float64)
+        h = _SCALE_STEP_DEG
+        d = self.xy(lng_a + h, lat_a) - self.xy(lng_a - h, lat_a)
+        phi = np.radians(lat_a)
+        prime_vertical_m = WGS84_A_M / np.sqrt(1.0 - WGS84_E2 * np.sin(phi) ** 2)
+        ground_m = prime_vertical_m * np.cos(phi) * np.radians(2.0 * h)
+        return np.hypot(d[..., 0], d[..., 1]) / ground_m
+
+    def scale_range(
+        self, west: float, south: float, east: float, north: float, samples: int = 9
+    ) -> tuple[float, float]:
+        """Least and greatest point scale factor over a lng/lat box.
+
+        The scale grows with the distance from the central meridian and, at a given
+        distance in longitude, falls towards the poles, so its extremes lie on the box's
+        edges or on the central meridian; a grid of ``samples`` x ``samples`` points (edges
+        included) plus the meridian where it crosses the box finds them.
+        """
+        lngs = np.linspace(west, east, samples)
+        cm = self.central_lng
+        if west < cm < east:
+            lngs = np.append(lngs, cm)
+        lats = np.linspace(south, north, samples)
+        g_lng, g_lat = np.meshgrid(lngs, lats)
+        k = self.scale_factor(g_lng, g_lat)
+        return float(k.min()), float(k.max())

@@ -8,6 +8,7 @@ lng/lat exactly once and identically for both.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import shapely
@@ -60,6 +61,47 @@ class LocalScenario:
         lo = allp.min(axis=0) - padding_m
         hi = allp.max(axis=0) + padding_m
         return (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
+
+    def extent_lnglat(self) -> tuple[float, float, float, float]:
+        """(west, south, east, north): the box round every position the scenario gives,
+        drone waypoints and ``move`` targets, zone vertices and manned tracks."""
+        s = self.scenario
+        pts = [(w.lng, w.lat) for d in s.drones for w in d.waypoints]
+        pts += [(a.target.lng, a.target.lat) for d in s.drones for a in d.actions if a.target]
+        pts += [p for z in s.no_fly_zones for p in z.exterior]
+        pts += [(w.lng, w.lat) for m in s.manned for w in m.waypoints]
+        if not pts:
+            return (self.frame.ref_lng, self.frame.ref_lat, self.frame.ref_lng, self.frame.ref_lat)
+        a = np.asarray(pts, dtype=np.float64)
+        return (
+            float(a[:, 0].min()),
+            float(a[:, 1].min()),
+            float(a[:, 0].max()),
+            float(a[:, 1].max()),
+        )
+
+    def frame_summary(self) -> dict[str, Any]:
+        """The one frame the scenario is flown in and how far it is from metric over the
+        scenario's extent (``frame`` in a region scenario's report, docs/report-format.md).
+
+        ``max_scale_distortion`` is the largest ``|k - 1|`` of the frame's point scale
+        factor ``k`` over the extent: a length measured in the frame is off from its length
+        on the ellipsoid by at most that fraction.
+        """
+        w, s, e, n = self.extent_lnglat()
+        k_min, k_max = self.frame.scale_range(w, s, e, n)
+        corners = self.frame.xy(np.array([w, e, e, w]), np.array([s, s, n, n]))
+        size = corners.max(axis=0) - corners.min(axis=0)
+        return {
+            "projection": "utm",
+            "utm_zone": self.frame.zone_name,
+            "origin_lnglat": [round(self.frame.ref_lng, 7), round(self.frame.ref_lat, 7)],
+            "extent_lnglat": [round(w, 7), round(s, 7), round(e, 7), round(n, 7)],
+            "extent_m": [round(float(size[0]), 1), round(float(size[1]), 1)],
+            "scale_factor_min": round(k_min, 8),
+            "scale_factor_max": round(k_max, 8),
+            "max_scale_distortion": float(f"{max(abs(k_min - 1.0), abs(k_max - 1.0)):.3g}"),
+        }
 
 
 def waypoints_array(waypoints: tuple[Waypoint, ...]) -> np.ndarray:
