@@ -7,6 +7,7 @@ The fast path: the genetic algorithm and the unit tests use it; ``aatc run
 from __future__ import annotations
 
 from aatc.bench.sim import BenchConfig, ScenarioRun, run_scenario
+from aatc.planning.result import LegPlanner
 from aatc.reactive.constants import APFConstants, ConstantsBook
 from aatc.scenario.model import Scenario
 from aatc.service.area import Area
@@ -20,12 +21,16 @@ def fly_inproc(
     constants: APFConstants | ConstantsBook | None = None,
     config: BenchConfig | None = None,
     env: Environment | None = None,
+    planner: LegPlanner | None = None,
 ) -> ScenarioRun:
     """Build the scenario's environment and an ``Area``, then run the bench on it.
 
     Pass ``env`` to reuse an environment (its grid is the costly part) across
-    runs of the same scenario, as the tuner does.
+    runs of the same scenario, as the tuner does.  ``planner`` routes the drones
+    instead of the environment's grid planner: a region scenario's long-range
+    planner over a patch store (``aatc.planning.region``), with an environment
+    built without a grid.
     """
-    env = env or Environment.from_scenario(scenario)
-    area = Area(env, constants=constants)
+    env = env or Environment.from_scenario(scenario, grid=planner is None)
+    area = Area(env, constants=constants, planner=planner)
     return run_scenario(scenario, area, config, local=env.local)

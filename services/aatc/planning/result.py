@@ -9,10 +9,12 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from enum import StrEnum
+from typing import Protocol
 
 import numpy as np
 
 __all__ = [
+    "LegPlanner",
     "PlanResult",
     "PlanStatus",
     "as_point",
@@ -46,6 +48,15 @@ class PlanResult:
     @property
     def ok(self) -> bool:
         return self.status is PlanStatus.OK
+
+
+class LegPlanner(Protocol):
+    """What the service core plans a leg with: ``RoutePlanner`` (grid and exact planners)
+    or ``aatc.planning.region.LongRangeRoutePlanner`` (over a patch store)."""
+
+    def plan(
+        self, start_xy: object, goal_xy: object, alt_m: tuple[float, float] | float | None = None
+    ) -> PlanResult: ...
 
 
 def fmt_xy(xy: np.ndarray) -> str:

@@ -30,7 +30,8 @@ from scipy.spatial import cKDTree
 
 from aatc.constants import LINK_LOSS_HOLD_S, MAX_ACCEL_MPS2, MAX_SPEED_MPS, TICK_S
 from aatc.drone import dead_reckon, nearest_on_segments, track_velocity
-from aatc.planning import PlanStatus, RoutePlanner
+from aatc.planning import PlanStatus
+from aatc.planning.result import LegPlanner
 from aatc.reactive.apf import (
     DroneObstacles,
     Guidance,
@@ -127,7 +128,7 @@ class Area:
         env: Environment,
         config: AreaConfig | None = None,
         constants: APFConstants | ConstantsBook | None = None,
-        planner: RoutePlanner | None = None,
+        planner: LegPlanner | None = None,
     ) -> None:
         self.env = env
         self.config = config or AreaConfig.from_settings(env)
@@ -137,7 +138,9 @@ class Area:
         #: A row's class index (``_cls``) -> its set: 0 is the default set.
         self._class_sets = (self.book.default, *self.book.classes.values())
         self._class_index = {name: i + 1 for i, name in enumerate(self.book.classes)}
-        self.planner = planner or env.planner()
+        #: The route planner (the environment's grid planner unless one is given, e.g. the
+        #: long-range planner of a region scenario: ``aatc.planning.region``).
+        self.planner: LegPlanner = planner or env.planner()
         #: Manned aircraft heard live (``aatc adsb-feed``), avoided beside the scenario's
         #: tracks; a node on the real-time clock sets it, with the Unix time of t = 0.
         self.live_manned: LiveManned | None = None

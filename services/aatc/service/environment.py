@@ -5,6 +5,11 @@ planner, the reactive layer's NFZ term and ``segments_clear`` all use that rule.
 
 Built once per scenario (or per environment message, over the wire) and
 shared read-only by the route planner and the reactive layer.
+
+A region scenario (``settings.region``) larger than the grid planner's area has no grid:
+its drones are routed by the long-range planner over a patch store
+(``aatc.planning.region``), given to the ``Area``; ``from_scenario`` then says so
+(``RegionTooLargeError``) unless it is asked for no grid (``grid=False``).
 """
 
 from __future__ import annotations
@@ -13,37 +18,71 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from aatc.constants import MAX_AREA_SIDE_M
 from aatc.planning import Grid, RoutePlanner, build_grid
+from aatc.planning.grid import PADDING_ALLOWANCE_M, GridError
 from aatc.reactive.apf import MannedObstacles, NFZObstacles
 from aatc.scenario.local import LocalScenario
 from aatc.scenario.model import Scenario, ScenarioSettings
 
-__all__ = ["GRID_PADDING_M", "Environment"]
+__all__ = ["GRID_MAX_SIDE_M", "GRID_PADDING_M", "Environment", "RegionTooLargeError"]
 
 #: Room around the drones' waypoints that routes may use for detours.
 GRID_PADDING_M = 1000.0
+#: The largest side of a scenario's grid: the 40 km area plus the padding it allows.
+GRID_MAX_SIDE_M = MAX_AREA_SIDE_M + PADDING_ALLOWANCE_M
+
+
+class RegionTooLargeError(GridError):
+    """A region scenario's waypoints span more than a grid holds: it needs the long-range
+    planner over a patch store (``aatc.planning.region``)."""
 
 
 @dataclass(frozen=True)
 class Environment:
     local: LocalScenario
     settings: ScenarioSettings
-    grid: Grid
+    #: The grid planner's grid; None for a region scenario routed over a patch store.
+    grid: Grid | None
     nfz: NFZObstacles
 
     @classmethod
-    def from_scenario(cls, scenario: Scenario, padding_m: float = GRID_PADDING_M) -> Environment:
+    def from_scenario(
+        cls, scenario: Scenario, padding_m: float = GRID_PADDING_M, grid: bool = True
+    ) -> Environment:
+        """The scenario's environment; ``grid=False`` leaves the grid out (its route planner
+        is then given to the ``Area``: the long-range planner of a region scenario)."""
         local = LocalScenario.build(scenario)
         s = scenario.settings
         bands = list(local.nfz_bands_m)
-        grid = build_grid(
+        nfz = NFZObstacles.build(list(local.nfz_polygons), bands)
+        if not grid:
+            return cls(local, s, None, nfz)
+        bounds = local.drone_bounds_m(padding_m)
+        width_m, height_m = bounds[2] - bounds[0], bounds[3] - bounds[1]
+        if s.region and max(width_m, height_m) > GRID_MAX_SIDE_M:
+            raise RegionTooLargeError(
+                f"region scenario {scenario.name!r} spans {width_m / 1000:.1f} km x "
+                f"{height_m / 1000:.1f} km (its waypoints and {padding_m / 1000:g} km round "
+                f"them), more than the grid planner's {GRID_MAX_SIDE_M / 1000:g} km a side: "
+                "its routes need the long-range planner over a patch store"
+            )
+        g = build_grid(
             list(local.nfz_polygons),
-            local.drone_bounds_m(padding_m),
+            bounds,
             cell_size_m=s.cell_size_m,
             margin_m=s.nfz_margin_m,
             bands_m=bands,
         )
-        return cls(local, s, grid, NFZObstacles.build(list(local.nfz_polygons), bands))
+        return cls(local, s, g, nfz)
+
+    @staticmethod
+    def fits_grid(scenario: Scenario, padding_m: float = GRID_PADDING_M) -> bool:
+        """Whether the grid planner holds ``scenario`` (every scenario that is not for a
+        region does; a region scenario does if its waypoints span about 40 km at most)."""
+        local = LocalScenario.build(scenario)
+        b = local.drone_bounds_m(padding_m)
+        return max(b[2] - b[0], b[3] - b[1]) <= GRID_MAX_SIDE_M
 
     def segments_clear(self, a_m: np.ndarray, b_m: np.ndarray) -> np.ndarray:
         """(N,) bool: each segment a -> b ((N, 3) metres) crosses no zone its altitudes meet.
@@ -57,6 +96,11 @@ class Environment:
         return self.local.frame
 
     def planner(self, algorithm: str | None = None) -> RoutePlanner:
+        if self.grid is None:
+            raise GridError(
+                "this environment has no grid (a region scenario over a patch store): "
+                "give the Area its route planner (aatc.planning.region.LongRangeRoutePlanner)"
+            )
         return RoutePlanner(self.grid, algorithm or self.settings.planner)
 
     def manned_prediction(
