@@ -11,6 +11,7 @@ London -> Oxford scenario (``scenarios/region/``) is flown by a documented comma
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -18,18 +19,23 @@ import pytest
 from builders import FRAME, drone, scenario, square_nfz
 
 from aatc.bench.inproc import fly_inproc
+from aatc.commands import main
+from aatc.commands.errors import EXIT_BAD_INPUT, EXIT_OK, translate
 from aatc.planning.exact import ExactPlanner
 from aatc.planning.longrange import LongRangePlanner
 from aatc.planning.patches import PatchId, PatchParams, sphere_distance_m
+from aatc.planning.precompute import precompute
 from aatc.planning.region import (
     LongRangeRoutePlanner,
     build_region_store,
     region_bbox,
     region_params,
+    scenario_zones,
     served_region_issues,
 )
 from aatc.planning.result import PlanStatus
 from aatc.planning.store import PatchStore
+from aatc.scenario.io import load_scenario
 from aatc.scenario.model import Scenario
 from aatc.service.area import Area
 from aatc.service.environment import Environment, RegionTooLargeError
@@ -119,8 +125,10 @@ def test_a_region_scenario_flies_over_a_tiny_store_as_the_exact_planner_would(
 
 
 def test_without_a_store_a_region_beyond_the_grid_is_refused_and_a_small_one_flies() -> None:
-    with pytest.raises(RegionTooLargeError, match="long-range planner over a patch store"):
+    with pytest.raises(RegionTooLargeError, match="long-range planner over a patch store") as e:
         Environment.from_scenario(_two_towns())
+    # The command line's table adds the option that flies it.
+    assert "aatc run --inproc --store STORE" in str(translate(e.value))
     small = scenario([drone("a", (0, 0), (200, 0))], time_limit=200, settings={"region": True})
     assert Environment.fits_grid(small)
     assert fly_inproc(small).report["drones_reached"] == 1
@@ -174,3 +182,95 @@ def test_the_region_box_covers_every_waypoint_with_its_padding() -> None:
     for a, b in (((lng, s), (lng, lat)), ((lng, lat), (lng, n))):
         assert (sphere_distance_m(*a, *b) >= 1_995.0).all()
     assert region_params(sc, 4, 1000.0).margin_m == sc.settings.nfz_margin_m
+
+
+# --- aatc run --inproc --store -------------------------------------------------------------
+
+
+def _write(path: Path, drones: list[dict], name: str = "tiny region") -> Path:
+    doc = {
+        "name": name,
+        "description": "aatc run --store",
+        "timeLimit": 400,
+        "settings": {"region": True},
+        "drones": drones,
+        "noFlyZones": [square_nfz(400, -100, 500, 100, "block")],
+    }
+    path.write_text(json.dumps(doc))
+    return path
+
+
+def test_run_inproc_store_builds_the_store_with_progress_then_flies_over_it(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    sc = _write(tmp_path / "one.json", [drone("a", (0, 0), (900, 0))])
+    store, out = tmp_path / "store", tmp_path / "out"
+    argv = ["run", "--inproc", "--store", str(store), "--out", str(out), "--quiet"]
+    small = ["--store-precision", "5", "--store-spacing-m", "500"]
+    assert main([*argv, *small, str(sc)]) == EXIT_OK
+    cap = capsys.readouterr()
+    assert f"store {store}: building it from scenario 'tiny region' (1 zones)" in cap.out
+    assert "precompute [" in cap.err and "patches" in cap.err  # the progress bar
+    assert "routes: the long-range planner over" in cap.out
+    rep = json.loads((out / "report.json").read_text())["scenarios"][0]
+    assert rep["drones_reached"] == 1 and rep["nfz_intrusions"] == 0
+    assert rep["drones"][0]["route_length_m"] > 905.0  # round the block
+    assert rep["frame"]["max_scale_distortion"] < 1e-4
+    # Once built, the store is flown as it is.
+    assert main([*argv, str(sc)]) == EXIT_OK
+    assert "building" not in capsys.readouterr().out
+
+
+def test_run_region_bad_input_names_the_option_the_file_and_the_drone(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    far = _write(
+        tmp_path / "far.json", [drone("a", (0, 0), (900, 0)), drone("b", (45e3, 0), (45.3e3, 0))]
+    )
+    near = _write(tmp_path / "near.json", [drone("a", (0, 0), (900, 0))], name="near")
+    out = ["--out", str(tmp_path / "out")]
+
+    def error(*argv: str) -> str:
+        assert main(["run", *argv, *out]) == EXIT_BAD_INPUT
+        return capsys.readouterr().err
+
+    # Beyond the grid without a store: refused before anything flies, naming --store.
+    err = error("--inproc", str(far))
+    assert f"{far}: settings.region: scenario 'tiny region' spans more than" in err
+    assert "--inproc --store STORE" in err
+    assert "add --inproc" in error("--store", str(tmp_path / "s"), str(near))
+    # A store is built from one scenario only.
+    err = error("--inproc", "--store", str(tmp_path / "s2"), str(near), str(far))
+    assert "give one scenario (got 2)" in err
+    # A store that does not serve a drone: each waypoint named, with its file and drone.
+    store = tmp_path / "near-store"
+    build = ["run", "--inproc", "--store", str(store), "--store-precision", "5", "--quiet"]
+    assert main([*build, *out, str(near)]) == EXIT_OK
+    capsys.readouterr()
+    err = error("--inproc", "--store", str(store), str(far))
+    assert f"{far}: drones[1].waypoints[0]: drone 'b': lies in patch" in err
+    assert f"{far}: drones[1].waypoints[1]: drone 'b'" in err
+    assert f"outside the region the store {store} serves" in err
+
+
+def test_an_interrupted_build_resumes_when_the_same_command_runs_again(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = _write(tmp_path / "one.json", [drone("a", (0, 0), (900, 0))])
+    sc = load_scenario(path)
+    store = tmp_path / "store"
+    params = region_params(sc, PRECISION, SPACING_M)
+
+    def stop(_gh: str, stored: int) -> None:
+        if stored == 2:
+            raise KeyboardInterrupt
+
+    res = precompute(
+        str(store), region_bbox(sc), scenario_zones(sc), params, progress=None, on_stored=stop
+    )
+    assert res.interrupted and res.computed == 2 < res.total
+    argv = ["run", "--inproc", "--store", str(store), "--out", str(tmp_path / "out"), "--quiet"]
+    assert main([*argv, str(path)]) == EXIT_OK
+    cap = capsys.readouterr().out
+    assert "resuming its build" in cap  # with the store's own parameters, not the defaults
+    assert f"{res.total - 2} patches computed, 2 already stored" in cap

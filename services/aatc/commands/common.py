@@ -23,6 +23,7 @@ __all__ = [
     "environment",
     "load_constants",
     "load_scenarios",
+    "load_sourced_scenarios",
     "log_to_stderr",
     "open_service",
 ]
@@ -47,6 +48,35 @@ def load_scenarios(paths: Sequence[str]) -> list[Any]:
     if errors:
         raise UserError("invalid scenario(s):\n" + "\n".join(errors))
     return scenarios
+
+
+def load_sourced_scenarios(paths: Sequence[str]) -> list[tuple[str, str, Any]]:
+    """Every scenario of every file as (file, JSON path prefix, scenario): the prefix is
+    ``""`` for a file of one scenario, ``"[i]."`` for the i-th of an array file (as the
+    loader's own messages spell it); all the files' problems in one error."""
+    from aatc.scenario.io import ScenarioError
+    from aatc.scenario.io import load_scenarios as load
+
+    out: list[tuple[str, str, Any]] = []
+    errors: list[str] = []
+    for path in paths:
+        try:
+            found = load(path)
+        except ScenarioError as exc:
+            errors.append(str(exc))
+            continue
+        many = len(found) > 1 or _is_array_file(path)
+        out.extend((path, f"[{i}]." if many else "", sc) for i, sc in enumerate(found))
+    if errors:
+        raise UserError("invalid scenario(s):\n" + "\n".join(errors))
+    return out
+
+
+def _is_array_file(path: str) -> bool:
+    """Whether a scenario file (already read once, so readable) holds a JSON array."""
+    with open(path, "rb") as fh:
+        head = fh.read(4096).lstrip(b"\xef\xbb\xbf \t\r\n")
+    return head.startswith(b"[")
 
 
 def load_constants(path: str | None) -> Any:

@@ -71,6 +71,13 @@ def _refused(exc: BaseException) -> str:
     return f"the service refused it: {getattr(exc, 'message', exc)}"
 
 
+def _needs_a_store(exc: BaseException) -> str:
+    return (
+        f"{exc}: fly it with aatc run --inproc --store STORE (the long-range planner over a "
+        "patch store; built from the scenario when STORE holds none)"
+    )
+
+
 def _os_error(exc: BaseException) -> str:
     if isinstance(exc, OSError) and exc.strerror:
         return f"{exc.filename}: {exc.strerror}" if exc.filename else exc.strerror
@@ -98,6 +105,7 @@ ERROR_TABLE: tuple[ErrorRule, ...] = (
     # inputs: scenarios, constants, areas, airspace and traffic files
     ErrorRule("aatc.scenario.io:ScenarioError"),
     ErrorRule("aatc.reactive.constants:ConstantsError"),
+    ErrorRule("aatc.service.environment:RegionTooLargeError", message=_needs_a_store),
     ErrorRule("aatc.planning.grid:GridError"),
     ErrorRule("aatc.scenario.airspace:AirspaceError"),
     ErrorRule("aatc.scenario.adsb:AdsbError"),

@@ -1,5 +1,14 @@
 """Flying scenarios: ``aatc run``, ``aatc validate``, ``aatc serve`` (the dev node) and
-``aatc bench suite`` (formerly ``bench-suite``)."""
+``aatc bench suite`` (formerly ``bench-suite``).
+
+``aatc run --inproc --store STORE SCENARIO`` routes every drone with the long-range planner
+over a patch store (``aatc.planning.region``): a region scenario of any size
+(``settings.region``).  A STORE that does not exist is built first from the scenario's
+zones over the box of its waypoints (with a progress bar); an existing one must serve every
+waypoint and hold every zone of each scenario, else each problem is named.  Without
+``--store`` a region scenario beyond the grid planner's 40 km is refused up front, naming
+the option.
+"""
 
 from __future__ import annotations
 
@@ -18,13 +27,16 @@ from aatc.commands.common import (
     environment,
     load_constants,
     load_scenarios,
+    load_sourced_scenarios,
     open_service,
 )
 from aatc.commands.errors import (
     EXIT_BAD_INPUT,
+    EXIT_INTERRUPTED,
     EXIT_OK,
     EXIT_UNROUTED,
     EXIT_UNSAFE,
+    ErrorRule,
     UserError,
     map_errors,
     translate,
@@ -43,6 +55,28 @@ def add_run(run: argparse.ArgumentParser) -> None:
         "--command-deadline-s", type=float, default=None, metavar="S",
         help="over Zenoh: how long a drone waits for its command after a tick before it "
         "counts as missed (default: one tick, 1 s; a busy machine's checks may give more)",
+    )  # fmt: skip
+    region = run.add_argument_group(
+        "region scenarios (settings.region: true; docs/global-nav.md, 'Scenarios for a region')"
+    )
+    region.add_argument(
+        "--store", metavar="STORE",
+        help="with --inproc: route every drone with the long-range planner over this patch "
+        "store directory; if it holds no store yet, it is built first from the scenario's "
+        "zones over the box of its waypoints plus 2 km (progress on stderr)",
+    )  # fmt: skip
+    region.add_argument(
+        "--store-precision", type=int, default=4, metavar="N",
+        help="building a store: geohash precision of its patches (default 4: about 24 km x "
+        "20 km at London)",
+    )  # fmt: skip
+    region.add_argument(
+        "--store-spacing-m", type=float, default=1000.0, metavar="M",
+        help="building a store: spacing of the patches' edge points (default 1000 m)",
+    )  # fmt: skip
+    region.add_argument(
+        "--store-workers", type=int, default=1, metavar="N",
+        help="building a store: worker processes (default 1)",
     )  # fmt: skip
     run.set_defaults(func=_cmd_run)
 
@@ -97,11 +131,21 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from aatc.viz.report import write_outputs
     from aatc.viz.summary import viewer_command
 
-    scenarios = load_scenarios(args.scenarios)
+    sourced = load_sourced_scenarios(args.scenarios)
+    scenarios = [sc for _, _, sc in sourced]
+    if args.store is not None and not args.inproc:
+        raise UserError(
+            "--store: the long-range planner flies in process only (for now): add --inproc"
+        )
+    if args.store is None:
+        _check_fits_grid(sourced)
     constants = load_constants(args.constants)
     reports, logs = [], []
     with contextlib.ExitStack() as stack:
-        fly = _flyer(args, constants, stack)
+        if args.store is not None:
+            fly = _store_flyer(args, sourced, constants, stack)
+        else:
+            fly = _flyer(args, constants, stack)
         progress = Progress("aatc run", len(scenarios), unit="scenarios")
         for sc in scenarios:
             progress.note(sc.name)
@@ -131,6 +175,164 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if run_failed(reports):
         return EXIT_UNSAFE
     return EXIT_UNROUTED if unrouted else EXIT_OK
+
+
+def _check_fits_grid(sourced: list[tuple[str, str, Any]]) -> None:
+    """Without --store, every region scenario must fit the grid planner: else one error
+    naming each scenario that does not, and the option that flies it."""
+    from aatc.service.environment import GRID_MAX_SIDE_M, Environment
+
+    big = [
+        f"{source}: {prefix}settings.region: scenario {sc.name!r} spans more than the grid "
+        f"planner's {GRID_MAX_SIDE_M / 1000:g} km a side"
+        for source, prefix, sc in sourced
+        if sc.settings.region and not Environment.fits_grid(sc)
+    ]
+    if big:
+        raise UserError(
+            "\n".join(big) + "\nfly a region scenario this large with --inproc --store STORE "
+            "(the long-range planner over a patch store; built from the scenario when STORE "
+            "holds none)"
+        )
+
+
+def _store_flyer(
+    args: argparse.Namespace,
+    sourced: list[tuple[str, str, Any]],
+    constants: Any,
+    stack: contextlib.ExitStack,
+) -> Callable[[Any], Any]:
+    """``--inproc --store STORE``: the store (built first if it holds none), every scenario
+    checked against the region it serves, then one long-range planner for every flight."""
+    from pathlib import Path
+
+    from aatc.bench.inproc import fly_inproc
+    from aatc.planning.longrange import LongRangePlanner
+    from aatc.planning.region import LongRangeRoutePlanner, served_region_issues
+    from aatc.planning.store import DB_NAME, PatchStore
+    from aatc.scenario.io import ScenarioError
+    from aatc.service.environment import Environment
+
+    store_dir = Path(args.store)
+    if not (store_dir / DB_NAME).is_file():
+        _build_store(args, store_dir, sourced)
+    elif (params := _unfinished(store_dir, sourced)) is not None:
+        _build_store(args, store_dir, sourced, params)
+    with map_errors(f"--store {store_dir}"):
+        store = stack.enter_context(PatchStore.open_reader(store_dir))
+        problems = [
+            str(ScenarioError(issues, source))
+            for source, prefix, sc in sourced
+            if (issues := served_region_issues(sc, store, prefix))
+        ]
+        if problems:
+            raise UserError(
+                f"scenario(s) not served by the store {store_dir}:\n" + "\n".join(problems)
+            )
+        planner = LongRangePlanner(store)
+    print(
+        f"service: in process (no Zenoh); routes: the long-range planner over {store_dir} "
+        f"({len(planner.store.geohashes())} patches at precision "
+        f"{planner.params.precision})"
+    )
+
+    def fly(sc: Any) -> Any:
+        with map_errors(f"scenario {sc.name!r}"):
+            env = Environment.from_scenario(sc, grid=False)
+            route_planner = LongRangeRoutePlanner(planner, env.frame)
+            return fly_inproc(sc, constants=constants, env=env, planner=route_planner)
+
+    return fly
+
+
+def _unfinished(store_dir: Any, sourced: list[tuple[str, str, Any]]) -> Any:
+    """The parameters of a store this command began to build for this very scenario and
+    left unfinished (interrupted), so that building again resumes it; else None."""
+    from aatc.planning.patches import cells_covering
+    from aatc.planning.region import region_bbox
+    from aatc.planning.store import PatchStore, StoreError
+
+    if len(sourced) != 1:
+        return None
+    bbox = region_bbox(sourced[0][2])
+    try:
+        with PatchStore.open_reader(store_dir) as store:
+            if [list(b) for b in store.boxes()] != [list(bbox)]:
+                return None
+            have = set(store.geohashes())
+            params = store.params
+            missing = any(p.geohash not in have for p in cells_covering(bbox, params))
+            return params if missing else None
+    except StoreError:
+        return None  # reading it fails again, and says why, when it is opened to fly
+
+
+def _build_store(
+    args: argparse.Namespace,
+    store_dir: Any,
+    sourced: list[tuple[str, str, Any]],
+    params: Any = None,
+) -> None:
+    """Precompute the store of the one scenario given, with a progress bar on stderr;
+    ``params``: an unfinished store's own (resuming it), else those of the options."""
+    import signal
+
+    from aatc.planning.patches import cells_covering
+    from aatc.planning.region import build_region_store, region_bbox, region_params
+    from aatc.planning.store import DB_NAME
+
+    if len(sourced) != 1:
+        raise UserError(
+            f"--store {store_dir}: holds no patch store yet, and one is built from one "
+            f"scenario's zones: give one scenario (got {len(sourced)}), or build the store "
+            "with aatc precompute --nfz FILE --bbox W,S,E,N --store DIR"
+        )
+    if args.store_workers < 1:
+        raise UserError(f"--store-workers: want a whole number >= 1, got {args.store_workers}")
+    sc = sourced[0][2]
+    if params is None:
+        with map_errors("--store-precision/--store-spacing-m", also=_VALUE_ERRORS):
+            params = region_params(sc, args.store_precision, args.store_spacing_m)
+    bbox = region_bbox(sc)
+    n = len(cells_covering(bbox, params))
+    if n > 100_000:
+        raise UserError(f"--store-precision {params.precision}: {n} patches, too many")
+    doing = "resuming its build" if (store_dir / DB_NAME).is_file() else "building it"
+    print(
+        f"store {store_dir}: {doing} from scenario {sc.name!r} ({len(sc.no_fly_zones)} "
+        f"zones) over lng {bbox[0]:.4f}..{bbox[2]:.4f}, lat {bbox[1]:.4f}..{bbox[3]:.4f}: "
+        f"{n} patches at precision {params.precision}, edge points every "
+        f"{params.spacing_m:g} m, margin {params.margin_m:g} m",
+        flush=True,
+    )
+    # SIGTERM ends the build like Ctrl-C: every finished patch stays stored.
+    old = signal.signal(signal.SIGTERM, _raise_interrupt)
+    try:
+        with map_errors(f"--store {store_dir}"):
+            res = build_region_store(
+                str(store_dir), sc, params, workers=args.store_workers, progress=sys.stderr
+            )
+    finally:
+        signal.signal(signal.SIGTERM, old)
+    if res.interrupted:
+        raise UserError(
+            f"--store {store_dir}: interrupted after {res.computed} of {res.total - res.skipped} "
+            "patches; every finished patch is stored: run the same command again to resume",
+            EXIT_INTERRUPTED,
+        )
+    print(
+        f"store {store_dir}: {res.computed} patches computed, {res.skipped} already stored, "
+        f"in {res.seconds:.1f} s",
+        flush=True,
+    )
+
+
+def _raise_interrupt(*_: object) -> None:
+    raise KeyboardInterrupt
+
+
+#: ``PatchParams`` says what is wrong with a parameter with a ValueError.
+_VALUE_ERRORS = (ErrorRule("builtins:ValueError"),)
 
 
 def _flyer(
