@@ -274,3 +274,17 @@ def test_an_interrupted_build_resumes_when_the_same_command_runs_again(
     cap = capsys.readouterr().out
     assert "resuming its build" in cap  # with the store's own parameters, not the defaults
     assert f"{res.total - 2} patches computed, 2 already stored" in cap
+
+
+def test_the_london_oxford_example_is_a_region_scenario_of_long_journeys() -> None:
+    # Flown by the command in docs/global-nav.md (about two minutes), not here.
+    path = Path(__file__).resolve().parents[2] / "scenarios" / "region" / "london_oxford.json"
+    sc = load_scenario(path)
+    assert sc.settings.region and sc.description and len(sc.no_fly_zones) == 5
+    assert not Environment.fits_grid(sc)
+    km = [
+        float(sphere_distance_m(d.waypoints[0].lng, d.waypoints[0].lat, w.lng, w.lat)) / 1e3
+        for d in sc.drones
+        for w in d.waypoints[-1:]
+    ]
+    assert len(km) == 4 and all(50.0 <= k <= 90.0 for k in km)
