@@ -276,6 +276,7 @@ def _build_store(
     """Precompute the store of the one scenario given, with a progress bar on stderr;
     ``params``: an unfinished store's own (resuming it), else those of the options."""
     import signal
+    import threading
 
     from aatc.planning.patches import cells_covering
     from aatc.planning.region import build_region_store, region_bbox, region_params
@@ -305,15 +306,18 @@ def _build_store(
         f"{params.spacing_m:g} m, margin {params.margin_m:g} m",
         flush=True,
     )
-    # SIGTERM ends the build like Ctrl-C: every finished patch stays stored.
-    old = signal.signal(signal.SIGTERM, _raise_interrupt)
+    # SIGTERM ends the build like Ctrl-C: every finished patch stays stored (a handler can
+    # only be set from the main thread; elsewhere SIGTERM keeps its own meaning).
+    main_thread = threading.current_thread() is threading.main_thread()
+    old = signal.signal(signal.SIGTERM, _raise_interrupt) if main_thread else None
     try:
         with map_errors(f"--store {store_dir}"):
             res = build_region_store(
                 str(store_dir), sc, params, workers=args.store_workers, progress=sys.stderr
             )
     finally:
-        signal.signal(signal.SIGTERM, old)
+        if main_thread:
+            signal.signal(signal.SIGTERM, old)
     if res.interrupted:
         raise UserError(
             f"--store {store_dir}: interrupted after {res.computed} of {res.total - res.skipped} "
