@@ -150,6 +150,9 @@ def _atomic_json(path: Path, doc: Any, indent: int | None) -> None:
     # Write beside, then rename: a crash never leaves half a report behind.
     tmp = path.with_suffix(path.suffix + ".tmp")
     with open(tmp, "w", encoding="utf-8") as fh:
-        json.dump(doc, fh, indent=indent, allow_nan=False)
+        # dumps, not dump: dump always takes the pure-Python encoder, and for a big
+        # event log (the suite's: 4.8 million list and dict items) that took 15 s of
+        # the 32 s `aatc run --out` spent writing; dumps without indent runs in C.
+        fh.write(json.dumps(doc, indent=indent, allow_nan=False))
         fh.write("\n")
     os.replace(tmp, path)
