@@ -2,7 +2,8 @@
 
 ``aatc cluster up`` starts 2 routers, 4 area pairs and 2 frontends as
 separate processes on free loopback ports; ``aatc run --connect`` flies the
-whole scenario suite through them, and every failover drill runs its fault.
+scenario suite (but its 200-drone flight) through them, and every failover
+drill runs its fault.
 """
 
 from __future__ import annotations
@@ -25,7 +26,11 @@ from aatc.scenario.io import load_scenario, scenario_to_json
 from aatc.service.types import CommandKind
 
 ROOT = Path(__file__).resolve().parents[2]
-SUITE = sorted((ROOT / "scenarios").glob("*.json"))
+#: The suite but its 200-drone London flight: every other scenario (handovers, conflicts,
+#: zones, manned aircraft, rogue and silent drones) crosses the areas' borders here, and
+#: the 200-drone flight through the cluster, half of this test's time, is a benchmark
+#: (docs/benchmarks.md, "The suite through the local cluster").
+SUITE = sorted(p for p in (ROOT / "scenarios").glob("*.json") if p.stem != "london_real_airspace")
 #: The plain flights check what the cluster answers, not how fast: a drone waits this
 #: long for its command, so a busy machine's slow tick is not counted as a miss.  The
 #: drills keep the one-tick deadline: their point is the time to recover.

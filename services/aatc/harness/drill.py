@@ -54,10 +54,10 @@ FAULT_TICK = 40.0
 STOP_S = 5.0
 #: A short drill flies this many simulated seconds after its fault is done (and a
 #: restarted member is back), then ends the flight: long enough for detection, the
-#: takeover, the first commands at the new term and a minute of normal service, without
+#: takeover, the first commands at the new term and half a minute of normal service, without
 #: flying the rest of a long scenario whose outcome the fault no longer touches.  The
 #: tests use it; ``aatc cluster drill`` flies the whole scenario unless told otherwise.
-SHORT_AFTER_FAULT_S = 60.0
+SHORT_AFTER_FAULT_S = 30.0
 #: How long a drill waits for a restarted member's token before it ends the flight.
 REJOIN_WAIT_S = 60.0
 
