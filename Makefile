@@ -34,7 +34,7 @@ format: $(STAMP)
 # else runs (3 minutes cold; seconds once built): built by the compose tests themselves
 # it took four times as long beside the other workers and held up the whole pass.  A
 # failed build here is not fatal: the compose tests build again and report what fails.
-TEST_WORKERS ?= 3
+TEST_WORKERS ?= 4
 test: lint
 	@if docker info >/dev/null 2>&1; then $(MAKE) --no-print-directory images || true; fi
 	$(BIN)/python -m aatc.planning.warmup
