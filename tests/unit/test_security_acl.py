@@ -142,6 +142,13 @@ def test_roles_get_what_the_protocol_gives_them() -> None:
                     keys.PLANNER_ROUTE)  # fmt: skip
     for cn in (fe, be, op, "aatc-planner.planner-1"):
         assert _allowed(acl, cn, "query", "ingress", keys.ASSIGN_TABLE)
+    # The live ADS-B feed runs as the operator; every area member hears it; no drone,
+    # fleet or frontend may put live traffic.
+    assert _allowed(acl, op, "put", "ingress", keys.MANNED_LIVE)
+    assert _allowed(acl, be, "declare_subscriber", "ingress", keys.MANNED_LIVE)
+    assert _allowed(acl, be, "put", "egress", keys.MANNED_LIVE)
+    for cn in ("aatc-drone.d1", "aatc-fleet.loadgen", fe):
+        assert not _allowed(acl, cn, "put", "ingress", keys.MANNED_LIVE)
     # Routers: everything.
     assert _allowed(acl, "aatc-router.router-2", "put", "ingress", keys.drone_command("d1"))
 

@@ -15,8 +15,9 @@ What each role may do, derived from who puts, queries and serves what in
 * a fleet: the same for every drone whose uid starts with its prefix;
 * an operator (bench, ``aatc run --connect``, cluster tools): load the
   environment, drive the lock-step clock, read status, the assignment table,
-  routes and liveliness, fly drones as a fleet of any uid; it may not publish
-  commands nor anything between the cluster's own nodes;
+  routes and liveliness, fly drones as a fleet of any uid, publish the live manned
+  traffic (``aatc adsb-feed``); it may not publish commands nor anything between the
+  cluster's own nodes;
 * frontend, backend, planner: their part of the protocol;
 * routers: everything, between routers.
 
@@ -123,6 +124,7 @@ ROLE_RULES: dict[str, list[Rule]] = {
     "backend": [
         *_publish("out", _area_all("cmd", "handover")),
         *_listen("in", _area_all("handover", "rows")),
+        *_listen("manned", [keys.MANNED_LIVE]),
         *_serve("member", _area_all(*_MEMBER_SERVES)),
         *_ask("catchup", [*_area_all("snapshot"), keys.ASSIGN_TABLE]),
         *_alive("alive", [ALIVE_AREA_ALL], [ALIVE_AREA_ALL]),
@@ -135,6 +137,8 @@ ROLE_RULES: dict[str, list[Rule]] = {
     "operator": [
         *_ask("svc", [*_FRONT_SERVES, keys.ASSIGN_TABLE, keys.PLANNER_ROUTE]),
         *_publish("tel", [keys.DRONE_TELEMETRY_ALL]),
+        # The live ADS-B feed (``aatc adsb-feed``) runs as the operator.
+        *_publish("manned", [keys.MANNED_LIVE]),
         *_listen("in", [keys.DRONE_COMMAND_ALL, keys.CLOCK_TICK, keys.AREA_CMD_ALL]),
         *_alive("alive", [], [ALIVE_ALL]),
     ],
