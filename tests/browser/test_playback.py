@@ -241,6 +241,30 @@ def test_3d_view_draws_the_same_moment(page: Page, suite_dir: Path, suite_log: d
     page.screenshot("view-2d", docs=True)
 
 
+def test_the_3d_view_draws_each_zone_over_its_altitude_band(
+    page: Page, suite_dir: Path, suite_log: dict
+) -> None:
+    """A zone with ``lowerM``/``upperM`` (the real London airspace: surface to 1,100 ft
+    and more) is a prism over that band, not from the ground to the sky."""
+    page.open()
+    page.load(suite_dir / "events.json")
+    k = _sim_index(suite_log, "London: 200 deliveries")
+    page.show_sim(k)
+    page.choose("view-mode", "3d")
+    drawn = page.wait(
+        "(() => { const v = window.aatcViz.views.find(v => v.kind === '3d');"
+        "if (!v || !v.nfzMeshes || !v.nfzMeshes.length) return null;"
+        "return v.nfzMeshes.map(m => { m.geometry.computeBoundingBox();"
+        "const b = m.geometry.boundingBox; return [b.min.y, b.max.y]; }); })()"
+    )
+    zones = suite_log["scenarios"][k]["scenario"]["noFlyZones"]
+    bands = [(z["properties"]["lowerM"], z["properties"]["upperM"]) for z in zones]
+    assert len(drawn) == len(bands)
+    for (lo, hi), (want_lo, want_hi) in zip(drawn, bands, strict=True):
+        assert abs(lo - want_lo) < 0.01 and abs(hi - want_hi) < 0.01, (drawn, bands)
+    page.choose("view-mode", "2d")
+
+
 def test_a_log_picked_from_disk_plays_the_same(
     page: Page, suite_dir: Path, suite_log: dict
 ) -> None:

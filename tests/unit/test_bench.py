@@ -75,12 +75,27 @@ def test_parallel_drones_at_eleven_metres_are_fine() -> None:
     assert abs(rep["drones"][0]["min_separation_m"] - 11.0) < 1e-6
 
 
-def test_flying_through_an_nfz_is_an_intrusion() -> None:
+def test_entering_an_nfz_is_an_intrusion_and_kills_the_drone() -> None:
+    """As in 2017: a drone that enters a zone is dead (reason ``nfz``, the zone named)."""
     sc = scenario(
-        [drone("a", (0, 0), (1000, 0))], [square_nfz(200, -50, 300, 50, "box")], time_limit=80
+        [drone("a", (0, 0), (1000, 0)), drone("b", (0, 200), (1000, 200))],
+        [square_nfz(200, -50, 300, 50, "box")],
+        time_limit=60,
     )
-    rep = run_scenario(sc, ScriptedService({"a": (5.0, 0, 0)})).report
-    assert rep["nfz_intrusions"] == 1 and rep["drones"][0]["nfz_intrusions"] == 1
+    run = run_scenario(sc, ScriptedService({"a": (5.0, 0, 0), "b": (5.0, 0, 0)}))
+    rep = run.report
+    assert rep["nfz_intrusions"] == 1 and rep["drones_dead"] == 1
+    a, b = rep["drones"]
+    assert a["nfz_intrusions"] == 1 and a["state"] == "dead" and not a["reached"]
+    assert a["dead_reason"] == "nfz" and a["dead_with"] == "box"
+    # Its body (1 m) touches the zone at x = 199 m, 5 m/s from x = 0: about t = 40 s, at the
+    # sub-step, not at the tick, and it flies no further.
+    assert 38.0 < a["flight_time_s"] < 42.0
+    assert a["distance_m"] == pytest.approx(199.0, abs=1.0)
+    kinds = [e["type"] for e in run.events if e.get("uid") == "a"]
+    assert kinds.index("nfz_intrusion") < kinds.index("dead")
+    # The other drone, clear of the zone, flies on to the end.
+    assert b["state"] != "dead" and b["nfz_intrusions"] == 0 and b["dead_reason"] is None
 
 
 def test_a_hovering_drone_is_stuck_after_the_timeout() -> None:

@@ -174,13 +174,8 @@ class _Bench:
         self.frames: list[dict[str, Any]] = []
         self.losses = 0
         self.radius = scenario.settings.waypoint_radius_m
-        self.nfz_union = (
-            shapely.union_all(list(self.local.nfz_polygons)) if self.local.nfz_polygons else None
-        )
-        if self.nfz_union is not None:
-            shapely.prepare(self.nfz_union)
         # Zones with an altitude band count only where the band (plus the body) covers the
-        # drone (aatc.geo.bands); with none, the union above is the whole check.
+        # drone (aatc.geo.bands).
         self.nfz_lower, self.nfz_upper = zone_bands(
             self.local.nfz_bands_m, len(self.local.nfz_polygons)
         )
@@ -413,10 +408,24 @@ class _Bench:
             traj[:, k + 1] = p
             vel[:, k] = v
         t0 = t - TICK_S
-        # Sub-step at which each drone dies (``sub`` = survives the tick).
-        death = np.full(n, sub, np.int64)
+        # Sub-step at which each drone dies (``sub`` = survives the tick).  Entering a
+        # no-fly zone is fatal, as in 2017 ("if any collision check fails, the drone is
+        # set as dead"): a drone dead in a zone at sub-step e meets nobody after it.
+        entry, zone = self._nfz_entries(rows, traj)
+        death = entry.copy()
         hits = self._separation_hits(t0, dt, rows, traj)
-        for k, kind, a, b, d in sorted(hits, key=lambda h: h[0]):  # conflicts only
+        hits += [(int(e), "nfz", int(r), -1, 0.0) for r, e in enumerate(entry) if e < sub]
+        # At one sub-step a loss of separation comes before the zone's entry.
+        order = {"separation": 0, "manned_separation": 0, "nfz": 1}
+        for k, kind, a, b, d in sorted(hits, key=lambda h: (h[0], order[h[1]])):
+            if kind == "nfz":
+                if death[a] >= k and self.state[rows[a]] == _FLYING:
+                    death[a] = k
+                    ts = t0 + (k + 1) * dt
+                    self._event(ts, "nfz_intrusion", self.uids[rows[a]], zone=zone[a])
+                    self.intrusions[rows[a]] += 1
+                    self._die(ts, int(rows[a]), "nfz", zone[a], 0.0)
+                continue
             if death[a] < k or (kind == "separation" and death[b] < k):
                 continue  # already dead before this sub-step
             ts = t0 + (k + 1) * dt
@@ -436,7 +445,6 @@ class _Bench:
         last = np.minimum(death, sub - 1)
         self.pos[rows] = traj[np.arange(n), last + 1]
         self.vel[rows] = np.where((death < sub)[:, None], 0.0, vel[np.arange(n), last])
-        self._check_nfz(t0, dt, rows, traj, alive)
         self._nearest_neighbours()
 
     def _separation_hits(
@@ -497,34 +505,42 @@ class _Bench:
         self.dead_with[i] = other
         self._event(t, "dead", self.uids[i], reason=reason, other=other, distance_m=round(d, 2))
 
-    def _check_nfz(
-        self, t0: float, dt: float, rows: np.ndarray, traj: np.ndarray, alive: np.ndarray
-    ) -> None:
-        """NFZ entries along the tick: the 1 m body touching a zone, per sub-step."""
-        if self.nfz_union is None:
-            return
-        n, sub = alive.shape
+    def _nfz_entries(self, rows: np.ndarray, traj: np.ndarray) -> tuple[np.ndarray, list[str]]:
+        """Per drone of the tick: the sub-step at which its 1 m body first enters a zone
+        (the tick's sub-step count if it does not), and that zone's name ("" if none).
+
+        A drone already inside (it started in one, validated scenarios excepted) has not
+        entered; it enters again only after leaving."""
+        n, sub = traj.shape[0], traj.shape[1] - 1
+        entry = np.full(n, sub, np.int64)
+        names = [""] * n
+        if not self.local.nfz_polygons:
+            return entry, names
         pts = traj[:, 1:, :2].reshape(-1, 2)
+        pi, zi = self.nfz_tree.query(
+            shapely.points(pts), predicate="dwithin", distance=DRONE_RADIUS_M
+        )
         if self.nfz_banded:
             alt = traj[:, 1:, 2].reshape(-1)
-            pi, zi = self.nfz_tree.query(
-                shapely.points(pts), predicate="dwithin", distance=DRONE_RADIUS_M
-            )
             hit = (alt[pi] >= self.nfz_lower[zi] - DRONE_RADIUS_M) & (
                 alt[pi] <= self.nfz_upper[zi] + DRONE_RADIUS_M
             )
-            inside = np.zeros(len(pts), dtype=bool)
-            inside[pi[hit]] = True
-        else:
-            inside = shapely.dwithin(self.nfz_union, shapely.points(pts), DRONE_RADIUS_M)
-        inside = inside.reshape(n, sub) & alive
+            pi, zi = pi[hit], zi[hit]
+        inside = np.zeros(len(pts), dtype=bool)
+        inside[pi] = True
+        which = np.full(len(pts), -1, np.int64)
+        which[pi] = zi
+        inside = inside.reshape(n, sub)
         before = np.concatenate([self.in_nfz[rows, None], inside[:, :-1]], axis=1)
-        entered = inside & ~before & alive
-        for r, k in zip(*np.nonzero(entered), strict=True):
-            self._event(t0 + (k + 1) * dt, "nfz_intrusion", self.uids[rows[r]])
-        self.intrusions[rows] += entered.sum(axis=1)
-        last = np.maximum(alive.sum(axis=1) - 1, 0)
-        self.in_nfz[rows] = inside[np.arange(n), last]
+        entered = inside & ~before
+        has = entered.any(axis=1)
+        first = np.argmax(entered, axis=1)
+        entry[has] = first[has]
+        for r in np.nonzero(has)[0]:  # the few drones that entered a zone this tick
+            names[r] = self.local.nfz_names[which.reshape(n, sub)[r, first[r]]]
+        # Whether each ends the tick inside a zone, for the next tick's "entered".
+        self.in_nfz[rows] = inside[:, -1]
+        return entry, names
 
     def _land(self, t: float, i: int) -> None:
         self.state[i] = _LANDED

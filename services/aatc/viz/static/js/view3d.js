@@ -119,8 +119,10 @@ export class View3D {
     grid.position.set((w + e) / 2, 0, -(s + n) / 2);
     this.static.add(grid);
     this.scaleNote.textContent = `grid ${cell >= 1000 ? `${cell / 1000} km` : `${cell} m`} · drag to orbit, right-drag to pan, wheel to zoom`;
-    // NFZs: prisms up to the zone's ceiling, if it says one, else above every drone.
+    // NFZs: prisms over the zone's altitude band (the scenario format's lowerM/upperM),
+    // from the ground and up above every drone where the zone gives none.
     const ceiling = top * 1.25;
+    this.nfzMeshes = [];
     const nfzMat = new THREE.MeshLambertMaterial({ color: 0xd62728, transparent: true, opacity: 0.33, depthWrite: false, side: THREE.DoubleSide });
     const edgeMat = new THREE.LineBasicMaterial({ color: 0xa31515 });
     for (const z of sim.noFlyZones()) {
@@ -128,12 +130,14 @@ export class View3D {
       const shape = toShape(z.rings[0], THREE.Shape);
       for (const hole of z.rings.slice(1)) shape.holes.push(toShape(hole, THREE.Path));
       const props = z.properties || {};
-      const lo = Number(props.floorM ?? props.minAltM ?? 0) || 0;
-      const hi = Number(props.ceilingM ?? props.maxAltM ?? ceiling) || ceiling;
+      const lo = Number(props.lowerM ?? 0) || 0;
+      const hi = Number(props.upperM ?? Math.max(ceiling, lo + 1)) || ceiling;
       const geo = new THREE.ExtrudeGeometry(shape, { depth: hi - lo, bevelEnabled: false });
       geo.rotateX(-Math.PI / 2); // shape (east, north), depth up -> scene (x, y up, z south)
       geo.translate(0, lo, 0);
-      this.static.add(new THREE.Mesh(geo, nfzMat));
+      const mesh = new THREE.Mesh(geo, nfzMat);
+      this.nfzMeshes.push(mesh);
+      this.static.add(mesh);
       this.static.add(new THREE.LineSegments(new THREE.EdgesGeometry(geo), edgeMat));
     }
     // Planned routes: one merged line buffer (rebuilt when a route changes).
