@@ -16,13 +16,11 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pytest
 from conftest import ROOT, Page, new_driver
 
 from aatc.bench.sim import open_bench
 from aatc.client.core import Client
-from aatc.drone import nearest_on_segments
 from aatc.harness.lockstep import LockstepLink
 from aatc.nodes.devnode import DevNode
 from aatc.scenario.io import load_scenario
@@ -62,14 +60,6 @@ def _local(p: list[float], origin: list[float]) -> tuple[float, float]:
         (p[0] - origin[0]) * 111_320.0 * math.cos(lat0),
         (p[1] - origin[1]) * 110_540.0,
     )
-
-
-def _off_route(route: list[list[float]], p: list[float]) -> float:
-    """Horizontal metres from ``p`` (lng, lat) to the nearest segment of ``route``."""
-    o = route[0]
-    pts = np.array([_local(q, o) for q in route])
-    _, dist = nearest_on_segments(np.array(_local(p, o)), pts[:-1], pts[1:])
-    return float(dist.min())
 
 
 def _me(page: Page) -> str:
@@ -126,23 +116,29 @@ def test_two_browsers_watch_one_hijack_steer_release_and_nobody_is_hurt(
     b.wait(f"window.aatcViz.sim.statusOf({i}, window.aatcViz.sim.T - 1) === 'hijacked'")
     # Turning round takes a few seconds (2 m/s² at most), and the steering starts when
     # the page's first steer message is flown, not when the hold is granted: wait until
-    # the drone flies north-west at full speed, then 8 ticks more (40 m at 5 m/s).
+    # the drone flies north-west at full speed, then 12 ticks more (60 m at 5 m/s).
     nw = (
         f"(v => v[0] < -2.0 && v[1] > 2.0 && Math.abs(Math.hypot(v[0], v[1]) - 5.0) < 0.3)"
         f"(window.aatcViz.sim.droneVel({i}, window.aatcViz.sim.T - 1))"
     )
     f_nw = b.wait(f"{nw} && window.aatcViz.sim.T")
-    b.wait(f"window.aatcViz.sim.T >= {f_nw + 8}")
+    b.wait(f"window.aatcViz.sim.T >= {f_nw + 12}")
     b.js(f"window.aatcViz.select({{kind: 'drone', index: {i}}})")
     details = b.d.find_element("id", "details").text
     assert f"by {me_a}" in details and "hijacked" in details
     assert "by you" in a.d.find_element("id", "details").text
-    # Off the route it was flying when hijacked (the service may since have
-    # replanned it from where the rogue drone is now).
-    route, p = b.js(
-        f"const s = window.aatcViz.sim; return [s.routeAt({i}, {f0} - 1), s.dronePos({i}, s.T - 1)]"
+    # Its path leaves its route: the route led east-south-east from where it was taken
+    # (round the zone), the drone is now well north-west of that point.  (Not the
+    # distance to the route's line: north-west from the route's first leg runs back
+    # along that leg, near the line, for the first 100 m.)
+    route, p0, p = b.js(
+        f"const s = window.aatcViz.sim;"
+        f"return [s.routeAt({i}, {f0} - 1), s.dronePos({i}, {f0} - 1), s.dronePos({i}, s.T - 1)]"
     )
-    assert _off_route(route, p) > 30.0, (p, route)
+    east, north = _local(p, p0)
+    assert (north - east) / math.sqrt(2.0) > 30.0, (p0, p, route)
+    ahead = _local(route[-1], p0)
+    assert ahead[0] > 0.0, route  # the route itself went east from there
     v = b.js(f"return window.aatcViz.sim.droneVel({i}, window.aatcViz.sim.T - 1)")
     assert v[0] < -2.0 and v[1] > 2.0 and abs(math.hypot(*v) - 5.0) < 0.3, v  # NW, full speed
     assert b.js("return window.aatcViz.snapshot().drones[arguments[0]].status", i) == "hijacked"
