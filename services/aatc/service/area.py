@@ -43,11 +43,13 @@ from aatc.reactive.constants import APFConstants, ConstantsBook, drone_class_pro
 from aatc.service.environment import Environment
 from aatc.service.live_manned import LiveManned
 from aatc.service.types import (
+    ROUTE_PENDING,
     CommandBatch,
     CommandKind,
     IngestReport,
     Registration,
     RegistrationResult,
+    RouteAsk,
     TelemetryBatch,
 )
 
@@ -70,9 +72,17 @@ class DroneStatus(IntEnum):
     #: route, when the owner has sent a hand-over record, is kept so that the
     #: drone can be taken over the moment it crosses the border.
     HALO = 5
+    #: Registered; its waypoints leave the area's planning box, so its route comes from
+    #: the planner replicas (``Area(remote_routes=True)``): told to HOLD until it does.
+    ROUTE_PENDING = 6
 
 
 _TERMINAL = (DroneStatus.LANDED, DroneStatus.LOST)
+#: Statuses of drones this area holds on the spot: no route (yet).
+_HOLDING = (DroneStatus.NO_ROUTE, DroneStatus.ROUTE_PENDING)
+#: A route point within this of a goal waypoint is that goal (a replica's route passes
+#: every goal exactly, up to the lng/lat round trip).
+_GOAL_MATCH_M = 1.0
 
 
 @dataclass(frozen=True)
@@ -129,8 +139,14 @@ class Area:
         config: AreaConfig | None = None,
         constants: APFConstants | ConstantsBook | None = None,
         planner: LegPlanner | None = None,
+        remote_routes: bool = False,
     ) -> None:
+        """``remote_routes``: a registration (or replan) whose waypoints leave the planning
+        box (the grid's extent; every one when there is no grid) is not planned here but
+        asked of the planner replicas: the drone holds (``ROUTE_PENDING``) until the node
+        delivers the route (``take_route_asks``, ``deliver_route``)."""
         self.env = env
+        self.remote_routes = remote_routes
         self.config = config or AreaConfig.from_settings(env)
         #: The APF constants per drone class; ``constants`` is the default set.
         self.book = ConstantsBook.of(constants).validate()
@@ -140,7 +156,14 @@ class Area:
         self._class_index = {name: i + 1 for i, name in enumerate(self.book.classes)}
         #: The route planner (the environment's grid planner unless one is given, e.g. the
         #: long-range planner of a region scenario: ``aatc.planning.region``).
-        self.planner: LegPlanner = planner or env.planner()
+        self.planner: LegPlanner | None = planner or (
+            None if remote_routes and env.grid is None else env.planner()
+        )
+        #: Routes to ask of the planner replicas (drained by ``take_route_asks``), and the
+        #: outstanding ask of each drone: uid -> (ask number, its goals in local metres).
+        self._asks: list[RouteAsk] = []
+        self._asked: dict[str, tuple[int, np.ndarray, bool]] = {}
+        self._ask_no = 0
         #: Manned aircraft heard live (``aatc adsb-feed``), avoided beside the scenario's
         #: tracks; a node on the real-time clock sets it, with the Unix time of t = 0.
         self.live_manned: LiveManned | None = None
@@ -180,8 +203,17 @@ class Area:
             return RegistrationResult(reg.uid, False, "invalid", problem)
         wps = np.asarray(reg.waypoints, dtype=np.float64)
         local = self.env.frame.to_local(wps[:, 0], wps[:, 1], wps[:, 2])
-        route, status, message = self._plan(local)
+        remote = self._leaves_box(local)
+        if remote:
+            route, status = None, ROUTE_PENDING
+            message = (
+                "the route leaves this area's planning box: the planner replicas plan it; "
+                "HOLD until it comes"
+            )
+        else:
+            route, status, message = self._plan(local)
         row = self._allocate(reg.uid)
+        self._asked.pop(reg.uid, None)
         self._pos[row] = local[0]
         self._vel[row] = 0.0
         self._t_seen[row] = -np.inf
@@ -198,6 +230,12 @@ class Area:
             note = f"drone class {reg.drone_class!r} has no constants here: flying the default set"
             message = f"{message}; {note}" if message else note
             self._emit(reg.time_s, "class_unknown", reg.uid, drone_class=reg.drone_class)
+        if remote:
+            self._status[row] = DroneStatus.ROUTE_PENDING
+            self._reason[row] = f"{ROUTE_PENDING}: waiting for a planner replica"
+            self._ask(row, wps, local, replan=False)
+            self._emit(reg.time_s, ROUTE_PENDING, reg.uid, message=message)
+            return RegistrationResult(reg.uid, True, status, message)
         if route is None:
             self._status[row] = DroneStatus.NO_ROUTE
             self._reason[row] = f"no route: {message}"
@@ -359,7 +397,7 @@ class Area:
 
         # Assemble: steered drones, drones landing now, drones with no route.
         landing = rows[land]
-        holding = np.nonzero(due & (status == DroneStatus.NO_ROUTE))[0]
+        holding = np.nonzero(due & np.isin(status, _HOLDING))[0]
         out_rows = np.concatenate([steer, landing, holding])
         kinds = np.concatenate(
             [
@@ -431,7 +469,7 @@ class Area:
         if row is None:
             row = self._new_halo_row(uid)
         status = DroneStatus(self._status[row])
-        if status in (DroneStatus.ACTIVE, DroneStatus.REGISTERED):
+        if status in (DroneStatus.ACTIVE, DroneStatus.REGISTERED, DroneStatus.ROUTE_PENDING):
             return False
         if status == DroneStatus.NO_ROUTE and not self._reason[row].startswith("hand-over"):
             return False
@@ -517,6 +555,8 @@ class Area:
         if not len(gone):
             return 0
         n = len(self._uids)
+        for row in gone:  # an answer for a forgotten drone is ignored
+            self._asked.pop(self._uids[row], None)
         keep = np.ones(n, bool)
         keep[gone] = False
         kept = np.nonzero(keep)[0]
@@ -580,7 +620,15 @@ class Area:
     def _apply_ownership(self, rows: np.ndarray, owned: np.ndarray, now_s: float) -> None:
         """Hand drones out of (and into) this area as the frontend's owner flags say."""
         status = self._status[rows]
-        mine = np.isin(status, (DroneStatus.ACTIVE, DroneStatus.REGISTERED, DroneStatus.NO_ROUTE))
+        mine = np.isin(
+            status,
+            (
+                DroneStatus.ACTIVE,
+                DroneStatus.REGISTERED,
+                DroneStatus.NO_ROUTE,
+                DroneStatus.ROUTE_PENDING,
+            ),
+        )
         for row in rows[mine & ~owned]:
             self._status[row] = DroneStatus.HALO
             self._emit(now_s, "handover_out", self._uids[row])
@@ -615,8 +663,112 @@ class Area:
             new[: len(old)] = old
             setattr(self, name, new)
 
+    # --- routes from the planner replicas (``remote_routes``) ------------------------
+
+    def _leaves_box(self, local: np.ndarray) -> bool:
+        """Do the points (K, 3 local metres) leave the planning box, with remote routes on?"""
+        if not self.remote_routes:
+            return False
+        grid = self.env.grid
+        return grid is None or not bool(grid.contains(local[:, :2]).all())
+
+    def _ask(self, row: int, wps_lla: np.ndarray, local: np.ndarray, replan: bool) -> None:
+        self._ask_no += 1
+        uid = self._uids[row]
+        self._asked[uid] = (self._ask_no, np.array(local, dtype=np.float64), replan)
+        self._asks.append(RouteAsk(uid, self._ask_no, np.array(wps_lla, np.float64), replan))
+
+    def take_route_asks(self) -> list[RouteAsk]:
+        """The routes to ask of the planner replicas since the last call."""
+        asks, self._asks = self._asks, []
+        return [a for a in asks if self._asked.get(a.uid, (None,))[0] == a.ask]
+
+    def route_waiting(self, uid: str, ask: int, detail: str) -> None:
+        """Say in the drone's HOLD reason how the asking goes (a replica that did not
+        answer, the next one asked)."""
+        row = self._row.get(uid)
+        if row is None or self._asked.get(uid, (None,))[0] != ask:
+            return
+        if self._status[row] == DroneStatus.ROUTE_PENDING:
+            self._reason[row] = f"{ROUTE_PENDING}: {detail}"
+
+    def deliver_route(
+        self,
+        uid: str,
+        ask: int,
+        status: str,
+        message: str,
+        route_lla: np.ndarray | None,
+        now_s: float,
+        source: str = "",
+    ) -> bool:
+        """The replicas' answer to ask ``ask``: a route (status ``ok``, (K, 3) lng/lat/alt
+        through every goal in order) or why there is none.  False (nothing changed) when
+        the ask is no longer outstanding."""
+        entry = self._asked.get(uid)
+        row = self._row.get(uid)
+        if entry is None or entry[0] != ask or row is None:
+            return False
+        del self._asked[uid]
+        _, local, replan = entry
+        st = DroneStatus(self._status[row])
+        if replan and st not in (DroneStatus.ACTIVE, DroneStatus.REGISTERED):
+            return False
+        if not replan and st != DroneStatus.ROUTE_PENDING:
+            return False
+        route = None
+        if status == "ok" and route_lla is not None and len(route_lla) >= 2:
+            route = self._route_from_lla(np.asarray(route_lla, np.float64), local)
+            if route is None:
+                status, message = "unreachable", "the replica's route misses a goal"
+        if route is None:
+            if status == "ok":
+                status, message = "unreachable", "the replica answered an empty route"
+            if replan:
+                self._emit(now_s, "replan_failed", uid, status=status, message=message)
+                return True
+            self._status[row] = DroneStatus.NO_ROUTE
+            self._reason[row] = f"no route: {message}"
+            self._emit(now_s, "no_route", uid, status=status, message=message)
+            return True
+        self._set_route(row, route)
+        self._route_ver[row] += 1
+        self._wp[row] = 1
+        shape = np.round(route.points_lla, 7).tolist()
+        length = round(route.length_m, 2)
+        if replan:
+            self._emit(now_s, "replan", uid, length_m=length, route=shape, source=source)
+            return True
+        seen = np.isfinite(self._t_seen[row])
+        self._status[row] = DroneStatus.ACTIVE if seen else DroneStatus.REGISTERED
+        self._reason[row] = ""
+        self._emit(now_s, "route", uid, length_m=length, route=shape, source=source)
+        return True
+
+    def _route_from_lla(self, lla: np.ndarray, goals_local: np.ndarray) -> Route | None:
+        """A replica's route as a ``Route``: each goal of ``goals_local`` (row 0 is the
+        start) found on it in order; None if one is missing."""
+        pts = self.env.frame.to_local(lla[:, 0], lla[:, 1], lla[:, 2])
+        pts[0] = goals_local[0]
+        is_goal = np.zeros(len(pts), bool)
+        at = 0
+        for g in goals_local[1:]:
+            d = np.linalg.norm(pts[at + 1 :, :2] - g[:2], axis=1)
+            hit = np.flatnonzero(d <= _GOAL_MATCH_M)
+            if not len(hit):
+                return None
+            at = at + 1 + int(hit[0])
+            pts[at] = g
+            is_goal[at] = True
+        if at != len(pts) - 1:
+            return None
+        lla = self.env.frame.to_lnglatalt(pts)
+        return Route(pts, is_goal, _goal_remaining(pts, is_goal), lla)
+
     def _plan(self, local: np.ndarray) -> tuple[Route | None, str, str]:
         """Route through ``local`` (K, 3): the first point is the start."""
+        if self.planner is None:  # remote routes and no grid: never planned here
+            return None, "outside_grid", "this area plans no routes itself (no grid)"
         pts: list[np.ndarray] = [local[:1]]
         goal: list[np.ndarray] = [np.zeros(1, bool)]
         for leg in range(len(local) - 1):
@@ -771,8 +923,14 @@ class Area:
         assert route is not None
         self._last_replan[row] = now_s
         goals = route.points_m[self._wp[row] :][route.is_goal[self._wp[row] :]]
-        new, status, message = self._plan(np.vstack([self._pos[row], goals]))
+        pts = np.vstack([self._pos[row], goals])
         uid = self._uids[row]
+        if self._leaves_box(pts):
+            # The replicas plan it; the drone flies its old route meanwhile.
+            self._ask(row, self.env.frame.to_lnglatalt(pts), pts, replan=True)
+            self._emit(now_s, "replan_asked", uid)
+            return
+        new, status, message = self._plan(pts)
         if new is None:
             self._emit(now_s, "replan_failed", uid, status=status, message=message)
             return

@@ -15,13 +15,19 @@ from enum import IntEnum
 import numpy as np
 
 __all__ = [
+    "ROUTE_PENDING",
     "CommandBatch",
     "CommandKind",
     "IngestReport",
     "Registration",
     "RegistrationResult",
+    "RouteAsk",
     "TelemetryBatch",
 ]
+
+#: The status of a registration (and the reason of its HOLD commands) whose route the
+#: planner replicas are planning: its waypoints leave the area's planning box.
+ROUTE_PENDING = "route_pending"
 
 
 class CommandKind(IntEnum):
@@ -114,3 +120,19 @@ class CommandBatch:
     def empty(cls, tick_s: float) -> CommandBatch:
         z = np.zeros((0, 3))
         return cls(tick_s, (), np.zeros(0, np.int8), z, z.copy(), np.zeros(0, int), ())
+
+
+@dataclass(frozen=True, eq=False)
+class RouteAsk:
+    """A route the service core wants from the planner replicas (its legs leave the
+    area's planning box).  The node edge asks for it and gives the answer back with
+    ``Area.deliver_route(uid, ask, ...)``; an answer to an ask that was superseded (a new
+    registration, a later replan, a forgotten drone) is ignored."""
+
+    uid: str
+    #: Numbers this ask: the answer names it.
+    ask: int
+    #: (K, 3) lng/lat/alt, K >= 2: where the drone is, then its goals in order.
+    waypoints: np.ndarray
+    #: A new route for a drone flying one already (else its first).
+    replan: bool = False

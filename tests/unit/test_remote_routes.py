@@ -1,0 +1,114 @@
+"""Routes from the planner replicas in the service core (``Area(remote_routes=True)``).
+
+A registration whose waypoints leave the planning box (the grid's extent) is not planned
+locally: the drone holds with ``route_pending`` until the node delivers the route the
+replicas planned; short ones stay local.  Pure: the "replica" here is the test.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from builders import drone, scenario, wp
+
+from aatc.service.area import Area, DroneStatus
+from aatc.service.environment import Environment
+from aatc.service.types import CommandKind, Registration, TelemetryBatch
+
+
+def _lla(*pts: tuple[float, float]) -> np.ndarray:
+    return np.array([[w["lng"], w["lat"], w["alt"]] for w in (wp(x, y) for x, y in pts)])
+
+
+def _area() -> Area:
+    # The scenario's drone sets the box: (0, 0)..(2000, 0) plus 1 km.
+    env = Environment.from_scenario(scenario([drone("d0", (0, 0), (2000, 0))]))
+    return Area(env, remote_routes=True)
+
+
+def _fly(area: Area, uid: str, t: float, xy: tuple[float, float]):
+    area.ingest(TelemetryBatch.single(uid, t, tuple(_lla(xy)[0]), (0.0, 0.0, 0.0)))
+    cmds = area.tick(t)
+    i = cmds.uids.index(uid)
+    return int(cmds.kind[i]), cmds.reason[i]
+
+
+def test_a_short_registration_stays_local() -> None:
+    area = _area()
+    res = area.register(Registration("near", _lla((0, 0), (1500, 200))))
+    assert res.status == "ok" and len(res.route) >= 2
+    assert area.take_route_asks() == []
+
+
+def test_a_long_registration_holds_until_the_route_is_delivered() -> None:
+    area = _area()
+    res = area.register(Registration("far", _lla((0, 0), (9000, 0), (9000, 4000)), time_s=1.0))
+    assert res.accepted and res.status == "route_pending" and not len(res.route)
+    assert area.status_of("far") == DroneStatus.ROUTE_PENDING
+    assert [e["type"] for e in area.drain_events()] == ["route_pending"]
+    (ask,) = area.take_route_asks()
+    assert ask.uid == "far" and not ask.replan and ask.waypoints.shape == (3, 3)
+    assert area.take_route_asks() == []
+    kind, why = _fly(area, "far", 1.0, (0, 0))
+    assert kind == CommandKind.HOLD and why.startswith("route_pending")
+    area.route_waiting("far", ask.ask, "planner-a did not answer; asking planner-b")
+    kind, why = _fly(area, "far", 2.0, (0, 0))
+    assert why == "route_pending: planner-a did not answer; asking planner-b"
+    route = _lla((0, 0), (4000, 800), (9000, 0), (9000, 4000))
+    assert not area.deliver_route("far", ask.ask + 1, "ok", "", route, 2.5)  # not this ask
+    assert area.deliver_route("far", ask.ask, "ok", "", route, 2.5, source="planner-b")
+    assert not area.deliver_route("far", ask.ask, "ok", "", route, 2.6)  # delivered already
+    (ev,) = area.drain_events()
+    assert ev["type"] == "route" and ev["source"] == "planner-b" and len(ev["route"]) == 4
+    got = area.route_of("far")
+    assert got is not None and got.is_goal.tolist() == [False, False, True, True]
+    assert got.length_m > 13000
+    kind, why = _fly(area, "far", 3.0, (0, 0))
+    assert kind == CommandKind.VELOCITY and why == ""
+    assert area.status_of("far") == DroneStatus.ACTIVE
+
+
+def test_no_route_from_the_replicas_holds_with_their_reason() -> None:
+    area = _area()
+    area.register(Registration("far", _lla((0, 0), (9000, 0))))
+    (ask,) = area.take_route_asks()
+    assert area.deliver_route("far", ask.ask, "goal_blocked", "leg 0: in a zone", None, 1.0)
+    assert area.status_of("far") == DroneStatus.NO_ROUTE
+    kind, why = _fly(area, "far", 1.0, (0, 0))
+    assert kind == CommandKind.HOLD and why == "no route: leg 0: in a zone"
+
+
+def test_a_route_that_misses_a_goal_is_no_route() -> None:
+    area = _area()
+    area.register(Registration("far", _lla((0, 0), (9000, 0))))
+    (ask,) = area.take_route_asks()
+    assert area.deliver_route("far", ask.ask, "ok", "", _lla((0, 0), (8000, 0)), 1.0)
+    assert area.status_of("far") == DroneStatus.NO_ROUTE
+
+
+def test_a_new_registration_supersedes_the_old_ask() -> None:
+    area = _area()
+    area.register(Registration("far", _lla((0, 0), (9000, 0))))
+    (old,) = area.take_route_asks()
+    # Forgotten (lost), then registered again: the first answer is for nobody.
+    area._status[area._row["far"]] = DroneStatus.LOST
+    area.register(Registration("far", _lla((0, 0), (9500, 0))))
+    (new,) = area.take_route_asks()
+    assert new.ask != old.ask
+    assert not area.deliver_route("far", old.ask, "ok", "", _lla((0, 0), (9000, 0)), 1.0)
+    assert area.deliver_route("far", new.ask, "ok", "", _lla((0, 0), (9500, 0)), 1.0)
+
+
+def test_a_stray_on_a_long_route_asks_the_replicas_and_flies_on() -> None:
+    area = _area()
+    area.register(Registration("far", _lla((0, 0), (9000, 0))))
+    (ask,) = area.take_route_asks()
+    area.deliver_route("far", ask.ask, "ok", "", _lla((0, 0), (9000, 0)), 0.0)
+    kind, _ = _fly(area, "far", 20.0, (100, 400))  # 400 m off its route: a replan
+    assert kind == CommandKind.VELOCITY
+    (re,) = area.take_route_asks()
+    assert re.replan and np.allclose(re.waypoints[0, :2], _lla((100, 400))[0, :2])
+    assert "replan_asked" in [e["type"] for e in area.drain_events()]
+    new = np.vstack([re.waypoints[:1], _lla((9000, 0))])
+    assert area.deliver_route("far", re.ask, "ok", "", new, 21.0)
+    assert area.drain_events()[-1]["type"] == "replan"
+    assert area.status_of("far") == DroneStatus.ACTIVE
