@@ -140,6 +140,14 @@ def test_roles_get_what_the_protocol_gives_them() -> None:
     assert _allowed(acl, fe, "declare_queryable", "ingress", keys.DRONE_REGISTER_ALL)
     assert _allowed(acl, "aatc-planner.planner-1", "declare_queryable", "ingress",
                     keys.PLANNER_ROUTE)  # fmt: skip
+    assert _allowed(acl, "aatc-planner.planner-1", "declare_queryable", "ingress",
+                    keys.planner_route_of("planner-1"))  # fmt: skip
+    # Area members ask the replicas for long routes, any one or one by name, and watch
+    # which are alive; frontends do not.
+    for key in (keys.PLANNER_ROUTE, keys.planner_route_of("planner-2")):
+        assert _allowed(acl, be, "query", "ingress", key)
+        assert not _allowed(acl, fe, "query", "ingress", key)
+    assert _allowed(acl, be, "declare_liveliness_subscriber", "ingress", keys.ALIVE_PLANNER_ALL)
     for cn in (fe, be, op, "aatc-planner.planner-1"):
         assert _allowed(acl, cn, "query", "ingress", keys.ASSIGN_TABLE)
     # The live ADS-B feed runs as the operator; every area member hears it; no drone,

@@ -34,12 +34,19 @@ class DevNode:
         term: int = 1,
         initial_env: EnvRequest | None = None,
         ingest_deadline_s: float = INGEST_DEADLINE_S,
+        **service: object,
     ) -> None:
+        """``service``: further ``ServiceNode`` options (``route_timeout_s``...)."""
         self.endpoints = list(listen)
         self.session: zenoh.Session = open_router(listen, config_file=config_file)
         try:
             self.service = ServiceNode(
-                self.session, node_id, term, ingest_deadline_s, initial_env=initial_env
+                self.session,
+                node_id,
+                term,
+                ingest_deadline_s,
+                initial_env=initial_env,
+                **service,  # type: ignore[arg-type]
             )
         except Exception:
             self.session.close()

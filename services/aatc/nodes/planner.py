@@ -87,6 +87,10 @@ class PlannerNode:
         self._queryable = session.declare_queryable(
             keys.PLANNER_ROUTE, self._inbox.put, complete=True
         )
+        # Its own key too: a service retrying a drone's route asks another replica by name.
+        self._own_queryable = session.declare_queryable(
+            keys.planner_route_of(node_id), self._inbox.put, complete=True
+        )
         self._token = session.liveliness().declare_token(keys.alive_planner(node_id))
         self._thread = threading.Thread(target=self._run, name=f"aatc-{node_id}", daemon=True)
         if start_worker:  # False: the caller drives ``serve`` (the in-process fuzzers do)
@@ -98,6 +102,7 @@ class PlannerNode:
         if self._thread.is_alive():
             self._thread.join(timeout_s)
         self._queryable.undeclare()
+        self._own_queryable.undeclare()
         self._token.undeclare()
         if self.store is not None:
             self.store.close()

@@ -9,7 +9,10 @@ validates every message with ``aatc.wire.messages`` and answers:
 * ``aatc/svc/env`` (query): load an environment (a scenario document) with a
   clock, ``lockstep`` or ``realtime``; this replaces the area and forgets
   every drone, and names a new *session*;
-* ``aatc/drone/<uid>/register`` (query): plan the drone's route;
+* ``aatc/drone/<uid>/register`` (query): plan the drone's route; in a region scenario
+  (``settings.region``) a route that leaves the planning box is asked of the planner
+  replicas (``aatc.nodes.routes``, off the worker) while the drone holds with the reason
+  ``route_pending``, and flown once it comes;
 * ``aatc/drone/<uid>/telemetry`` (put): kept as the drone's latest report
   until the next tick takes all of them as one batch;
 * lockstep clock: ``aatc/svc/lockstep/ingest`` waits until the telemetry the
@@ -48,10 +51,11 @@ import zenoh
 from aatc.constants import MAX_ACCEL_MPS2, MAX_SPEED_MPS, TICK_S
 from aatc.nodes.gate import TelemetryGate
 from aatc.nodes.live_manned import take_live_manned
+from aatc.nodes.routes import ATTEMPT_TIMEOUT_S, ROUTE_ATTEMPTS, RouteFetcher, RouteNews
 from aatc.reactive.constants import ConstantsBook, ConstantsError
 from aatc.scenario.io import ScenarioError, parse_scenario
 from aatc.service.area import Area
-from aatc.service.environment import Environment
+from aatc.service.environment import Environment, RegionTooLargeError
 from aatc.service.live_manned import LiveManned
 from aatc.service.types import CommandBatch, Registration, TelemetryBatch
 from aatc.wire import keys
@@ -115,9 +119,13 @@ class ServiceNode:
         rt_batch_s: float = RT_BATCH_S,
         guard: DroneGuard | None = None,
         start_worker: bool = True,
+        route_timeout_s: float = ATTEMPT_TIMEOUT_S,
+        route_attempts: int = ROUTE_ATTEMPTS,
     ) -> None:
         """``start_worker`` False: no worker thread; the caller drives ``_handle`` and
-        ``_realtime_tick`` itself (the in-process fuzzers do)."""
+        ``_realtime_tick`` itself (the in-process fuzzers do).  ``route_timeout_s`` and
+        ``route_attempts``: how long one ask of a planner replica waits, and how many
+        replicas are tried, for a long route (``aatc.nodes.routes``)."""
         if not 0.0 < rt_batch_s <= TICK_S:
             raise ValueError(f"rt_batch_s must be in (0, {TICK_S:g}] s, got {rt_batch_s!r}")
         self.session = session
@@ -167,6 +175,10 @@ class ServiceNode:
         self._cmd_seq_base = int(time.time() * 1000)
         self._events: list[dict[str, Any]] = []
         self._epoch_ms = 0
+        #: Long routes from the planner replicas: started with the first region scenario.
+        self._routes: RouteFetcher | None = None
+        self._route_timeout_s = route_timeout_s
+        self._route_attempts = route_attempts
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._cmd_keys: dict[str, zenoh.KeyExpr] = {}
         if initial_env is not None:
@@ -223,6 +235,8 @@ class ServiceNode:
         for ent in self._entities:
             ent.undeclare()
         self._token.undeclare()
+        if self._routes is not None:
+            self._routes.close()
         for pub in [self._clock_pub, *self._publishers.values()]:
             pub.undeclare()
 
@@ -323,6 +337,9 @@ class ServiceNode:
         if item[0] == "live":
             self._on_live_manned(item[1])
             return
+        if item[0] == "route":
+            self._on_route_news(item[1])
+            return
         _, kind, query = item
         # A reply is final only once the query is dropped: ``with query`` drops it
         # right after the answer, instead of whenever the last reference goes.
@@ -403,8 +420,12 @@ class ServiceNode:
             )
         except ConstantsError as exc:
             raise WireError("invalid", str(exc)) from None
+        region = scenario.settings.region
         try:
             env = Environment.from_scenario(scenario)
+        except RegionTooLargeError:
+            # Too large for a grid: every route comes from the planner replicas.
+            env = Environment.from_scenario(scenario, grid=False)
         except ValueError as exc:  # GridError: an area too large for the grid
             raise WireError("invalid", f"env.scn: {exc}") from None
         if self._barrier is not None:
@@ -416,7 +437,15 @@ class ServiceNode:
                         "session", "the environment was replaced during this ingest"
                     ).encode()
                 )
-        self._area = Area(env, constants=constants)
+        self._area = Area(env, constants=constants, remote_routes=region)
+        if region and self._routes is None:
+            self._routes = RouteFetcher(
+                self.session,
+                lambda news: self._inbox.put(("route", news)),
+                f"{self.node_id}-routes",
+                attempts=self._route_attempts,
+                timeout_s=self._route_timeout_s,
+            )
         self._gate.guard.expiry_s = max(self._expiry_floor_s, self._area.config.lost_after_s)
         self._env_name = scenario.name
         self._clock = req.clock
@@ -486,6 +515,7 @@ class ServiceNode:
             Registration(req.uid, req.waypoints, time_s=t, drone_class=req.drone_class)
         )
         self._events.extend(area.drain_events())
+        self._ask_routes(area)
         if not res.accepted:
             # The core's message names the drone and the problem; pass it on as it is,
             # so a bench over Zenoh reports exactly what one in process does.
@@ -500,6 +530,31 @@ class ServiceNode:
         return RegisterReply(
             req.uid, True, res.status, res.message, res.route, res.route_length_m, events
         ).encode()
+
+    # --- long routes from the planner replicas -----------------------------------------
+
+    def _ask_routes(self, area: Area) -> None:
+        """Hand the core's route asks to the fetcher (its threads query the replicas)."""
+        if self._routes is None:
+            return
+        for ask in area.take_route_asks():
+            self._routes.submit(ask, self._session_no)
+            self.served["route_asks"] += 1
+
+    def _on_route_news(self, news: RouteNews) -> None:
+        """An attempt's progress or a route's outcome, for the core (the worker's own)."""
+        area = self._area
+        if area is None or news.tag != self._session_no:
+            return  # for an environment since replaced
+        if not news.done:
+            area.route_waiting(news.uid, news.ask, news.message)
+            return
+        now = self._now() if self._clock == "realtime" else float(max(self._last_tick, 0.0))
+        if area.deliver_route(
+            news.uid, news.ask, news.status, news.message, news.route, now, news.node
+        ):
+            self.served["routes_delivered" if news.status == "ok" else "routes_failed"] += 1
+            self._events.extend(area.drain_events())
 
     # --- telemetry -----------------------------------------------------------------------
 
@@ -626,6 +681,7 @@ class ServiceNode:
         self._last_tick = t
         cmds = area.tick(t)
         self._events.extend(area.drain_events())
+        self._ask_routes(area)
         self.served["ticks"] += 1
         return self._publish(cmds)
 
@@ -701,6 +757,7 @@ class ServiceNode:
         cmds = area.tick(now, uids=tuple(due)) if due else CommandBatch.empty(now)
         t1 = time.perf_counter()
         self._events.extend(area.drain_events())
+        self._ask_routes(area)
         if len(cmds):
             self._publish(cmds, [float(due[u] * TICK_S) for u in cmds.uids])
         t2 = time.perf_counter()

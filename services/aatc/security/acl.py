@@ -127,10 +127,12 @@ ROLE_RULES: dict[str, list[Rule]] = {
         *_listen("manned", [keys.MANNED_LIVE]),
         *_serve("member", _area_all(*_MEMBER_SERVES)),
         *_ask("catchup", [*_area_all("snapshot"), keys.ASSIGN_TABLE]),
-        *_alive("alive", [ALIVE_AREA_ALL], [ALIVE_AREA_ALL]),
+        # Long routes at registration (``aatc.nodes.routes``): any replica, or one by name.
+        *_ask("planner", [keys.PLANNER_ROUTE, keys.PLANNER_NODE_ROUTE_ALL]),
+        *_alive("alive", [ALIVE_AREA_ALL], [ALIVE_AREA_ALL, keys.ALIVE_PLANNER_ALL]),
     ],
     "planner": [
-        *_serve("route", [keys.PLANNER_ROUTE]),
+        *_serve("route", [keys.PLANNER_ROUTE, keys.PLANNER_NODE_ROUTE_ALL]),
         *_ask("table", [keys.ASSIGN_TABLE]),
         *_alive("alive", [keys.ALIVE_PLANNER_ALL], [keys.ALIVE_PLANNER_ALL]),
     ],

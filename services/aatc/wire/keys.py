@@ -191,16 +191,40 @@ def parse_alive_fe(key: str) -> str | None:
 # --- Global planner replicas (``docs/protocol.md``, "Global planner replicas") ----------
 #
 #     aatc/planner/route             query     anyone -> one planner replica: a route
+#     aatc/planner/node/<node>/route query     anyone -> that replica: a route
 #     aatc/alive/planner/<node>      liveliness token of a planner replica
 #
 # Every replica declares the route queryable ``complete``: Zenoh's default query target
 # (BEST_MATCHING) then sends a query to one complete queryable, so exactly one live replica
-# answers, and another once that one is gone.
+# answers, and another once that one is gone.  Each also answers on its own key, so that a
+# service asking for a drone's long route can retry on *another* replica when one is slow
+# (``aatc.nodes.routes``).
 
-__all__ += ["ALIVE_PLANNER_ALL", "PLANNER_ROUTE", "alive_planner"]
+__all__ += [
+    "ALIVE_PLANNER_ALL",
+    "PLANNER_NODE_ROUTE_ALL",
+    "PLANNER_ROUTE",
+    "alive_planner",
+    "parse_alive_planner",
+    "planner_route_of",
+]
 
 PLANNER_ROUTE = f"{PREFIX}/planner/route"
+PLANNER_NODE_ROUTE_ALL = f"{PREFIX}/planner/node/*/route"
 ALIVE_PLANNER_ALL = f"{PREFIX}/alive/planner/*"
+
+
+def planner_route_of(node: str) -> str:
+    """The route queryable of replica ``node`` alone."""
+    return f"{PREFIX}/planner/node/{uid_chunk(node)}/route"
+
+
+def parse_alive_planner(key: str) -> str | None:
+    """The replica's name in its liveliness key, or None."""
+    parts = str(key).split("/")
+    if len(parts) != 4 or parts[:3] != [PREFIX, "alive", "planner"] or not parts[3]:
+        return None
+    return unquote(parts[3])
 
 
 def alive_planner(node: str) -> str:
