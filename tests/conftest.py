@@ -45,6 +45,7 @@ GROUPS: dict[str, str] = {
     "tests/compose/test_compose_tools.py": "compose",
     "tests/fuzz/test_fuzz_planner_live.py": "planner-live",
     "tests/integration/test_planner_replicas.py": "planner-replicas",
+    "tests/integration/test_long_routes.py": "long-routes",
     "tests/integration/test_security.py": "security",
     "tests/integration/test_tune.py": "tune",
     "tests/integration/test_tune_classes.py": "tune-classes",

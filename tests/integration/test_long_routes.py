@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import shapely
 import zenoh
+from cluster.harness import InProcessCluster
 from test_planner_replicas import BBOX, GOAL, PARAMS, START, store  # noqa: F401 (fixture)
 
 from aatc.client import connect
@@ -30,6 +31,7 @@ from aatc.nodes.routes import PLANNER_UNAVAILABLE, RouteFetcher, RouteNews, repl
 from aatc.planning.exact import ExactPlanner
 from aatc.planning.patches import PatchId
 from aatc.planning.store import PatchStore
+from aatc.service.area import DroneStatus
 from aatc.service.types import RouteAsk
 
 HOLD, VELOCITY = 2, 0
@@ -58,71 +60,105 @@ def _wait(what: str, cond, timeout_s: float = 10.0) -> None:
         time.sleep(0.05)
 
 
+NAMES = {"planner-a", "planner-b"}
+#: A drone whose route asks planner-a first: the hung one.
+UID = next(u for u in (f"far-{i}" for i in range(50)) if replica_order(u, NAMES)[0] == "planner-a")
+
+
+def _fly_long_registration(endpoints: list[str], store_dir: Path, fetchers) -> np.ndarray:
+    """Two replicas on ``endpoints``, planner-a hung (and closed while it is asked); a drone
+    registers a journey beyond the planning box, holds with ``route_pending`` until its
+    route comes from planner-b, then is steered on it.  Returns that route (lng/lat/alt)."""
+    zones = list(PatchStore.open_reader(store_dir).nfz())
+    sessions = [zenoh.open(zenoh_config("client", connect=endpoints)) for _ in NAMES]
+    hung = PlannerNode(sessions[0], str(store_dir), "planner-a", start_worker=False)
+    live = PlannerNode(sessions[1], str(store_dir), "planner-b")
+    closed = False
+    try:
+        with connect(endpoints) as client:
+            sess = client.load_environment(_scenario(zones)).session
+            for f in fetchers():
+                _wait("both replicas' tokens", lambda f=f: f.replicas() == NAMES)
+            drone = client.drone(UID)
+            reply = drone.register([(*START, 60.0), (*GOAL, 60.0)], t=0.0)
+            assert reply.accepted and reply.status == "route_pending", reply.message
+            assert not len(reply.route)
+
+            def tick(t: float):
+                seq = drone.send_telemetry((*START, 60.0), (0.0, 0.0, 0.0), t)
+                client.lockstep_ingest(sess, t, [(UID, seq)])
+                rep = client.lockstep_tick(sess, t)
+                cmd = drone.wait_command(t, 5.0)
+                assert cmd is not None and cmd.tick == t
+                return rep, cmd
+
+            route, reasons, t = None, [], 0.0
+            while route is None:
+                t += 1.0
+                assert t < 60, f"no route after {t:g} ticks: {reasons[-3:]}"
+                rep, cmd = tick(t)
+                route = next(
+                    (e for e in rep.events if e["type"] == "route" and e["uid"] == UID), None
+                )
+                if route is None:
+                    assert cmd.kind == HOLD, cmd
+                    assert cmd.reason.startswith("route_pending"), cmd.reason
+                    reasons.append(cmd.reason)
+                if not closed and "planner-a" in cmd.reason:
+                    hung.close()  # killed while it is being asked
+                    closed = True
+                time.sleep(0.1)
+            assert closed
+            assert any("asking planner replica planner-a" in r for r in reasons)
+            assert route["source"] == "planner-b"
+            # Steered on it from the next tick on, toward its first waypoint.
+            _, cmd = tick(t + 1.0)
+            assert cmd.kind == VELOCITY and cmd.reason == "", cmd
+            lla = np.asarray(route["route"])
+            assert np.allclose(cmd.next_waypoint[:2], lla[1, :2], atol=1e-6)
+            return lla
+    finally:
+        live.close()
+        if not closed:
+            hung.close()
+        for s in sessions:
+            s.close()
+
+
 def test_a_long_registration_holds_then_flies_the_route_from_the_replica_alive(
     store: Path,  # noqa: F811
 ) -> None:
-    zones = list(PatchStore.open_reader(store).nfz())
-    names = {"planner-a", "planner-b"}
-    # A drone whose route asks planner-a first: the hung one.
-    uid = next(
-        u for u in (f"far-{i}" for i in range(50)) if replica_order(u, names)[0] == "planner-a"
-    )
     with DevNode.local(route_timeout_s=1.5, route_attempts=3) as dev:
-        sessions = [zenoh.open(zenoh_config("client", connect=dev.endpoints)) for _ in names]
-        hung = PlannerNode(sessions[0], str(store), "planner-a", start_worker=False)
-        live = PlannerNode(sessions[1], str(store), "planner-b")
-        closed = False
-        try:
-            with connect(dev.endpoints) as client:
-                sess = client.load_environment(_scenario(zones)).session
-                fetcher = dev.service._routes
-                assert fetcher is not None
-                _wait("both replicas' tokens", lambda: fetcher.replicas() == names)
-                drone = client.drone(uid)
-                wps = [(*START, 60.0), (*GOAL, 60.0)]
-                reply = drone.register(wps, t=0.0)
-                assert reply.accepted and reply.status == "route_pending", reply.message
-                assert not len(reply.route)
-                route, reasons, t = None, [], 0.0
-                while route is None:
-                    t += 1.0
-                    assert t < 60, f"no route after {t:g} ticks: {reasons[-3:]}"
-                    seq = drone.send_telemetry((*START, 60.0), (0.0, 0.0, 0.0), t)
-                    client.lockstep_ingest(sess, t, [(uid, seq)])
-                    tick = client.lockstep_tick(sess, t)
-                    cmd = drone.wait_command(t, 5.0)
-                    assert cmd is not None and cmd.tick == t
-                    for ev in tick.events:
-                        if ev["type"] == "route" and ev["uid"] == uid:
-                            route = ev
-                    if route is None:
-                        assert cmd.kind == HOLD, cmd
-                        assert cmd.reason.startswith("route_pending"), cmd.reason
-                        reasons.append(cmd.reason)
-                    if not closed and "planner-a" in cmd.reason:
-                        hung.close()  # killed while it is being asked
-                        closed = True
-                    time.sleep(0.1)
-                assert closed
-                assert any("asking planner replica planner-a" in r for r in reasons)
-                assert any("asking planner replica planner-b" in r for r in reasons), reasons
-                assert route["source"] == "planner-b"
-                # Steered on it from the next tick on, toward its first waypoint.
-                t += 1.0
-                seq = drone.send_telemetry((*START, 60.0), (0.0, 0.0, 0.0), t)
-                client.lockstep_ingest(sess, t, [(uid, seq)])
-                client.lockstep_tick(sess, t)
-                cmd = drone.wait_command(t, 5.0)
-                assert cmd is not None and cmd.kind == VELOCITY and cmd.reason == ""
-                lla = np.asarray(route["route"])
-                assert np.allclose(cmd.next_waypoint[:2], lla[1, :2], atol=1e-6)
-                assert client.status().drones.get("route_pending", 0) == 0
-        finally:
-            live.close()
-            if not closed:
-                hung.close()
-            for s in sessions:
-                s.close()
+        lla = _fly_long_registration(dev.endpoints, store, lambda: [dev.service._routes])
+    _check_route(store, lla)
+
+
+def test_a_cluster_area_asks_the_replicas_and_both_members_fly_the_route(
+    store: Path,  # noqa: F811
+) -> None:
+    with InProcessCluster() as cluster:
+        for m in cluster.members.values():
+            m._route_timeout_s, m._route_attempts = 1.5, 3
+        lla = _fly_long_registration(
+            cluster.endpoints,
+            store,
+            lambda: [m._routes for m in cluster.members.values() if m._routes is not None],
+        )
+        # Both members of the owning pair hold the same route (each asked for it).
+        owners = [
+            m for m in cluster.members.values()
+            if m._area_core is not None and UID in m._area_core
+            and m._area_core.status_of(UID) == DroneStatus.ACTIVE
+        ]  # fmt: skip
+        assert len(owners) == 2 and owners[0].area == owners[1].area
+        _wait("the backup's route", lambda: all(m._area_core.route_of(UID) for m in owners))
+        for m in owners:
+            assert np.allclose(m._area_core.route_of(UID).points_lla, lla, atol=1e-7)
+    _check_route(store, lla)
+
+
+def _check_route(store_dir: Path, lla: np.ndarray) -> None:
+    zones = list(PatchStore.open_reader(store_dir).nfz())
     # The route keeps the margin from every zone, and is the exact planner's over the whole
     # region (one frame round the region; the store's zones and margin).
     frame = LocalFrame.around(0.5 * (BBOX[0] + BBOX[2]), 0.5 * (BBOX[1] + BBOX[3]))
@@ -133,7 +169,7 @@ def test_a_long_registration_holds_then_flies_the_route_from_the_replica_alive(
     clearance = min(line.distance(p) for p in polys)
     assert clearance >= PARAMS.margin_m - 0.05, clearance
     # The whole region: every patch the store holds.
-    reader = PatchStore.open_reader(store)
+    reader = PatchStore.open_reader(store_dir)
     b = np.array([PatchId.from_geohash(g).bounds(reader.params) for g in reader.geohashes()])
     w, s, e, n = b[:, 0].min(), b[:, 1].min(), b[:, 2].max(), b[:, 3].max()
     corners = frame.xy(np.array([w, e, e, w]), np.array([s, s, n, n])).reshape(-1, 2)

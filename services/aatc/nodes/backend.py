@@ -24,6 +24,12 @@ the ``Area``.  Halo rows (drones of neighbouring areas near the border) are
 ingested as obstacles; after each tick the active sends hand-over records
 (route and progress) of its drones to the areas whose halo they are in, so
 the neighbour can take a drone over the tick it crosses.
+
+In a region scenario (``settings.region``) a registration whose waypoints leave the
+planning box is asked of the planner replicas (``aatc.nodes.routes``, on the fetcher's
+threads, never in a tick): the drone holds with ``route_pending`` until its route comes.
+Both members ask (each keeps its own model; the replicas answer alike), and the route goes
+with the drone to the next area in its hand-over records, as any route does.
 """
 
 from __future__ import annotations
@@ -41,10 +47,11 @@ import zenoh
 from aatc.constants import TICK_S
 from aatc.geo.areas import AssignmentTable
 from aatc.nodes.live_manned import take_live_manned
+from aatc.nodes.routes import ATTEMPT_TIMEOUT_S, ROUTE_ATTEMPTS, RouteFetcher, RouteNews
 from aatc.reactive.constants import ConstantsBook, ConstantsError
 from aatc.scenario.io import ScenarioError, parse_scenario
 from aatc.service.area import Area, DroneStatus
-from aatc.service.environment import Environment
+from aatc.service.environment import Environment, RegionTooLargeError
 from aatc.service.live_manned import LiveManned
 from aatc.service.types import CommandBatch, Registration, TelemetryBatch
 from aatc.wire import keys
@@ -105,9 +112,12 @@ class AreaMember:
         role: str,
         node_id: str,
         start_worker: bool = True,
+        route_timeout_s: float = ATTEMPT_TIMEOUT_S,
+        route_attempts: int = ROUTE_ATTEMPTS,
     ) -> None:
         """``start_worker`` False: no worker thread; the caller drives ``_handle`` itself
-        (the in-process fuzzers do)."""
+        (the in-process fuzzers do).  ``route_timeout_s``, ``route_attempts``: asking the
+        planner replicas for a long route (``aatc.nodes.routes``)."""
         if area not in table.areas:
             raise ValueError(
                 f"area {area!r} is not in the assignment table (areas: {', '.join(table.areas)})"
@@ -145,6 +155,10 @@ class AreaMember:
         self._members_lock = threading.Lock()
         #: The highest term any member of the pair has announced: a promotion goes above it.
         self._highest_term = self.term
+        #: Long routes from the planner replicas: started with the first region scenario.
+        self._routes: RouteFetcher | None = None
+        self._route_timeout_s = route_timeout_s
+        self._route_attempts = route_attempts
 
         put = self._inbox.put
         self._live_sub = session.liveliness().declare_subscriber(
@@ -187,6 +201,8 @@ class AreaMember:
             ent.undeclare()
         self._token.undeclare()
         self._live_sub.undeclare()
+        if self._routes is not None:
+            self._routes.close()
 
     # --- membership ------------------------------------------------------------------
 
@@ -266,6 +282,7 @@ class AreaMember:
                 self._load_env(snap.env, snap.epoch)
                 assert self._area_core is not None
                 self._area_core.import_state(snap.state)
+                self._ask_routes(self._area_core)
                 self._last_tick = snap.last_tick
                 self.term = max(self.term, snap.term)
                 log.info(
@@ -351,6 +368,9 @@ class AreaMember:
         if item[0] == "live":
             self._on_live_manned(item[1])
             return
+        if item[0] == "route":
+            self._on_route_news(item[1])
+            return
         _, kind, query = item
         with query:
             payload = query.payload.to_bytes() if query.payload is not None else b""
@@ -426,10 +446,23 @@ class AreaMember:
                 if req.constants
                 else ConstantsBook()
             )
-            env = Environment.from_scenario(scenario)
+            try:
+                env = Environment.from_scenario(scenario)
+            except RegionTooLargeError:
+                # Too large for a grid: every route comes from the planner replicas.
+                env = Environment.from_scenario(scenario, grid=False)
         except (ScenarioError, ConstantsError, ValueError) as exc:
             raise WireError("invalid", str(exc)) from None
-        self._area_core = Area(env, constants=constants)
+        region = scenario.settings.region
+        self._area_core = Area(env, constants=constants, remote_routes=region)
+        if region and self._routes is None:
+            self._routes = RouteFetcher(
+                self.session,
+                lambda news: self._inbox.put(("route", news)),
+                f"{self.node_id}-routes",
+                attempts=self._route_attempts,
+                timeout_s=self._route_timeout_s,
+            )
         if req.clock == "realtime":  # the session's t = 0 is its epoch on the wall clock
             self._area_core.live_manned = LiveManned(env.frame)
             self._area_core.live_epoch_s = epoch / 1000.0
@@ -460,11 +493,37 @@ class AreaMember:
         events = area.drain_events()
         if not res.accepted:
             raise WireError("refused", res.message)
+        self._ask_routes(area)
         self._seq.reset(req.uid)
         self.served["registrations"] += 1
         return RegisterReply(
             req.uid, True, res.status, res.message, res.route, res.route_length_m, events
         ).encode()
+
+    # --- long routes from the planner replicas -----------------------------------------
+
+    def _ask_routes(self, area: Area) -> None:
+        """Hand the core's route asks to the fetcher (its threads query the replicas)."""
+        if self._routes is None:
+            return
+        for ask in area.take_route_asks():
+            self._routes.submit(ask, self._epoch)
+            self.served["route_asks"] += 1
+
+    def _on_route_news(self, news: RouteNews) -> None:
+        """An attempt's progress or a route's outcome, for the core (the worker's own)."""
+        area = self._area_core
+        if area is None or news.tag != self._epoch:
+            return  # for a session since replaced
+        if not news.done:
+            area.route_waiting(news.uid, news.ask, news.message)
+            return
+        now = float(max(self._last_tick, 0.0))
+        if area.deliver_route(
+            news.uid, news.ask, news.status, news.message, news.route, now, news.node
+        ):
+            self.served["routes_delivered" if news.status == "ok" else "routes_failed"] += 1
+            self._events.extend(area.drain_events())
 
     # --- telemetry -----------------------------------------------------------------------
 
@@ -494,6 +553,7 @@ class AreaMember:
                 self._last_tick = msg.t
                 area.tick(msg.t)
                 area.drain_events()
+                self._ask_routes(area)
             return
         refused = {u for u, _ in rep.rejected}
         due = [
@@ -505,6 +565,7 @@ class AreaMember:
         self._last_tick = now
         cmds = area.tick(now, uids=due)
         self._events.extend(area.drain_events())
+        self._ask_routes(area)
         if len(cmds):
             self._publish(cmds)
         # Records every half second are enough at 5 m/s against a 400 m halo.
@@ -588,6 +649,7 @@ class AreaMember:
         self._last_tick = msg.t
         cmds = area.tick(msg.t)
         self._events.extend(area.drain_events())
+        self._ask_routes(area)
         self._last_batch = (msg.t, cmds)
         self.served["ticks"] += 1
         # A backup alone commands at once: the active is gone.

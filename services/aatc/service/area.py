@@ -509,6 +509,12 @@ class Area:
             "routes": routes,
             "reason": list(self._reason),
             "route_ver": list(self._route_ver),
+            # Routes asked of the planner replicas and not come yet: asked again by the
+            # member that takes this state (its own asks; the replicas give the same route).
+            "asks": [
+                [uid, self.env.frame.to_lnglatalt(local).tolist(), replan]
+                for uid, (_, local, replan) in self._asked.items()
+            ],
         }
 
     def import_state(self, state: dict[str, Any]) -> None:
@@ -538,6 +544,12 @@ class Area:
             self._reason.append(str(state["reason"][i]))
             self._route_ver.append(int(state["route_ver"][i]))
         self._flat_dirty = True
+        self._asks, self._asked = [], {}
+        for uid, wps, replan in state.get("asks", ()):
+            if uid in self._row:
+                lla = np.asarray(wps, dtype=np.float64).reshape(-1, 3)
+                local = self.env.frame.to_local(lla[:, 0], lla[:, 1], lla[:, 2])
+                self._ask(self._row[uid], lla, local, bool(replan))
 
     # --- read-only views -----------------------------------------------------
 

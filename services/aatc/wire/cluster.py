@@ -349,7 +349,9 @@ def _record(rec: Any, path: str) -> dict[str, Any]:
         ("cls",),
     )
     f.uid()
-    f.integer("status", 0, 5)
+    # ``aatc.service.area.DroneStatus``: 0..5, and 6 for a drone whose route the planner
+    # replicas are planning (``route_pending``).
+    f.integer("status", 0, 6)
     f.integer("wp", 0, 100_000)
     ver = f.array("ver", 2, 2)
     for i, x in enumerate(ver):
