@@ -112,3 +112,15 @@ def test_a_stray_on_a_long_route_asks_the_replicas_and_flies_on() -> None:
     assert area.deliver_route("far", re.ask, "ok", "", new, 21.0)
     assert area.drain_events()[-1]["type"] == "replan"
     assert area.status_of("far") == DroneStatus.ACTIVE
+
+
+def test_an_outstanding_ask_goes_with_the_state_to_a_backup() -> None:
+    area = _area()
+    area.register(Registration("far", _lla((0, 0), (9000, 0))))
+    assert len(area.take_route_asks()) == 1
+    backup = _area()
+    backup.import_state(area.export_state())
+    (ask,) = backup.take_route_asks()  # asked again by the member that took the state
+    assert ask.uid == "far" and np.allclose(ask.waypoints[:, :2], _lla((0, 0), (9000, 0))[:, :2])
+    assert backup.status_of("far") == DroneStatus.ROUTE_PENDING
+    assert backup.deliver_route("far", ask.ask, "ok", "", _lla((0, 0), (9000, 0)), 1.0)
