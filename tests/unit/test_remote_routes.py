@@ -124,3 +124,27 @@ def test_an_outstanding_ask_goes_with_the_state_to_a_backup() -> None:
     assert ask.uid == "far" and np.allclose(ask.waypoints[:, :2], _lla((0, 0), (9000, 0))[:, :2])
     assert backup.status_of("far") == DroneStatus.ROUTE_PENDING
     assert backup.deliver_route("far", ask.ask, "ok", "", _lla((0, 0), (9000, 0)), 1.0)
+
+
+def test_a_route_from_the_replicas_is_handed_over_with_the_drone() -> None:
+    west, east = _area(), _area()
+    west.register(Registration("far", _lla((0, 0), (9000, 0)), time_s=1.0))
+    (ask,) = west.take_route_asks()
+    route = _lla((0, 0), (4000, 300), (9000, 0))
+    assert west.deliver_route("far", ask.ask, "ok", "", route, 1.0)
+    border_x, x = 500.0, 300.0
+    for t in range(1, 60):
+        owner_west = x < border_x
+        p = _lla((x, 0))[0]
+        rows = TelemetryBatch(("far",), np.array([float(t)]), p[None], np.array([[5.0, 0, 0]]))
+        for area, owned in ((west, owner_west), (east, not owner_west)):
+            area.ingest(rows, owned=np.array([owned]))
+            area.tick(float(t))
+        if owner_west:
+            east.import_record(west.handover_record("far"))
+        x += 5.0
+    assert east.status_of("far") == DroneStatus.ACTIVE
+    assert west.status_of("far") == DroneStatus.HALO
+    got = east.route_of("far")
+    assert got is not None and np.allclose(got.points_lla[:, :2], route[:, :2], atol=1e-9)
+    assert east.take_route_asks() == []  # flown on as handed over, not asked again
