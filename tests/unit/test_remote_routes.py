@@ -7,6 +7,8 @@ replicas planned; short ones stay local.  Pure: the "replica" here is the test.
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 from builders import drone, scenario, wp
 
@@ -148,3 +150,59 @@ def test_a_route_from_the_replicas_is_handed_over_with_the_drone() -> None:
     got = east.route_of("far")
     assert got is not None and np.allclose(got.points_lla[:, :2], route[:, :2], atol=1e-9)
     assert east.take_route_asks() == []  # flown on as handed over, not asked again
+
+
+class _Replicas:
+    """The bench's service: an ``Area`` with remote routes, whose asks a stand-in for the
+    planner replicas answers three ticks later (planned over the whole scenario's grid)."""
+
+    def __init__(self, area: Area, whole: Environment) -> None:
+        self.area, self.whole = area, whole
+        self.waiting: list[tuple[float, object]] = []
+
+    def register(self, reg):
+        res = self.area.register(reg)
+        self.waiting += [(reg.time_s + 3.0, a) for a in self.area.take_route_asks()]
+        return res
+
+    def ingest(self, batch):
+        return self.area.ingest(batch)
+
+    def tick(self, now_s: float):
+        for due, ask in [w for w in self.waiting if w[0] <= now_s]:
+            self.waiting.remove((due, ask))
+            f = self.whole.frame
+            pts = f.to_local(ask.waypoints[:, 0], ask.waypoints[:, 1], ask.waypoints[:, 2])
+            xy = [pts[0, :2]]
+            for a, b in itertools.pairwise(pts):
+                xy += list(self.whole.planner().plan(a[:2], b[:2]).path_xy[1:])
+            xy = np.asarray(xy)
+            lla = f.to_lnglatalt(np.column_stack([xy, np.full(len(xy), pts[0, 2])]))
+            lla[-1] = ask.waypoints[-1]
+            self.area.deliver_route(ask.uid, ask.ask, "ok", "", lla, now_s, "stand-in")
+        return self.area.tick(now_s)
+
+    def drain_events(self):
+        return self.area.drain_events()
+
+
+def test_the_bench_flies_a_drone_whose_route_comes_later() -> None:
+    from builders import square_nfz
+
+    from aatc.bench.sim import run_scenario
+
+    zone = square_nfz(2500, -300, 2900, 300, "block")
+    whole = scenario(
+        [drone("hop", (0, 600), (1500, 600)), drone("far", (0, 0), (4500, 0))], [zone],
+        time_limit=1500,
+    )  # fmt: skip
+    small = scenario([drone("hop", (0, 600), (1500, 600))], [zone])
+    area = Area(Environment.from_scenario(small), remote_routes=True)
+    whole_env = Environment.from_scenario(whole)
+    run = run_scenario(whole, _Replicas(area, whole_env), local=whole_env.local)
+    rep = run.report
+    far = next(d for d in rep["drones"] if d["uid"] == "far")
+    assert far["route_status"] == "ok" and far["route_length_m"] > 4500.0
+    assert rep["drones_reached"] == 2 and rep["nfz_intrusions"] == 0
+    types = [e["type"] for e in run.events if e.get("uid") == "far"]
+    assert types.index("route_pending") < types.index("route") < types.index("land")

@@ -43,6 +43,7 @@ from aatc.geo.bands import zone_bands
 from aatc.scenario.local import LocalScenario, waypoints_array
 from aatc.scenario.model import Scenario
 from aatc.service.types import (
+    ROUTE_PENDING,
     CommandBatch,
     CommandKind,
     IngestReport,
@@ -170,6 +171,9 @@ class _Bench:
         self.route_message = [""] * n
         self.route_length = np.zeros(n)
         self.routes: list[list[list[float]]] = [[] for _ in range(n)]
+        #: Registered with ``route_pending``: the service holds it until the planner
+        #: replicas' route comes (a ``route`` event); not stuck meanwhile.
+        self.route_wait = np.zeros(n, bool)
         self.events: list[dict[str, Any]] = []
         self.frames: list[dict[str, Any]] = []
         self.losses = 0
@@ -236,6 +240,7 @@ class _Bench:
         self._check_progress(t, mode_move | silenced | self.external)
         self._record_frame(t)
         for ev in self.service.drain_events():
+            self._take_route(t, ev)
             self.events.append(self._with_route({**ev, "source": "service"}))
         self._release_grounded(t)
         self.done = not self._active() or t >= self.s.time_limit_s
@@ -292,6 +297,25 @@ class _Bench:
         for i in gone:
             self.set_external(self.uids[i], None)
 
+    def _take_route(self, t: float, ev: dict[str, Any]) -> None:
+        """A ``route_pending`` drone's route (``route`` event), or that there is none."""
+        i = self.index.get(ev.get("uid"))  # type: ignore[arg-type]
+        if i is None or not self.route_wait[i]:
+            return
+        if ev.get("type") == "route" and "route" in ev:
+            self.route_wait[i] = False
+            self.route_status[i] = "ok"
+            self.route_length[i] = float(ev.get("length_m", 0.0))
+            self.routes[i] = ev["route"]
+        elif ev.get("type") == "no_route":
+            self.route_wait[i] = False
+            self.route_status[i] = str(ev.get("status", "unreachable"))
+            self.route_message[i] = str(ev.get("message", ""))
+            if self.state[i] == _FLYING:
+                self.state[i] = _UNROUTED
+                self._event(t, "unroutable", self.uids[i], status=self.route_status[i],
+                            message=self.route_message[i])  # fmt: skip
+
     def _with_route(self, ev: dict[str, Any]) -> dict[str, Any]:
         """A ``replan`` event with the new route's points, when the service has them.
 
@@ -332,6 +356,13 @@ class _Bench:
                 self.route_length[i] = res.route_length_m
                 self.routes[i] = np.round(res.route, 7).tolist()
                 self._event(t, "takeoff", spec.uid, route_length_m=round(res.route_length_m, 1))
+            elif res.accepted and res.status == ROUTE_PENDING:
+                # Told to HOLD until its route comes from the planner replicas.
+                self.state[i] = _FLYING
+                self.t_start[i] = t
+                self.anchor_t[i] = t
+                self.route_wait[i] = True
+                self._event(t, "takeoff", spec.uid, route_pending=True)
             else:
                 self.state[i] = _UNROUTED
                 self._event(t, "unroutable", spec.uid, status=res.status, message=res.message)
@@ -566,7 +597,7 @@ class _Bench:
         adv = at_goal & (self.next_goal[rows] < last)
         self.next_goal[rows[adv]] += 1
         moved = np.linalg.norm(self.pos[rows] - self.anchor[rows], axis=1) > self.cfg.stuck_radius_m
-        reset = rows[moved | at_goal | scripted[rows]]
+        reset = rows[moved | at_goal | scripted[rows] | self.route_wait[rows]]
         self.anchor[reset] = self.pos[reset]
         self.anchor_t[reset] = t
         stuck = rows[(t - self.anchor_t[rows]) >= self.s.settings.stuck_timeout_s]
