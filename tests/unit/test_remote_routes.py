@@ -10,6 +10,7 @@ from __future__ import annotations
 import itertools
 
 import numpy as np
+import pytest
 from builders import drone, scenario, wp
 
 from aatc.service.area import Area, DroneStatus
@@ -206,3 +207,44 @@ def test_the_bench_flies_a_drone_whose_route_comes_later() -> None:
     assert rep["drones_reached"] == 2 and rep["nfz_intrusions"] == 0
     types = [e["type"] for e in run.events if e.get("uid") == "far"]
     assert types.index("route_pending") < types.index("route") < types.index("land")
+
+
+def _rows(uid: str, t: float, xy: tuple[float, float]) -> TelemetryBatch:
+    return TelemetryBatch((uid,), np.array([t]), _lla(xy)[:1], np.zeros((1, 3)))
+
+
+@pytest.mark.parametrize("record_first", [True, False])
+def test_a_drone_crossing_a_border_while_its_route_is_planned_is_asked_for_again(
+    record_first: bool,
+) -> None:
+    west, east = _area(), _area()
+    west.register(Registration("far", _lla((480, 0), (9000, 0)), time_s=1.0))
+    assert len(west.take_route_asks()) == 1
+    west.ingest(_rows("far", 1.0, (480, 0)), owned=np.array([True]))
+    east.ingest(_rows("far", 1.0, (480, 0)), owned=np.array([False]))  # in east's halo
+    rec = west.handover_record("far")
+    assert rec["ask"] and rec["route"] is None
+    if record_first:
+        east.import_record(rec)
+    # It drifts across the border while it holds.
+    west.ingest(_rows("far", 2.0, (520, 0)), owned=np.array([False]))
+    east.ingest(_rows("far", 2.0, (520, 0)), owned=np.array([True]))
+    assert west.status_of("far") == DroneStatus.HALO
+    if not record_first:
+        assert east.status_of("far") == DroneStatus.NO_ROUTE  # hand-over pending
+        east.import_record(rec)
+    assert east.status_of("far") == DroneStatus.ROUTE_PENDING
+    (ask,) = east.take_route_asks()
+    assert np.allclose(ask.waypoints[-1, :2], _lla((9000, 0))[0, :2])
+    assert east.deliver_route("far", ask.ask, "ok", "", _lla((480, 0), (9000, 0)), 2.5)
+    assert east.status_of("far") == DroneStatus.ACTIVE
+
+
+def test_a_pending_drone_s_record_crosses_the_wire() -> None:
+    from aatc.wire.cluster import HandoverMsg
+
+    area = _area()
+    area.register(Registration("far", _lla((0, 0), (9000, 0))))
+    rec = area.handover_record("far")
+    (back,) = HandoverMsg.decode(HandoverMsg("a1", 5, (rec,)).encode()).records
+    assert back["status"] == DroneStatus.ROUTE_PENDING and len(back["ask"]) == 2

@@ -164,6 +164,9 @@ class Area:
         self._asks: list[RouteAsk] = []
         self._asked: dict[str, tuple[int, np.ndarray, bool]] = {}
         self._ask_no = 0
+        #: Halo drones whose hand-over record says their route is still being planned
+        #: (uid -> start and goals, lng/lat/alt): asked for here if they cross in.
+        self._handed_asks: dict[str, np.ndarray] = {}
         #: Manned aircraft heard live (``aatc adsb-feed``), avoided beside the scenario's
         #: tracks; a node on the real-time clock sets it, with the Unix time of t = 0.
         self.live_manned: LiveManned | None = None
@@ -448,7 +451,16 @@ class Area:
             # The class's name, not its index: the areas' books may list classes
             # in any order (a class this area does not know flies its default set).
             "cls": self._class_name(row),
+            # Still waiting for its route from the planner replicas: where it asked from
+            # and its goals, so that an area taking it over asks for the route itself.
+            **({"ask": ask} if (ask := self._first_ask_lla(uid)) is not None else {}),
         }
+
+    def _first_ask_lla(self, uid: str) -> list[list[float]] | None:
+        entry = self._asked.get(uid)
+        if entry is None or entry[2]:  # none, or a replan (the drone has a route)
+            return None
+        return self.env.frame.to_lnglatalt(entry[1]).tolist()
 
     def _class_name(self, row: int) -> str | None:
         idx = int(self._cls[row])
@@ -489,6 +501,14 @@ class Area:
             self._route_ver[row] = int(rec["ver"][0])
         self._last_replan[row] = float(rec["last_replan"])
         self._cls[row] = self._class_index.get(rec.get("cls"), 0)
+        if rec.get("ask") is not None and rec["route"] is None:
+            self._handed_asks[uid] = np.asarray(rec["ask"], dtype=np.float64).reshape(-1, 3)
+        else:
+            self._handed_asks.pop(uid, None)
+        if status == DroneStatus.NO_ROUTE and uid in self._handed_asks and self.remote_routes:
+            # Held for want of this record, which says its route is still being planned.
+            self._ask_handed(row, float(self._t_seen[row]))
+            return True
         if status == DroneStatus.NO_ROUTE and self._routes[row] is not None:
             # Held for want of this record: it flies on now.
             self._status[row] = DroneStatus.ACTIVE
@@ -569,6 +589,7 @@ class Area:
         n = len(self._uids)
         for row in gone:  # an answer for a forgotten drone is ignored
             self._asked.pop(self._uids[row], None)
+            self._handed_asks.pop(self._uids[row], None)
         keep = np.ones(n, bool)
         keep[gone] = False
         kept = np.nonzero(keep)[0]
@@ -645,7 +666,13 @@ class Area:
             self._status[row] = DroneStatus.HALO
             self._emit(now_s, "handover_out", self._uids[row])
         for row in rows[(status == DroneStatus.HALO) & owned]:
-            if self._routes[row] is not None:
+            if (
+                self._routes[row] is None
+                and self.remote_routes
+                and (self._uids[row] in self._handed_asks)
+            ):
+                self._ask_handed(int(row), now_s)
+            elif self._routes[row] is not None:
                 self._status[row] = DroneStatus.ACTIVE
                 self._reason[row] = ""
                 self._emit(now_s, "handover_in", self._uids[row])
@@ -689,6 +716,16 @@ class Area:
         uid = self._uids[row]
         self._asked[uid] = (self._ask_no, np.array(local, dtype=np.float64), replan)
         self._asks.append(RouteAsk(uid, self._ask_no, np.array(wps_lla, np.float64), replan))
+
+    def _ask_handed(self, row: int, now_s: float) -> None:
+        """Taken over while its route was being planned elsewhere: ask for it here."""
+        uid = self._uids[row]
+        lla = self._handed_asks.pop(uid)
+        local = self.env.frame.to_local(lla[:, 0], lla[:, 1], lla[:, 2])
+        self._status[row] = DroneStatus.ROUTE_PENDING
+        self._reason[row] = f"{ROUTE_PENDING}: waiting for a planner replica"
+        self._ask(row, lla, local, replan=False)
+        self._emit(now_s, "handover_in", uid, route_pending=True)
 
     def take_route_asks(self) -> list[RouteAsk]:
         """The routes to ask of the planner replicas since the last call."""

@@ -346,7 +346,7 @@ def _record(rec: Any, path: str) -> dict[str, Any]:
         rec,
         kind,
         ("uid", "status", "route", "goal", "wp", "ver", "last_replan", "reason"),
-        ("cls",),
+        ("cls", "ask"),
     )
     f.uid()
     # ``aatc.service.area.DroneStatus``: 0..5, and 6 for a drone whose route the planner
@@ -367,6 +367,9 @@ def _record(rec: Any, path: str) -> dict[str, Any]:
     f.text("reason")
     if rec.get("cls") is not None:
         f.text("cls", 32)
+    if rec.get("ask") is not None:
+        # A drone whose route the planner replicas are still planning: its start and goals.
+        f.points("ask", 2, 1000, POS_RANGES)
     return rec
 
 
