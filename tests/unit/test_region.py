@@ -238,6 +238,12 @@ def test_run_region_bad_input_names_the_option_the_file_and_the_drone(
     err = error("--inproc", str(far))
     assert f"{far}: settings.region: scenario 'tiny region' spans more than" in err
     assert "--inproc --store STORE" in err
+    # Over --connect the service decides (its planner replicas route a region of any
+    # size): not refused up front; here no router answers.
+    from aatc.config import free_port
+
+    err = error("--connect", f"tcp/127.0.0.1:{free_port()}", str(far))
+    assert "spans more than" not in err and "cannot reach a router" in err
     assert "add --inproc" in error("--store", str(tmp_path / "s"), str(near))
     # A store is built from one scenario only.
     err = error("--inproc", "--store", str(tmp_path / "s2"), str(near), str(far))

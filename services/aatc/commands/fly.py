@@ -137,7 +137,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
         raise UserError(
             "--store: the long-range planner flies in process only (for now): add --inproc"
         )
-    if args.store is None:
+    if args.store is None and not args.connect:
+        # Over --connect the service decides: one with planner replicas routes a region of
+        # any size (docs/global-nav.md, "Scenarios for a region", over Zenoh).
         _check_fits_grid(sourced)
     constants = load_constants(args.constants)
     reports, logs = [], []
@@ -192,7 +194,7 @@ def _check_fits_grid(sourced: list[tuple[str, str, Any]]) -> None:
         raise UserError(
             "\n".join(big) + "\nfly a region scenario this large with --inproc --store STORE "
             "(the long-range planner over a patch store; built from the scenario when STORE "
-            "holds none)"
+            "holds none), or with --connect to a service whose planner replicas route it"
         )
 
 
