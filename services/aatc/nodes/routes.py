@@ -25,6 +25,7 @@ import hashlib
 import logging
 import queue
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -215,6 +216,7 @@ class RouteFetcher:
 
     def _query(self, node: str, payload: bytes) -> RouteReply:
         """One replica's answer, or ``_AskFailedError`` saying why there is none."""
+        t0 = time.monotonic()
         replies = self.session.get(
             keys.planner_route_of(node), payload=payload, timeout=self.timeout_s
         )
@@ -230,4 +232,6 @@ class RouteFetcher:
             except WireError:  # Zenoh's own (a timeout)
                 raise _AskFailedError(f"no reply within {self.timeout_s:g} s") from None
             raise _AskFailedError(f"{err.code}: {err.message}")
-        raise _AskFailedError(f"no reply within {self.timeout_s:g} s (gone?)")
+        if time.monotonic() - t0 < 0.9 * self.timeout_s:
+            raise _AskFailedError("no reply: the replica is gone")
+        raise _AskFailedError(f"no reply within {self.timeout_s:g} s")
