@@ -19,6 +19,7 @@ over every drone of the area.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -83,6 +84,9 @@ _HOLDING = (DroneStatus.NO_ROUTE, DroneStatus.ROUTE_PENDING)
 #: A route point within this of a goal waypoint is that goal (a replica's route passes
 #: every goal exactly, up to the lng/lat round trip).
 _GOAL_MATCH_M = 1.0
+#: Numbers route asks across every ``Area`` of the process: an answer to an ask of an area
+#: since replaced (a new environment, a snapshot taken over) can never match a new one.
+_ASK_NUMBERS = itertools.count(1)
 
 
 @dataclass(frozen=True)
@@ -163,7 +167,6 @@ class Area:
         #: outstanding ask of each drone: uid -> (ask number, its goals in local metres).
         self._asks: list[RouteAsk] = []
         self._asked: dict[str, tuple[int, np.ndarray, bool]] = {}
-        self._ask_no = 0
         #: Halo drones whose hand-over record says their route is still being planned
         #: (uid -> start and goals, lng/lat/alt): asked for here if they cross in.
         self._handed_asks: dict[str, np.ndarray] = {}
@@ -712,10 +715,10 @@ class Area:
         return grid is None or not bool(grid.contains(local[:, :2]).all())
 
     def _ask(self, row: int, wps_lla: np.ndarray, local: np.ndarray, replan: bool) -> None:
-        self._ask_no += 1
+        no = next(_ASK_NUMBERS)
         uid = self._uids[row]
-        self._asked[uid] = (self._ask_no, np.array(local, dtype=np.float64), replan)
-        self._asks.append(RouteAsk(uid, self._ask_no, np.array(wps_lla, np.float64), replan))
+        self._asked[uid] = (no, np.array(local, dtype=np.float64), replan)
+        self._asks.append(RouteAsk(uid, no, np.array(wps_lla, np.float64), replan))
 
     def _ask_handed(self, row: int, now_s: float) -> None:
         """Taken over while its route was being planned elsewhere: ask for it here."""
