@@ -346,10 +346,12 @@ def _record(rec: Any, path: str) -> dict[str, Any]:
         rec,
         kind,
         ("uid", "status", "route", "goal", "wp", "ver", "last_replan", "reason"),
-        ("cls",),
+        ("cls", "ask"),
     )
     f.uid()
-    f.integer("status", 0, 5)
+    # ``aatc.service.area.DroneStatus``: 0..5, and 6 for a drone whose route the planner
+    # replicas are planning (``route_pending``).
+    f.integer("status", 0, 6)
     f.integer("wp", 0, 100_000)
     ver = f.array("ver", 2, 2)
     for i, x in enumerate(ver):
@@ -365,6 +367,9 @@ def _record(rec: Any, path: str) -> dict[str, Any]:
     f.text("reason")
     if rec.get("cls") is not None:
         f.text("cls", 32)
+    if rec.get("ask") is not None:
+        # A drone whose route the planner replicas are still planning: its start and goals.
+        f.points("ask", 2, 1000, POS_RANGES)
     return rec
 
 
