@@ -7,9 +7,12 @@ Each tick, for every commanded drone of an area at once:
    aircraft's predicted track, and the nearest point of the no-fly zones
    (an STR-tree over the polygons) among the zones whose altitude band
    covers the drone's altitude.
-2. ``potential`` / ``potential_gradient`` evaluate the 2017 potential (see
-   ``aatc.reactive.constants``) exactly; the unit tests check the gradient
-   against central finite differences of the potential.
+2. ``potential`` / ``potential_gradient`` evaluate the potential (see
+   ``aatc.reactive.constants``; its return term is the 2017 one, a repulsion
+   from the drone's position at the previous tick, or the project's
+   along-the-segment push, by ``APFConstants.return_mode``) exactly; the unit
+   tests check the gradient against central finite differences of the
+   potential, for both return terms.
 3. ``command_velocities`` turns ``-grad U`` into a velocity: the 2017 rule
    ``speed = min(max_speed, d_goal)``, plus the additions documented in
    ``docs/architecture.md``: a keep-right circulation term that breaks the
@@ -54,7 +57,9 @@ class Guidance:
     """Where each commanded drone is and where its route wants it to go.
 
     ``obstacle_row`` is the drone's own row in ``DroneObstacles`` (so that it
-    does not repel itself), or -1.
+    does not repel itself), or -1.  ``prev_m`` is where each drone was at the
+    previous time step (the 2017 return term repels it from there), NaN for a
+    drone with none (its first command); None: no drone has one.
     """
 
     pos_m: np.ndarray  # (N, 3)
@@ -63,6 +68,7 @@ class Guidance:
     last_m: np.ndarray  # (N, 3) route waypoint passed last
     goal_dist_m: np.ndarray  # (N,) distance along the route to the next goal waypoint
     obstacle_row: np.ndarray  # (N,) int
+    prev_m: np.ndarray | None = None  # (N, 3) position at the previous tick, NaN = none
 
 
 @dataclass(frozen=True)
@@ -258,9 +264,14 @@ def find_obstacles(
 
 def potential(p: np.ndarray, g: Guidance, t: ObstacleTerms, c: APFConstants) -> np.ndarray:
     """U at positions ``p`` (N, 3) for fixed obstacle points ``t``: (N,)."""
-    seg = _unit(g.target_m - g.last_m)
     u = c.attraction * np.linalg.norm(p - g.target_m, axis=1)
-    u -= c.return_gain * np.einsum("ij,ij->i", p - g.last_m, seg)
+    if c.return_mode == "2017":
+        # -rho_ret * |p - p_prev|: the 2017 term, 0 for a drone with no previous position.
+        prev, has = _previous(g)
+        u -= c.return_gain * np.where(has, np.linalg.norm(p - prev, axis=1), 0.0)
+    else:
+        seg = _unit(g.target_m - g.last_m)
+        u -= c.return_gain * np.einsum("ij,ij->i", p - g.last_m, seg)
     for excess, _away, gain, valid in _repulsion_terms(p, t, c):
         u += np.where(valid, gain / np.maximum(excess, _MIN_EXCESS_M), 0.0).sum(axis=-1)
     return u
@@ -273,7 +284,7 @@ def potential_gradient(p: np.ndarray, g: Guidance, t: ObstacleTerms, c: APFConst
 
 def _gradient(p: np.ndarray, g: Guidance, c: APFConstants, repulsions: list) -> np.ndarray:
     grad = c.attraction * _unit(p - g.target_m)
-    grad -= c.return_gain * _unit(g.target_m - g.last_m)
+    grad -= c.return_gain * _return_direction(p, g, c)
     for mag, away, _ahead in repulsions:
         grad -= np.einsum("nk,nkj->nj", mag, away)
     return grad
@@ -333,6 +344,29 @@ def command_velocities(
 
 
 # --- details ------------------------------------------------------------------
+
+
+def _previous(g: Guidance) -> tuple[np.ndarray, np.ndarray]:
+    """Each drone's previous position (0 where it has none) and whether it has one."""
+    if g.prev_m is None:
+        return np.zeros_like(g.pos_m), np.zeros(len(g.pos_m), dtype=bool)
+    has = np.isfinite(g.prev_m).all(axis=1)
+    return np.where(has[:, None], g.prev_m, 0.0), has
+
+
+def _return_direction(p: np.ndarray, g: Guidance, c: APFConstants) -> np.ndarray:
+    """-grad(U_ret) / rho_ret at ``p``: the unit direction of the return force.
+
+    ``"2017"``: U_ret = -rho_ret |p - p_prev|, so the force is rho_ret times the
+    unit vector from the previous position to ``p`` (none where the drone has no
+    previous position, or has not moved: the gradient is undefined at p_prev
+    and taken as 0 there).  ``"segment"``: U_ret = -rho_ret (p - last) . s with
+    s the segment's unit direction, so the force is rho_ret s.
+    """
+    if c.return_mode == "2017":
+        prev, has = _previous(g)
+        return np.where(has[:, None], _unit(p - prev), 0.0)
+    return _unit(g.target_m - g.last_m)
 
 
 def _unit(v: np.ndarray) -> np.ndarray:

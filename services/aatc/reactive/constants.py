@@ -5,14 +5,25 @@ The artificial potential field (``aatc.reactive.apf``) of a drone at ``p`` is
     U(p) = rho_a * d_goal
          + sum over obstacles within their influence distance of
                rho_r / (d_obst - d_safe)
-         - rho_ret * d_last
+         - rho_ret * d_ret
 
-with ``d_goal`` the distance to the drone's next route waypoint, ``d_obst``
+with ``d_goal`` the distance to the drone's next route waypoint and ``d_obst``
 the clearance to an obstacle (another drone, a manned aircraft's predicted
-track, a no-fly zone) and ``d_last`` the distance from the route waypoint the
-drone passed last.  The 2017 system's return potential discourages turning
-back; written with a minus sign so that its force points *away* from the last
-waypoint, i.e. onward along the route.
+track, a no-fly zone).  The return term ``-rho_ret * d_ret`` (gain
+``return_gain``) comes in two forms, chosen by ``return_mode`` (the key
+``returnMode`` of a constants file):
+
+* ``"2017"``: the 2017 report's term.  ``d_ret = |p - p_prev|``, the
+  Euclidean distance from the drone's own position at the previous time step
+  (the previous tick the service commanded it): the force ``rho_ret *
+  unit(p - p_prev)`` repels the drone from where it just was, which the 2017
+  team added to stop drones oscillating near no-fly zones.  A drone with no
+  previous position yet (its first command) gets no return force.
+* ``"segment"``: this project's earlier term.  ``d_ret`` is the progress along
+  the current route segment (signed distance from the last route waypoint,
+  measured along the segment toward the next one), so the force is
+  ``rho_ret`` onward along the segment whatever the drone did.  It is not the
+  2017 term: the report never measured from a waypoint.
 
 The 2017 ranges: attraction 0.8-1.1, repulsion 100-500, return 0.1-0.7,
 influence 300-600 m.  The genetic algorithm (``aatc.tune``) searches them and
@@ -36,6 +47,7 @@ from typing import Any
 __all__ = [
     "DRONE_CLASS_MAX_CHARS",
     "DRONE_CLASS_RULE",
+    "RETURN_MODES",
     "APFConstants",
     "ConstantsBook",
     "ConstantsError",
@@ -47,6 +59,14 @@ class ConstantsError(ValueError):
     """A constants file or dict is malformed; the message names the field."""
 
 
+#: The return term's forms (``APFConstants.return_mode``; ``returnMode`` in a file).
+RETURN_MODES: tuple[str, ...] = ("segment", "2017")
+
+#: Fields whose key in a constants file differs from the Python name.
+_FILE_KEY = {"return_mode": "returnMode"}
+_FIELD_OF_KEY = {v: k for k, v in _FILE_KEY.items()}
+
+
 @dataclass(frozen=True)
 class APFConstants:
     # --- the 2017 potential -------------------------------------------------
@@ -54,7 +74,7 @@ class APFConstants:
     attraction: float = 1.0
     #: rho_r: gain of the repulsion from other drones.
     repulsion: float = 300.0
-    #: rho_ret: gain of the return potential (pushes onward from the last waypoint).
+    #: rho_ret: gain of the return potential (its form: ``return_mode``).
     return_gain: float = 0.3
     #: d_influence: other drones farther than this exert no repulsion.
     influence_m: float = 300.0
@@ -86,8 +106,19 @@ class APFConstants:
     nfz_influence_m: float = 25.0
     nfz_safe_distance_m: float = 2.0
 
+    # --- the return term's form (a string, not a gain) ----------------------
+    #: ``"2017"``: repulsion from the drone's position at the previous tick (the
+    #: report's term); ``"segment"``: push onward along the route segment.  Key
+    #: ``returnMode`` in a constants file.
+    return_mode: str = "segment"
+
     def validate(self) -> APFConstants:
+        if self.return_mode not in RETURN_MODES:
+            allowed = ", ".join(f'"{m}"' for m in RETURN_MODES)
+            raise ConstantsError(f"returnMode: must be one of {allowed}, got {self.return_mode!r}")
         for f in fields(self):
+            if f.name in _FILE_KEY:
+                continue
             value = getattr(self, f.name)
             if not isinstance(value, int | float) or isinstance(value, bool):
                 raise ConstantsError(f"{f.name}: expected a number, got {value!r}")
@@ -104,20 +135,21 @@ class APFConstants:
                 raise ConstantsError(f"{name}: must exceed its safe distance ({infl} <= {safe})")
         return self
 
-    def to_dict(self) -> dict[str, float]:
-        return asdict(self)
+    def to_dict(self) -> dict[str, Any]:
+        """The constants as a file holds them (``return_mode`` as ``returnMode``)."""
+        return {_FILE_KEY.get(k, k): v for k, v in asdict(self).items()}
 
     @classmethod
     def from_dict(cls, data: Any, source: str = "constants") -> APFConstants:
         if not isinstance(data, dict):
             raise ConstantsError(f"{source}: expected an object of constants")
-        known = {f.name: f for f in fields(cls)}
-        unknown = sorted(set(data) - set(known))
+        known = [_FILE_KEY.get(f.name, f.name) for f in fields(cls)]
+        unknown = sorted(str(k) for k in set(data) - set(known))
         if unknown:
             raise ConstantsError(
                 f"{source}: unknown constant(s) {', '.join(unknown)} (allowed: {', '.join(known)})"
             )
-        values = dict(data)
+        values = {_FIELD_OF_KEY.get(k, k): v for k, v in data.items()}
         k = values.get("neighbours")
         if isinstance(k, float) and k.is_integer():
             values["neighbours"] = int(k)

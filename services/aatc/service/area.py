@@ -120,6 +120,11 @@ class Route:
         return float(np.linalg.norm(np.diff(self.points_m, axis=0), axis=1).sum())
 
 
+#: A drone's last steering counts as its "previous time step" (the 2017 return
+#: term) for at most this long: a drone commanded after a gap starts afresh.
+PREVIOUS_STEP_MAX_S = 2.0 * TICK_S
+
+
 class Area:
     """One area's drones.  See the module docstring."""
 
@@ -163,6 +168,10 @@ class Area:
         self._rogue = np.zeros(cap, bool)
         self._last_replan = np.full(cap, -np.inf)
         self._cls = np.zeros(cap, np.int32)
+        #: Where each drone was when last steered, and when (-inf: never): the
+        #: 2017 return term repels a drone from its position at the previous tick.
+        self._prev_pos = np.zeros((cap, 3))
+        self._prev_t = np.full(cap, -np.inf)
         self._reason: list[str] = []
         #: Bumped whenever a drone's route changes: hand-over records carry it.
         self._route_ver: list[int] = []
@@ -189,6 +198,7 @@ class Area:
         self._rogue[row] = False
         self._rogue_count[row] = 0
         self._last_replan[row] = reg.time_s
+        self._prev_t[row] = -np.inf
         self._set_route(row, route)
         self._route_ver[row] += 1
         self._wp[row] = 1
@@ -350,12 +360,14 @@ class Area:
             for ci in np.unique(cls):
                 c = self._class_sets[ci]
                 sel = cls == ci
-                g = self._guidance(steer[sel], obstacle_of_row, lead[sel])
+                g = self._guidance(steer[sel], obstacle_of_row, lead[sel], now_s)
                 manned = self._manned_prediction(now_s, c.manned_horizon_s)
                 terms = find_obstacles(
                     g.pos_m, g.obstacle_row, drones, manned, self.env.nfz, c, drone_tree=tree
                 )
                 vel_cmd[sel] = command_velocities(g, terms, c, cfg.max_speed_mps)
+                self._prev_pos[steer[sel]] = g.pos_m
+            self._prev_t[steer] = now_s
 
         # Assemble: steered drones, drones landing now, drones with no route.
         landing = rows[land]
@@ -372,6 +384,8 @@ class Area:
         self._cmd_vel[out_rows] = vel
         self._cmd_basis_vel[out_rows] = self._vel[out_rows]
         self._cmd_valid[out_rows] = kinds == CommandKind.VELOCITY
+        # A drone not steered this tick has no previous step to be repelled from next time.
+        self._prev_t[out_rows[len(steer) :]] = -np.inf
         self._status[landing] = DroneStatus.LANDED
         for row in landing:
             self._emit(now_s, "land", self._uids[row])
@@ -482,10 +496,11 @@ class Area:
         cap = max(64, 1 << max(n - 1, 1).bit_length())
         for name in _STATE_ARRAYS:
             old = getattr(self, name)
-            fill = -np.inf if name in ("_t_seen", "_last_replan") else 0
+            fill = -np.inf if name in _NEG_INF_ARRAYS else 0
             setattr(self, name, np.full((cap, *old.shape[1:]), fill, dtype=old.dtype))
         for name in _STATE_ARRAYS:
-            getattr(self, name)[:n] = np.asarray(state["arrays"][name])
+            if name in state["arrays"]:  # a snapshot of an older version may lack some
+                getattr(self, name)[:n] = np.asarray(state["arrays"][name])
         for i, uid in enumerate(uids):
             self._uids.append(uid)
             self._row[uid] = i
@@ -523,7 +538,7 @@ class Area:
         for name in _STATE_ARRAYS:
             arr = getattr(self, name)
             arr[: len(kept)] = arr[kept]
-            arr[len(kept) : n] = -np.inf if name in ("_t_seen", "_last_replan") else 0
+            arr[len(kept) : n] = -np.inf if name in _NEG_INF_ARRAYS else 0
         self._uids = [self._uids[i] for i in kept]
         self._routes = [self._routes[i] for i in kept]
         self._reason = [self._reason[i] for i in kept]
@@ -574,6 +589,7 @@ class Area:
         self._rogue[row] = False
         self._rogue_count[row] = 0
         self._cls[row] = 0
+        self._prev_t[row] = -np.inf
         self._reason[row] = ""
         return row
 
@@ -610,7 +626,7 @@ class Area:
     def _grow(self, cap: int) -> None:
         for name in _STATE_ARRAYS:
             old = getattr(self, name)
-            fill = -np.inf if name in ("_t_seen", "_last_replan") else 0
+            fill = -np.inf if name in _NEG_INF_ARRAYS else 0
             new = np.full((cap, *old.shape[1:]), fill, dtype=old.dtype)
             new[: len(old)] = old
             setattr(self, name, new)
@@ -791,7 +807,11 @@ class Area:
         return mask
 
     def _guidance(
-        self, rows: np.ndarray, obstacle_of_row: np.ndarray, lead_s: np.ndarray | None = None
+        self,
+        rows: np.ndarray,
+        obstacle_of_row: np.ndarray,
+        lead_s: np.ndarray | None = None,
+        now_s: float | None = None,
     ) -> Guidance:
         idx = self._flat_start[rows] + self._wp[rows]
         tgt = self._flat_pts[idx]
@@ -799,8 +819,19 @@ class Area:
         if lead_s is not None:
             p = p + self._vel[rows] * lead_s[:, None]
         goal_dist = np.linalg.norm(p - tgt, axis=1) + self._flat_rem[idx]
+        # The previous time step's position: the drone's last steering, if recent.
+        prev = None
+        if now_s is not None:
+            recent = now_s - self._prev_t[rows] <= PREVIOUS_STEP_MAX_S
+            prev = np.where(recent[:, None], self._prev_pos[rows], np.nan)
         return Guidance(
-            p, self._vel[rows], tgt, self._flat_pts[idx - 1], goal_dist, obstacle_of_row[rows]
+            p,
+            self._vel[rows],
+            tgt,
+            self._flat_pts[idx - 1],
+            goal_dist,
+            obstacle_of_row[rows],
+            prev,
         )
 
     def _obstacle_state(
@@ -854,8 +885,10 @@ class Area:
 #: The per-drone arrays of an ``Area`` (``_grow``, ``export_state``).
 _STATE_ARRAYS = (
     "_pos", "_vel", "_t_seen", "_status", "_wp", "_cmd_vel", "_cmd_basis_vel",
-    "_cmd_valid", "_rogue_count", "_rogue", "_last_replan", "_cls",
+    "_cmd_valid", "_rogue_count", "_rogue", "_last_replan", "_cls", "_prev_pos", "_prev_t",
 )  # fmt: skip
+#: Those of them whose empty rows hold -inf (a time never seen), not 0.
+_NEG_INF_ARRAYS = ("_t_seen", "_last_replan", "_prev_t")
 
 
 def _registration_problem(reg: Registration) -> str | None:
