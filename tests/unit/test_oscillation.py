@@ -80,9 +80,9 @@ def test_oscillations_of_a_log_entry() -> None:
 def test_return_compare_flies_both_modes_and_sums_by_split(tmp_path) -> None:
     from builders import drone, scenario, square_nfz
 
-    from aatc.bench import return_compare
     from aatc.reactive.constants import APFConstants, ConstantsBook
     from aatc.scenario.io import scenario_to_json
+    from aatc.tune import return_compare
 
     sc = scenario([drone("a", (0, 0), (400, 0))], [square_nfz(150, -80, 250, 30, "box")])
     path = tmp_path / "head_on.json"  # a training scenario's file name

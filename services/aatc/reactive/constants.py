@@ -19,11 +19,12 @@ track, a no-fly zone).  The return term ``-rho_ret * d_ret`` (gain
   unit(p - p_prev)`` repels the drone from where it just was, which the 2017
   team added to stop drones oscillating near no-fly zones.  A drone with no
   previous position yet (its first command) gets no return force.
-* ``"segment"``: this project's earlier term.  ``d_ret`` is the progress along
-  the current route segment (signed distance from the last route waypoint,
-  measured along the segment toward the next one), so the force is
-  ``rho_ret`` onward along the segment whatever the drone did.  It is not the
-  2017 term: the report never measured from a waypoint.
+* ``"segment"`` (the default): this project's own term.  ``d_ret`` is the
+  progress along the current route segment (signed distance from the last
+  route waypoint, measured along the segment toward the next one), so the
+  force is ``rho_ret`` onward along the segment whatever the drone did.  It
+  is not the 2017 term: the report never measured from a waypoint.  The
+  default was kept on the comparison in ``docs/tuning.md`` (untuned gains).
 
 The 2017 ranges: attraction 0.8-1.1, repulsion 100-500, return 0.1-0.7,
 influence 300-600 m.  The genetic algorithm (``aatc.tune``) searches them and

@@ -1,6 +1,6 @@
 """Fly scenarios under each return term (``returnMode``) and compare them.
 
-    python -m aatc.bench.return_compare [--constants FILE] [--json OUT] SCENARIO...
+    python -m aatc.tune.return_compare [--constants FILE] [--json OUT] SCENARIO...
 
 Each scenario is flown in process (as ``aatc run --inproc``) once per return
 mode, with the given constants (default: the built-in set) and only
@@ -115,7 +115,7 @@ def markdown(rows: list[dict[str, Any]]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m aatc.bench.return_compare", description=__doc__)
+    ap = argparse.ArgumentParser(prog="python -m aatc.tune.return_compare", description=__doc__)
     ap.add_argument("scenarios", nargs="+", metavar="SCENARIO")
     ap.add_argument("--constants", help="constants file (default: built-in); returnMode is set")
     ap.add_argument("--json", help="write the rows here as JSON")
