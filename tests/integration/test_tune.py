@@ -99,9 +99,10 @@ def test_best_constants_load_and_cost_what_the_history_says(runs: dict[str, Path
     top = min(hist["generations"], key=lambda g: g["best_cost"])
     assert {g: getattr(best, g) for g in GENES} == top["best"]
     untuned = APFConstants()
-    for field, value in untuned.to_dict().items():
+    tuned = best.to_dict()
+    for field, value in untuned.to_dict().items():  # file keys (``returnMode``)
         if field not in GENES:
-            assert getattr(best, field) == value, field
+            assert tuned[field] == value, field
     cfg = BenchConfig(record_frames=False)
     report = fly_inproc(load_scenario(TRAIN), best, cfg).report
     assert run_cost((d["reached"], d["energy_j"]) for d in report["drones"]) == top["best_cost"]
