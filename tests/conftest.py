@@ -31,7 +31,9 @@ def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo):  # type
 #   browser, a trained tuning run, a set of planner replicas) run on one worker, so the
 #   module's fixture is built once, not once per worker that happens to draw one of them.
 #   The two compose modules share a group because they bring up the same compose project
-#   on the same host ports.
+#   on the same host ports.  A module whose fixture is cheap (the Zenoh service module's
+#   dev node: a second) is not grouped: its suite flights (the 200-drone one alone is
+#   4 minutes beside the others) spread over the workers instead of queueing on one.
 # - SERIAL: tests that measure service under real time with their own load (floods, the
 #   load test, live sessions at 1 Hz, the real-time clock, the failover drills) judge
 #   wall-clock deadlines; on a 2-core machine they run in a second pass of their own,
@@ -49,7 +51,6 @@ GROUPS: dict[str, str] = {
     "tests/integration/test_security.py": "security",
     "tests/integration/test_tune.py": "tune",
     "tests/integration/test_tune_classes.py": "tune-classes",
-    "tests/integration/test_zenoh_service.py": "zenoh-service",
     "tests/unit/test_globalnav.py": "globalnav",
     "tests/unit/test_viz_live.py": "viz-live",
 }
@@ -69,7 +70,27 @@ SERIAL: tuple[str, ...] = (
 )
 
 
+#: Started first in the parallel pass, longest first: a four-minute test drawn last would
+#: hold up the pass's end while the other workers sit idle.  (Node-id prefixes; a group's
+#: tests follow its first.)
+LONGEST_FIRST: tuple[str, ...] = (
+    "tests/cluster/test_cluster.py",
+    "tests/browser/test_playback.py",
+    "tests/integration/test_zenoh_service.py::test_the_suite_flies_safely_in_process_and_the_same_over_zenoh[london_real_airspace]",
+    "tests/compose/test_compose.py",
+    "tests/compose/test_compose_tools.py",
+    "tests/fuzz/test_fuzz_planner_live.py",
+)
+
+
+def _rank(nodeid: str) -> int:
+    return next(
+        (k for k, p in enumerate(LONGEST_FIRST) if nodeid.startswith(p)), len(LONGEST_FIRST)
+    )
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    items.sort(key=lambda item: _rank(item.nodeid))  # stable: the rest keep their order
     for item in items:
         path = item.nodeid.split("::", 1)[0]
         if any(item.nodeid.startswith(prefix) for prefix in SERIAL):
