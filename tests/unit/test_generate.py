@@ -112,3 +112,26 @@ def test_cli_generate(tmp_path: Path) -> None:
     assert proc.returncode == 0, proc.stderr
     assert "10 drones, 2 no-fly zones" in proc.stdout
     assert len(parse_scenario(json.loads(out.read_text())).drones) == 10
+
+
+@pytest.mark.parametrize(
+    ("option", "content", "says"),
+    [
+        ("--nfz", "{not json", "not JSON: line 1"),
+        ("--nfz", '{"type": "Feature"}', "want a GeoJSON FeatureCollection"),
+        ("--manned", '{"drones": []}', "want an object with 'mannedAviation'"),
+    ],
+)
+def test_cli_generate_names_a_bad_input_file(
+    tmp_path: Path, option: str, content: str, says: str
+) -> None:
+    bad = tmp_path / "bad.json"
+    bad.write_text(content)
+    proc = subprocess.run(
+        [sys.executable, "-m", "aatc.cli", "scenario", "generate", option, str(bad),
+         f"--bbox={','.join(map(str, BBOX))}", "--drones", "2", "--seed", "1",
+         "-o", str(tmp_path / "o.json")],
+        capture_output=True, text=True,
+    )  # fmt: skip
+    assert proc.returncode == 2, proc.stderr
+    assert f"{bad}: {says}" in proc.stderr

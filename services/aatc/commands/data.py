@@ -27,24 +27,22 @@ __all__ = ["add_adsb", "add_airspace", "add_generate"]
 
 
 def _load_features(path: str) -> list[dict[str, Any]]:
-    try:
-        doc = json.loads(read_text(path))
-    except json.JSONDecodeError as exc:
-        raise UserError(f"{path}: not JSON: line {exc.lineno}: {exc.msg}") from None
-    feats = doc.get("features") if isinstance(doc, dict) else doc
-    if not isinstance(feats, list):
-        raise UserError(f"{path}: want a GeoJSON FeatureCollection")
-    return feats
+    return _load_list(path, "features", "a GeoJSON FeatureCollection")
 
 
 def _load_manned(path: str) -> list[dict[str, Any]]:
+    return _load_list(path, "mannedAviation", "an object with 'mannedAviation' (aatc import adsb)")
+
+
+def _load_list(path: str, key: str, want: str) -> list[dict[str, Any]]:
+    """The list under ``key`` of the JSON file at ``path`` (or the file's own list)."""
     try:
         doc = json.loads(read_text(path))
     except json.JSONDecodeError as exc:
         raise UserError(f"{path}: not JSON: line {exc.lineno}: {exc.msg}") from None
-    entries = doc.get("mannedAviation") if isinstance(doc, dict) else doc
+    entries = doc.get(key) if isinstance(doc, dict) else doc
     if not isinstance(entries, list):
-        raise UserError(f"{path}: want an object with 'mannedAviation' (aatc import adsb)")
+        raise UserError(f"{path}: want {want}")
     return entries
 
 
