@@ -27,10 +27,12 @@ from enum import IntEnum
 from typing import Any
 
 import numpy as np
+import shapely
 from scipy.spatial import cKDTree
 
 from aatc.constants import LINK_LOSS_HOLD_S, MAX_ACCEL_MPS2, MAX_SPEED_MPS, TICK_S
 from aatc.drone import dead_reckon, nearest_on_segments, track_velocity
+from aatc.geo.bands import VERTICAL_MARGIN_M
 from aatc.planning import PlanStatus
 from aatc.planning.result import LegPlanner
 from aatc.reactive.apf import (
@@ -42,6 +44,7 @@ from aatc.reactive.apf import (
 )
 from aatc.reactive.constants import APFConstants, ConstantsBook, drone_class_problem
 from aatc.service.environment import Environment
+from aatc.service.geofence import LiveZone, ZoneError, live_zone
 from aatc.service.live_manned import LiveManned
 from aatc.service.types import (
     ROUTE_PENDING,
@@ -168,6 +171,15 @@ class Area:
         self.planner: LegPlanner | None = planner or (
             None if remote_routes and env.grid is None else env.planner()
         )
+        #: Live geofences (``add_zone``): the scenario's environment, every zone by id,
+        #: the ids in force (``env`` holds them), drones to replan on the next tick for a
+        #: zone, and the time of the last tick (zones' start and end times against it).
+        self._own_planner = planner is None and self.planner is not None
+        self._base_env = env
+        self._zones: dict[str, LiveZone] = {}
+        self._zones_on: tuple[str, ...] = ()
+        self._zone_replan: set[str] = set()
+        self._now_s = -math.inf
         #: Routes to ask of the planner replicas (drained by ``take_route_asks``), and the
         #: outstanding ask of each drone: uid -> (ask number, its goals in local metres).
         self._asks: list[RouteAsk] = []
@@ -206,6 +218,74 @@ class Area:
         self._route_ver: list[int] = []
 
     # --- public interface ------------------------------------------------
+
+    def add_zone(
+        self,
+        zone_id: str,
+        polygon_lnglat: object = None,
+        *,
+        polygon_m: object = None,
+        lower_m: float | None = None,
+        upper_m: float | None = None,
+        start_s: float | None = None,
+        end_s: float | None = None,
+    ) -> LiveZone:
+        """Add (or, for a known id, change) a live no-fly zone; returns it.
+
+        The outer ring is ``polygon_lnglat`` ((K, 2) lng/lat) or ``polygon_m`` ((K, 2)
+        local metres), closed (last point = first) and simple.  ``lower_m`` / ``upper_m``:
+        its altitude band (None = ground / sky); ``start_s`` / ``end_s``: when it is in
+        force (None = now / until removed), on the ticks' clock.  A bad zone is a
+        ``ZoneError`` naming it, and nothing changes.
+
+        Once in force (at once, or on the first tick at or after ``start_s``) the
+        planner's grid and the reactive layer's NFZ index hold it, and every flying drone
+        whose remaining route (or its leg from where it is) comes within the NFZ margin
+        of it is replanned on the next tick, cooldown or not; a drone inside it is led
+        out to the nearest point outside it plus the margin, and on to its goals.
+        """
+        if (polygon_lnglat is None) == (polygon_m is None):
+            raise ZoneError(f"zone {zone_id!r}: give exactly one of polygon_lnglat, polygon_m")
+        if not self._own_planner:
+            raise ZoneError(
+                f"zone {zone_id!r}: this area's routes come from a planner it was given "
+                "(or from the planner replicas): live zones need its own grid planner"
+            )
+        ring = polygon_m
+        if polygon_lnglat is not None:
+            try:
+                ll = np.asarray(polygon_lnglat, dtype=np.float64)
+            except (TypeError, ValueError):
+                raise ZoneError(
+                    f"zone {zone_id!r}: the polygon must be a list of [lng, lat] points"
+                ) from None
+            if ll.ndim != 2 or ll.shape[1] != 2 or not np.isfinite(ll).all():
+                raise ZoneError(
+                    f"zone {zone_id!r}: the polygon must be a list of finite [lng, lat] points"
+                )
+            if (np.abs(ll[:, 0]) > 180.0).any() or (np.abs(ll[:, 1]) > 90.0).any():
+                raise ZoneError(f"zone {zone_id!r}: coordinates must be lng -180..180, lat -90..90")
+            ring = self.env.frame.to_local(ll[:, 0], ll[:, 1], np.zeros(len(ll)))[:, :2]
+        zone = live_zone(zone_id, ring, lower_m, upper_m, start_s, end_s)
+        zones = {**self._zones, zone_id: zone}
+        self._apply_zones(zones, self._now_s, changed=zone)
+        return zone
+
+    def remove_zone(self, zone_id: str) -> None:
+        """Remove a live zone (``ZoneError`` if there is none by that id).  Routes keep
+        their detours; later replans may cross where it was."""
+        if zone_id not in self._zones:
+            raise ZoneError(f"zone {zone_id!r}: no such live zone")
+        zones = {k: z for k, z in self._zones.items() if k != zone_id}
+        self._apply_zones(zones, self._now_s)
+
+    @property
+    def zones(self) -> dict[str, LiveZone]:
+        """The live zones by id, in force or waiting for their start."""
+        return dict(self._zones)
+
+    def zones_in_force(self) -> tuple[str, ...]:
+        return self._zones_on
 
     def register(self, reg: Registration) -> RegistrationResult:
         """Plan the drone's route once; a bad registration changes nothing."""
@@ -358,6 +438,8 @@ class Area:
         and waypoint progress then run for the commanded drones only, so a
         drone's state advances once per command, as it does on a full tick.
         """
+        if self._zones:
+            self._zone_clock(now_s)
         n = len(self._uids)
         if n == 0 or (uids is not None and not len(uids)):
             return CommandBatch.empty(now_s)
@@ -979,6 +1061,10 @@ class Area:
         _, off = nearest_on_segments(p[:, :2], prev[:, :2], tgt[:, :2])
         cool = now_s - self._last_replan[rows] >= cfg.replan_cooldown_s
         need = cool & (off > cfg.stray_m)
+        if self._zone_replan:
+            marked = np.array([self._uids[r] in self._zone_replan for r in rows])
+            need |= marked
+            self._zone_replan.difference_update(self._uids[r] for r in rows[marked])
         check = cool & ~need
         if check.any():
             clear = self.env.segments_clear(p[check], tgt[check])
@@ -991,7 +1077,8 @@ class Area:
         assert route is not None
         self._last_replan[row] = now_s
         goals = route.points_m[self._wp[row] :][route.is_goal[self._wp[row] :]]
-        pts = np.vstack([self._pos[row], goals])
+        exit_m = self._zone_exit(self._pos[row])
+        pts = np.vstack([self._pos[row] if exit_m is None else exit_m, goals])
         uid = self._uids[row]
         if self._leaves_box(pts):
             # The replicas plan it; the drone flies its old route meanwhile.
@@ -1002,12 +1089,100 @@ class Area:
         if new is None:
             self._emit(now_s, "replan_failed", uid, status=status, message=message)
             return
+        if exit_m is not None:  # the straight way out first, then the planned route
+            p = np.vstack([self._pos[row], new.points_m])
+            g = np.concatenate([[False], new.is_goal])
+            new = Route(p, g, _goal_remaining(p, g), self.env.frame.to_lnglatalt(p))
         self._set_route(row, new)
         self._route_ver[row] += 1
         self._wp[row] = 1
         # The new route's shape goes with the event: a log shows what the drone flies.
         route = np.round(new.points_lla, 7).tolist()
         self._emit(now_s, "replan", uid, length_m=round(new.length_m, 2), route=route)
+
+    # --- live geofences --------------------------------------------------------------
+
+    def _zone_clock(self, now_s: float) -> None:
+        """Zones whose start has come go into force; those past their end are removed."""
+        self._now_s = max(self._now_s, float(now_s))
+        if not self._zones:
+            return
+        zones = {k: z for k, z in self._zones.items() if not z.expired_at(self._now_s)}
+        on = tuple(k for k, z in zones.items() if z.active_at(self._now_s))
+        if on != self._zones_on or len(zones) != len(self._zones):
+            self._apply_zones(zones, self._now_s)
+
+    def _apply_zones(
+        self, zones: dict[str, LiveZone], now_s: float, changed: LiveZone | None = None
+    ) -> None:
+        """Put ``zones`` in force as of ``now_s``: a new environment and planner if the
+        set in force differs, and replans for the drones the newly in-force zones touch.
+        Everything is built before anything is replaced, so a failure changes nothing."""
+        on = tuple(k for k, z in zones.items() if z.active_at(now_s))
+        new = [zones[k] for k in on if k not in self._zones_on or zones[k] is changed]
+        if on != self._zones_on or new:
+            env = self._base_env.with_zones(
+                [zones[k].polygon_m for k in on], [zones[k].band for k in on]
+            )
+            planner = env.planner()
+            self.env, self.planner = env, planner
+        self._zones, self._zones_on = zones, on
+        for z in new:
+            self._mark_zone_replans(z)
+
+    def _mark_zone_replans(self, zone: LiveZone) -> None:
+        """Mark every flying drone whose remaining route, from where it is, comes within
+        the NFZ margin of ``zone`` (at altitudes its band covers): vectorised over every
+        remaining segment of every route, one shapely predicate call."""
+        n = len(self._uids)
+        if not n:
+            return
+        self._ensure_flat()
+        rows = np.nonzero((self._status[:n] == DroneStatus.ACTIVE) & (self._flat_len[:n] > 0))[0]
+        if not len(rows):
+            return
+        start, length = self._flat_start[rows], self._flat_len[rows]
+        wp = np.clip(self._wp[rows], 1, np.maximum(length - 1, 1))
+        # Segments: position -> target, then target onwards to the route's end.
+        count = length - wp  # route segments from the target on, plus the drone's own
+        seg_row = np.repeat(np.arange(len(rows)), count)
+        first = np.repeat(np.cumsum(count) - count, count)
+        k = np.arange(len(seg_row)) - first  # 0 = the drone's own leg
+        b_idx = start[seg_row] + wp[seg_row] + k
+        a_idx = b_idx - 1
+        b = self._flat_pts[np.minimum(b_idx, len(self._flat_pts) - 1)]
+        a = self._flat_pts[a_idx].copy()
+        own = k == 0
+        a[own] = self._pos[rows[seg_row[own]]]
+        keep = b_idx < (start + length)[seg_row]
+        a, b, seg_row = a[keep], b[keep], seg_row[keep]
+        zone_buf = zone.polygon_m.buffer(self.env.settings.nfz_margin_m)
+        lines = shapely.linestrings(np.stack([a[:, :2], b[:, :2]], axis=1))
+        hit = shapely.intersects(lines, zone_buf)
+        if zone.lower_m is not None or zone.upper_m is not None:
+            lo = -math.inf if zone.lower_m is None else zone.lower_m - VERTICAL_MARGIN_M
+            hi = math.inf if zone.upper_m is None else zone.upper_m + VERTICAL_MARGIN_M
+            hit &= (np.minimum(a[:, 2], b[:, 2]) <= hi) & (np.maximum(a[:, 2], b[:, 2]) >= lo)
+        self._zone_replan.update(self._uids[int(r)] for r in np.unique(rows[seg_row[hit]]))
+
+    def _zone_exit(self, pos_m: np.ndarray) -> np.ndarray | None:
+        """Where a drone at ``pos_m`` inside a zone in force leaves it the shortest way:
+        the nearest point of the zones it is in, grown by the NFZ margin and a cell
+        (None if it is in none)."""
+        nfz = self.env.nfz
+        if not len(nfz.polygons):
+            return None
+        zi = nfz.tree.query(shapely.Point(pos_m[:2]), predicate="within")
+        zi = zi[nfz.applies(zi, np.full(len(zi), pos_m[2]))]
+        if not len(zi):
+            return None
+        grow = self.env.settings.nfz_margin_m
+        if self.env.grid is not None:
+            grow += math.sqrt(2.0) * self.env.grid.cell_size_m
+        region = shapely.union_all(nfz.polygons[zi]).buffer(grow)
+        line = shapely.shortest_line(region.boundary, shapely.Point(pos_m[:2]))
+        x, y = shapely.get_coordinates(line)[0]
+        return np.array([x, y, pos_m[2]])
 
     def _rows_mask(self, uids: Sequence[str], n: int) -> np.ndarray:
         """Rows of the registered drones among ``uids`` (unknown uids are ignored)."""

@@ -14,9 +14,11 @@ its drones are routed by the long-range planner over a patch store
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
 
 import numpy as np
+import shapely
 
 from aatc.constants import MAX_AREA_SIDE_M
 from aatc.planning import Grid, RoutePlanner, build_grid
@@ -45,6 +47,8 @@ class Environment:
     #: The grid planner's grid; None for a region scenario routed over a patch store.
     grid: Grid | None
     nfz: NFZObstacles
+    #: The bounds (local metres) the grid was built over: a live zone rebuilds it there.
+    bounds_m: tuple[float, float, float, float] | None = None
 
     @classmethod
     def from_scenario(
@@ -74,7 +78,30 @@ class Environment:
             margin_m=s.nfz_margin_m,
             bands_m=bands,
         )
-        return cls(local, s, g, nfz)
+        return cls(local, s, g, nfz, tuple(float(v) for v in bounds))
+
+    def with_zones(
+        self,
+        polygons_m: Sequence[shapely.Polygon],
+        bands_m: Sequence[tuple[float | None, float | None]],
+    ) -> Environment:
+        """This environment (its scenario's zones) plus ``polygons_m`` (local metres) with
+        their altitude bands: a new NFZ index and, if it has one, a new grid over the same
+        bounds.  ``self`` is unchanged (live geofences: ``Area.add_zone``)."""
+        polys = [*self.local.nfz_polygons, *polygons_m]
+        bands = [*self.local.nfz_bands_m, *bands_m]
+        nfz = NFZObstacles.build(polys, bands)
+        if self.grid is None:
+            return replace(self, nfz=nfz)
+        bounds = self.bounds_m or self.grid.extent_xy_m
+        g = build_grid(
+            polys,
+            bounds,
+            cell_size_m=self.settings.cell_size_m,
+            margin_m=self.settings.nfz_margin_m,
+            bands_m=bands,
+        )
+        return replace(self, grid=g, nfz=nfz)
 
     @staticmethod
     def fits_grid(scenario: Scenario, padding_m: float = GRID_PADDING_M) -> bool:

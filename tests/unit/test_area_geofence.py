@@ -1,0 +1,152 @@
+"""Live geofences in the service core: ``Area.add_zone`` / ``Area.remove_zone``."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import shapely
+from builders import drone, scenario, wp
+
+from aatc.service.area import Area, DroneStatus
+from aatc.service.environment import Environment
+from aatc.service.geofence import ZoneError
+from aatc.service.types import Registration, TelemetryBatch
+
+BOX = [(400, -100), (600, -100), (600, 100), (400, 100), (400, -100)]
+#: The same box in lng/lat (the builders' metres are not the area's local frame).
+RING = [(wp(x, y)["lng"], wp(x, y)["lat"]) for x, y in BOX]
+
+
+def _lla(x: float, y: float, alt: float = 60.0) -> tuple[float, float, float]:
+    p = wp(x, y, alt)
+    return (p["lng"], p["lat"], p["alt"])
+
+
+def _area() -> Area:
+    sc = scenario([drone("a", (0, 0), (1000, 0)), drone("b", (0, 300), (1000, 300))])
+    area = Area(Environment.from_scenario(sc))
+    for uid, y in (("a", 0.0), ("b", 300.0)):
+        pts = np.array([_lla(0, y), _lla(1000, y)])
+        assert area.register(Registration(uid, pts, 1.0)).routed
+    return area
+
+
+def _fly(area: Area, t: float, **pos: tuple[float, float]) -> None:
+    for uid, (x, y) in pos.items():
+        area.ingest(TelemetryBatch.single(uid, t, _lla(x, y), (5.0, 0.0, 0.0)))
+    area.tick(t)
+
+
+def _clearance(area: Area, uid: str, poly: shapely.Polygon, first: int = 0) -> float:
+    route = area.route_of(uid)
+    assert route is not None
+    return float(shapely.LineString(route.points_m[first:, :2]).distance(poly))
+
+
+def test_zone_across_a_route_is_avoided_with_the_margin_within_two_ticks() -> None:
+    area = _area()
+    _fly(area, 1.0, a=(0, 0), b=(0, 300))
+    before_b = area.route_of("b")
+    assert area.route_of("a").length_m == pytest.approx(1000.0, abs=1.0)
+    zone = area.add_zone("z1", RING)
+    assert area.zones_in_force() == ("z1",)
+    _fly(area, 2.0, a=(5, 0), b=(5, 300))
+    _fly(area, 3.0, a=(10, 0), b=(10, 300))
+    margin = area.env.settings.nfz_margin_m
+    assert area.route_of("a").length_m > 1000.0
+    assert _clearance(area, "a", zone.polygon_m) >= margin - 1e-6
+    assert area.route_of("b") is before_b  # its route never came near the zone
+    assert any(e["type"] == "replan" and e["uid"] == "a" for e in area.drain_events())
+    # The reactive layer and the stray check see the zone too.
+    ends = area.env.frame.to_local(*np.array([_lla(0, 0), _lla(1000, 0)]).T)
+    assert not area.env.segments_clear(ends[:1], ends[1:])[0]
+    assert len(area.env.nfz.polygons) == 1
+
+
+def test_zone_given_in_lnglat_is_the_same_zone() -> None:
+    area = _area()
+    zone = area.add_zone("z1", RING)
+    local = area.env.frame.to_local(*np.array(RING).T, np.zeros(len(RING)))[:, :2]
+    same = area.add_zone("z2", polygon_m=local)
+    assert zone.polygon_m.equals_exact(same.polygon_m, 1e-6)
+    assert zone.polygon_m.area == pytest.approx(200.0 * 200.0, rel=1e-3)
+
+
+def test_a_drone_inside_a_new_zone_is_led_out_the_shortest_way() -> None:
+    area = _area()
+    _fly(area, 1.0, a=(490, 10), b=(0, 300))
+    zone = area.add_zone("z1", RING)
+    _fly(area, 2.0, a=(490, 10), b=(5, 300))
+    route = area.route_of("a")
+    exit_xy = route.points_m[1, :2]
+    margin = area.env.settings.nfz_margin_m
+    north = zone.polygon_m.bounds[3]
+    here = area.env.frame.to_local(*_lla(490, 10))
+    goal = area.env.frame.to_local(*_lla(1000, 0))
+    # Straight out of the nearest side (north, 90 m away), to the margin and a little more.
+    assert np.allclose(route.points_m[0, :2], here[:2])
+    assert exit_xy[1] > north + margin and abs(exit_xy[0] - here[0]) < 1.0
+    assert exit_xy[1] < north + margin + 2 * area.env.grid.cell_size_m
+    assert not route.is_goal[1]
+    assert _clearance(area, "a", zone.polygon_m, first=1) >= margin - 1e-6
+    assert route.is_goal[-1] and np.allclose(route.points_m[-1, :2], goal[:2], atol=0.5)
+    assert area.status_of("a") == DroneStatus.ACTIVE  # never grounded
+
+
+def test_removed_zone_no_longer_shapes_new_routes() -> None:
+    area = _area()
+    area.add_zone("z1", RING)
+    pts = np.array([_lla(0, -20), _lla(1000, -20)])
+    assert area.register(Registration("c", pts, 1.0)).routed
+    assert area.route_of("c").length_m > 1000.0
+    area.remove_zone("z1")
+    assert area.zones == {} and len(area.env.nfz.polygons) == 0
+    assert area.register(Registration("d", pts, 1.0)).routed
+    assert area.route_of("d").length_m == pytest.approx(1000.0, abs=1.0)
+
+
+def test_temporary_zone_is_in_force_only_between_its_times() -> None:
+    area = _area()
+    _fly(area, 1.0, a=(0, 0), b=(0, 300))
+    zone = area.add_zone("t1", RING, start_s=5.0, end_s=10.0)
+    _fly(area, 2.0, a=(5, 0), b=(5, 300))
+    assert area.zones_in_force() == () and len(area.env.nfz.polygons) == 0
+    assert area.route_of("a").length_m == pytest.approx(1000.0, abs=1.0)
+    _fly(area, 5.0, a=(20, 0), b=(20, 300))
+    assert area.zones_in_force() == ("t1",)
+    assert area.route_of("a").length_m > 980.0
+    assert _clearance(area, "a", zone.polygon_m) >= area.env.settings.nfz_margin_m - 1e-6
+    _fly(area, 10.0, a=(45, 0), b=(45, 300))
+    assert area.zones == {} and len(area.env.nfz.polygons) == 0
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "words"),
+    [
+        ({"polygon_m": BOX[:-1]}, "not closed"),
+        ({"polygon_m": [(0, 0), (100, 100), (100, 0), (0, 100), (0, 0)]}, "self-intersecting"),
+        ({"polygon_m": BOX, "lower_m": 100.0, "upper_m": 100.0}, "upper_m 100 must be above"),
+        ({"polygon_m": BOX, "start_s": 9.0, "end_s": 3.0}, "end_s 3 must be after start_s 9"),
+        ({"polygon_m": [(0, 0), (1, 1), (0, 0)]}, "at least 4 points"),
+        ({"polygon_m": [(0, 0), (1, 0), (2, 0), (0, 0)]}, "no area"),
+        ({"polygon_m": BOX, "lower_m": float("nan")}, "lower_m must be finite"),
+        ({"polygon_lnglat": [(200.0, 0.0)] * 4}, "lng -180..180"),
+        ({}, "exactly one of"),
+    ],
+)
+def test_bad_zones_are_refused_by_name_and_change_nothing(kwargs, words) -> None:
+    area = _area()
+    area.add_zone("ok", polygon_m=[(0, 500), (50, 500), (50, 550), (0, 500)])
+    env, planner, routes = area.env, area.planner, [area.route_of(u) for u in "ab"]
+    with pytest.raises(ZoneError, match="zone 'bad'") as err:
+        area.add_zone("bad", **kwargs)
+    assert words in str(err.value)
+    assert area.env is env and area.planner is planner
+    assert list(area.zones) == ["ok"] and area.zones_in_force() == ("ok",)
+    assert [area.route_of(u) for u in "ab"] == routes
+
+
+def test_removing_an_unknown_zone_is_a_named_error() -> None:
+    area = _area()
+    with pytest.raises(ZoneError, match="zone 'nope': no such live zone"):
+        area.remove_zone("nope")
