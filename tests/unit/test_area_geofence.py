@@ -150,3 +150,16 @@ def test_removing_an_unknown_zone_is_a_named_error() -> None:
     area = _area()
     with pytest.raises(ZoneError, match="zone 'nope': no such live zone"):
         area.remove_zone("nope")
+
+
+def test_a_zone_above_the_drones_replans_no_one_and_a_changed_zone_does() -> None:
+    area = _area()
+    _fly(area, 1.0, a=(0, 0), b=(0, 300))
+    before = area.route_of("a")
+    area.add_zone("z1", RING, lower_m=200.0, upper_m=400.0)  # the drones fly at 60 m
+    _fly(area, 2.0, a=(5, 0), b=(5, 300))
+    assert area.route_of("a") is before
+    area.add_zone("z1", RING, lower_m=0.0, upper_m=120.0)  # changed: now down to them
+    assert list(area.zones) == ["z1"] and len(area.env.nfz.polygons) == 1
+    _fly(area, 3.0, a=(10, 0), b=(10, 300))
+    assert area.route_of("a") is not before and area.route_of("a").length_m > 1000.0
