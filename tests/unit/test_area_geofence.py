@@ -22,8 +22,9 @@ def _lla(x: float, y: float, alt: float = 60.0) -> tuple[float, float, float]:
     return (p["lng"], p["lat"], p["alt"])
 
 
-def _area() -> Area:
-    sc = scenario([drone("a", (0, 0), (1000, 0)), drone("b", (0, 300), (1000, 300))])
+def _area(planner: str | None = None) -> Area:
+    extra = {"settings": {"planner": planner}} if planner else {}
+    sc = scenario([drone("a", (0, 0), (1000, 0)), drone("b", (0, 300), (1000, 300))], **extra)
     area = Area(Environment.from_scenario(sc))
     for uid, y in (("a", 0.0), ("b", 300.0)):
         pts = np.array([_lla(0, y), _lla(1000, y)])
@@ -43,8 +44,10 @@ def _clearance(area: Area, uid: str, poly: shapely.Polygon, first: int = 0) -> f
     return float(shapely.LineString(route.points_m[first:, :2]).distance(poly))
 
 
-def test_zone_across_a_route_is_avoided_with_the_margin_within_two_ticks() -> None:
-    area = _area()
+@pytest.mark.parametrize("planner", [None, "astar", "theta"])
+def test_zone_across_a_route_is_avoided_with_the_margin_within_two_ticks(planner) -> None:
+    area = _area(planner)
+    assert planner is None or area.env.settings.planner == planner
     _fly(area, 1.0, a=(0, 0), b=(0, 300))
     before_b = area.route_of("b")
     assert area.route_of("a").length_m == pytest.approx(1000.0, abs=1.0)
@@ -72,8 +75,9 @@ def test_zone_given_in_lnglat_is_the_same_zone() -> None:
     assert zone.polygon_m.area == pytest.approx(200.0 * 200.0, rel=1e-3)
 
 
-def test_a_drone_inside_a_new_zone_is_led_out_the_shortest_way() -> None:
-    area = _area()
+@pytest.mark.parametrize("planner", [None, "theta"])
+def test_a_drone_inside_a_new_zone_is_led_out_the_shortest_way(planner) -> None:
+    area = _area(planner)
     _fly(area, 1.0, a=(490, 10), b=(0, 300))
     zone = area.add_zone("z1", RING)
     _fly(area, 2.0, a=(490, 10), b=(5, 300))
@@ -163,3 +167,21 @@ def test_a_zone_above_the_drones_replans_no_one_and_a_changed_zone_does() -> Non
     assert list(area.zones) == ["z1"] and len(area.env.nfz.polygons) == 1
     _fly(area, 3.0, a=(10, 0), b=(10, 300))
     assert area.route_of("a") is not before and area.route_of("a").length_m > 1000.0
+
+
+def test_live_zones_and_pending_replans_go_with_the_exported_state() -> None:
+    area = _area()
+    _fly(area, 1.0, a=(0, 0), b=(0, 300))
+    zone = area.add_zone("z1", RING, lower_m=0.0, upper_m=150.0)
+    area.add_zone("later", RING, start_s=50.0)
+    state = area.export_state()
+    backup = _area()
+    backup.import_state(state)
+    assert list(backup.zones) == ["z1", "later"] and backup.zones_in_force() == ("z1",)
+    assert backup.zones["z1"].polygon_m.equals_exact(zone.polygon_m, 1e-3)
+    assert backup.zones["z1"].band == (0.0, 150.0) and backup.zones["later"].start_s == 50.0
+    assert len(backup.env.nfz.polygons) == 1
+    _fly(backup, 2.0, a=(5, 0), b=(5, 300))  # a's replan was pending: it happens here
+    assert backup.route_of("a").length_m > 1000.0
+    mine = backup.zones["z1"].polygon_m  # the lng/lat round trip moves it by < 1 mm
+    assert _clearance(backup, "a", mine) >= backup.env.settings.nfz_margin_m - 1e-6

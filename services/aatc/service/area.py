@@ -178,7 +178,6 @@ class Area:
         self._base_env = env
         self._zones: dict[str, LiveZone] = {}
         self._zones_on: tuple[str, ...] = ()
-        self._zone_replan: set[str] = set()
         self._now_s = -math.inf
         #: Routes to ask of the planner replicas (drained by ``take_route_asks``), and the
         #: outstanding ask of each drone: uid -> (ask number, its goals in local metres).
@@ -208,6 +207,8 @@ class Area:
         self._rogue_count = np.zeros(cap, np.int64)
         self._rogue = np.zeros(cap, bool)
         self._last_replan = np.full(cap, -np.inf)
+        #: Replan on the next tick, cool-down or not: a live zone came onto the route.
+        self._zone_mark = np.zeros(cap, bool)
         self._cls = np.zeros(cap, np.int32)
         #: Where each drone was when last steered, and when (-inf: never): the
         #: 2017 return term repels a drone from its position at the previous tick.
@@ -634,6 +635,26 @@ class Area:
                 [uid, self.env.frame.to_lnglatalt(local).tolist(), replan]
                 for uid, (_, local, replan) in self._asked.items()
             ],
+            # Live zones (``add_zone``), their rings in lng/lat, and the zones' clock.
+            "zones": [
+                [
+                    z.zone_id,
+                    self.env.frame.to_lnglatalt(
+                        np.column_stack(
+                            [
+                                shapely.get_coordinates(z.polygon_m.exterior),
+                                np.zeros(len(z.polygon_m.exterior.coords)),
+                            ]
+                        )
+                    )[:, :2].tolist(),
+                    z.lower_m,
+                    z.upper_m,
+                    z.start_s,
+                    z.end_s,
+                ]
+                for z in self._zones.values()
+            ],
+            "zones_now_s": self._now_s,
         }
 
     def import_state(self, state: dict[str, Any]) -> None:
@@ -664,6 +685,15 @@ class Area:
             self._reason.append(str(state["reason"][i]))
             self._route_ver.append(int(state["route_ver"][i]))
         self._flat_dirty = True
+        if "zones" in state:  # the drones' marks came with the arrays
+            zones: dict[str, LiveZone] = {}
+            for zid, ring, lo, hi, t0, t1 in state["zones"]:
+                ll = np.asarray(ring, dtype=np.float64).reshape(-1, 2)
+                local = self.env.frame.to_local(ll[:, 0], ll[:, 1], np.zeros(len(ll)))[:, :2]
+                local[-1] = local[0]  # closed exactly, whatever the round trip did
+                zones[str(zid)] = live_zone(str(zid), local, lo, hi, t0, t1)
+            self._now_s = float(state.get("zones_now_s", -math.inf))
+            self._apply_zones(zones, self._now_s, mark=False)
         self._asks, self._asked = [], {}
         for uid, wps, replan in state.get("asks", ()):
             if uid in self._row:
@@ -1061,10 +1091,9 @@ class Area:
         _, off = nearest_on_segments(p[:, :2], prev[:, :2], tgt[:, :2])
         cool = now_s - self._last_replan[rows] >= cfg.replan_cooldown_s
         need = cool & (off > cfg.stray_m)
-        if self._zone_replan:
-            marked = np.array([self._uids[r] in self._zone_replan for r in rows])
-            need |= marked
-            self._zone_replan.difference_update(self._uids[r] for r in rows[marked])
+        marked = self._zone_mark[rows]
+        need |= marked
+        self._zone_mark[rows[marked]] = False
         check = cool & ~need
         if check.any():
             clear = self.env.segments_clear(p[check], tgt[check])
@@ -1113,7 +1142,11 @@ class Area:
             self._apply_zones(zones, self._now_s)
 
     def _apply_zones(
-        self, zones: dict[str, LiveZone], now_s: float, changed: LiveZone | None = None
+        self,
+        zones: dict[str, LiveZone],
+        now_s: float,
+        changed: LiveZone | None = None,
+        mark: bool = True,
     ) -> None:
         """Put ``zones`` in force as of ``now_s``: a new environment and planner if the
         set in force differs, and replans for the drones the newly in-force zones touch.
@@ -1127,7 +1160,7 @@ class Area:
             planner = env.planner()
             self.env, self.planner = env, planner
         self._zones, self._zones_on = zones, on
-        for z in new:
+        for z in new if mark else ():
             self._mark_zone_replans(z)
 
     def _mark_zone_replans(self, zone: LiveZone) -> None:
@@ -1163,7 +1196,7 @@ class Area:
             lo = -math.inf if zone.lower_m is None else zone.lower_m - VERTICAL_MARGIN_M
             hi = math.inf if zone.upper_m is None else zone.upper_m + VERTICAL_MARGIN_M
             hit &= (np.minimum(a[:, 2], b[:, 2]) <= hi) & (np.maximum(a[:, 2], b[:, 2]) >= lo)
-        self._zone_replan.update(self._uids[int(r)] for r in np.unique(rows[seg_row[hit]]))
+        self._zone_mark[rows[seg_row[hit]]] = True
 
     def _zone_exit(self, pos_m: np.ndarray) -> np.ndarray | None:
         """Where a drone at ``pos_m`` inside a zone in force leaves it the shortest way:
@@ -1271,6 +1304,7 @@ class Area:
 _STATE_ARRAYS = (
     "_pos", "_vel", "_t_seen", "_status", "_wp", "_cmd_vel", "_cmd_basis_vel",
     "_cmd_valid", "_rogue_count", "_rogue", "_last_replan", "_cls", "_prev_pos", "_prev_t",
+    "_zone_mark",
 )  # fmt: skip
 #: Those of them whose empty rows hold -inf (a time never seen), not 0.
 _NEG_INF_ARRAYS = ("_t_seen", "_last_replan", "_prev_t")
