@@ -185,3 +185,12 @@ def test_live_zones_and_pending_replans_go_with_the_exported_state() -> None:
     assert backup.route_of("a").length_m > 1000.0
     mine = backup.zones["z1"].polygon_m  # the lng/lat round trip moves it by < 1 mm
     assert _clearance(backup, "a", mine) >= backup.env.settings.nfz_margin_m - 1e-6
+
+
+def test_a_drone_registered_but_not_yet_flying_is_replanned_once_it_reports() -> None:
+    area = _area()
+    before = area.route_of("a")
+    area.add_zone("z1", RING)
+    assert area.route_of("a") is before  # no position yet: replanned on its first tick
+    _fly(area, 1.0, a=(0, 0), b=(0, 300))
+    assert area.route_of("a").length_m > 1000.0

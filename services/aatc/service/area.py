@@ -242,7 +242,7 @@ class Area:
         Once in force (at once, or on the first tick at or after ``start_s``) the
         planner's grid and the reactive layer's NFZ index hold it, and every flying drone
         whose remaining route (or its leg from where it is) comes within the NFZ margin
-        of it is replanned on the next tick, cooldown or not; a drone inside it is led
+        of it is replanned on its next tick, cooldown or not; a drone inside it is led
         out to the nearest point outside it plus the margin, and on to its goals.
         """
         if (polygon_lnglat is None) == (polygon_m is None):
@@ -1164,14 +1164,16 @@ class Area:
             self._mark_zone_replans(z)
 
     def _mark_zone_replans(self, zone: LiveZone) -> None:
-        """Mark every flying drone whose remaining route, from where it is, comes within
+        """Mark every routed drone whose remaining route, from where it is, comes within
         the NFZ margin of ``zone`` (at altitudes its band covers): vectorised over every
         remaining segment of every route, one shapely predicate call."""
         n = len(self._uids)
         if not n:
             return
         self._ensure_flat()
-        rows = np.nonzero((self._status[:n] == DroneStatus.ACTIVE) & (self._flat_len[:n] > 0))[0]
+        st = self._status[:n]
+        routed = np.isin(st, (DroneStatus.ACTIVE, DroneStatus.REGISTERED))
+        rows = np.nonzero(routed & (self._flat_len[:n] > 0))[0]
         if not len(rows):
             return
         start, length = self._flat_start[rows], self._flat_len[rows]
@@ -1185,7 +1187,8 @@ class Area:
         a_idx = b_idx - 1
         b = self._flat_pts[np.minimum(b_idx, len(self._flat_pts) - 1)]
         a = self._flat_pts[a_idx].copy()
-        own = k == 0
+        # A drone not yet heard from (REGISTERED) is taken from its route's start.
+        own = (k == 0) & (self._status[rows[seg_row]] == DroneStatus.ACTIVE)
         a[own] = self._pos[rows[seg_row[own]]]
         keep = b_idx < (start + length)[seg_row]
         a, b, seg_row = a[keep], b[keep], seg_row[keep]
