@@ -240,7 +240,7 @@ class Area:
         ``ZoneError`` naming it, and nothing changes.
 
         Once in force (at once, or on the first tick at or after ``start_s``) the
-        planner's grid and the reactive layer's NFZ index hold it, and every flying drone
+        planner's grid and the reactive layer's NFZ index hold it, and every routed drone
         whose remaining route (or its leg from where it is) comes within the NFZ margin
         of it is replanned on its next tick, cooldown or not; a drone inside it is led
         out to the nearest point outside it plus the margin, and on to its goals.
