@@ -51,6 +51,7 @@ __all__ = [
     "LiveRun",
     "LiveServer",
     "Outgoing",
+    "write_session",
 ]
 
 log = logging.getLogger("aatc.viz.live")
@@ -68,7 +69,7 @@ MAX_MESSAGE_BYTES = 16 * 1024
 #: A direction component's magnitude above this is refused as nonsense.
 MAX_COMPONENT = 1e6
 #: Messages a client may send.
-CLIENT_TYPES = ("connect", "start", "hijackInput", "unhijack")
+CLIENT_TYPES = ("connect", "start", "hijackInput", "unhijack", "save")
 
 
 def dumps(msg: dict[str, Any]) -> str:
@@ -130,8 +131,12 @@ class LiveHub:
         clock: Callable[[], float] = time.monotonic,
         rate_per_s: float = HIJACK_RATE_PER_S,
         burst: float = HIJACK_RATE_BURST,
+        save: Callable[[], dict[str, Any]] | None = None,
     ) -> None:
         self.uids = set(uids)
+        #: ``save()`` -> the ``saved`` message (the session as a scenario);
+        #: may raise ``ValueError`` or ``OSError`` with a message for the user.
+        self._save = save
         self.is_flying = is_flying
         self.environment = environment
         self.steer = steer
@@ -201,7 +206,17 @@ class LiveHub:
             return self._on_start(cid)
         if kind == "hijackInput":
             return self._on_hijack(client, msg)
+        if kind == "save":
+            return self._on_save()
         return self._on_unhijack(cid, msg)
+
+    def _on_save(self) -> Outgoing:
+        if self._save is None:
+            return Outgoing([_error("save", "this server cannot save sessions")])
+        try:
+            return Outgoing([self._save()])
+        except (ValueError, OSError) as exc:
+            return Outgoing([_error("save", f"cannot save the session: {exc}")])
 
     def _on_start(self, cid: str) -> Outgoing:
         if self.started:
@@ -323,6 +338,9 @@ class LiveRun:
         self.on_tick, self.on_end = on_tick, on_end
         self._lock = threading.Lock()
         self._pending: dict[str, tuple[np.ndarray | None, str]] = {}
+        #: uid -> every tick it flew under someone's control (``SteerSample``),
+        #: for saving the session as a scenario (``aatc.viz.session``).
+        self.steered: dict[str, list[Any]] = {}
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.result: Any = None
@@ -399,6 +417,34 @@ class LiveRun:
         for uid, (vel, by) in pending.items():
             if vel is None or self.bench.is_flying(uid):
                 self.bench.set_external(uid, vel, by=by or None)
+        self._record_steering()
+
+    def _record_steering(self) -> None:
+        """Before a step: each steered drone's sample for the coming tick."""
+        from aatc.scenario.model import Waypoint
+        from aatc.viz.session import SteerSample
+
+        b = self.bench
+        rows = [i for i in np.nonzero(b.external)[0] if b.is_flying(b.uids[i])]
+        if not rows:
+            return
+        t = round(b.t + TICK_S, 9)
+        aim = b.pos[rows] + b.external_vel[rows] * TICK_S
+        lla = b.frame.to_lnglatalt(aim)
+        with self._lock:
+            for k, i in enumerate(rows):
+                w = Waypoint(float(lla[k, 0]), float(lla[k, 1]), float(lla[k, 2]))
+                self.steered.setdefault(b.uids[i], []).append(
+                    SteerSample(t, w, b.external_by[i] or "")
+                )
+
+    def session(self) -> dict[str, Any]:
+        """The session so far as a scenario document (``aatc.viz.session``)."""
+        from aatc.viz.session import session_scenario
+
+        with self._lock:
+            samples = {u: list(s) for u, s in self.steered.items()}
+        return session_scenario(self.bench.s, samples)
 
     def _tick_messages(self) -> list[dict[str, Any]]:
         b = self.bench
@@ -446,6 +492,24 @@ class LiveRun:
         self.on_end(self.result)
 
 
+def write_session(out_dir: Path, doc: dict[str, Any], now: float | None = None) -> Path:
+    """Write a session's scenario document as ``out_dir/session-<UTC time>.json``
+    (``-2``, ``-3``... if that name is taken), checked by the loader first."""
+    from aatc.scenario.io import parse_scenario
+
+    parse_scenario(doc, "<session>")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime(time.time() if now is None else now))
+    path = out_dir / f"session-{stamp}.json"
+    n = 2
+    while path.exists():
+        path = out_dir / f"session-{stamp}-{n}.json"
+        n += 1
+    text = json.dumps(doc, indent=2, ensure_ascii=False, allow_nan=False) + "\n"
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
 class LiveServer:
     """HTTP + WebSocket on one port for a ``LiveRun`` (see the module docstring)."""
 
@@ -473,6 +537,7 @@ class LiveServer:
             run.start,
             rate_per_s=rate_per_s,
             burst=burst,
+            save=self.save,
         )
         self.run.on_tick = self._from_run
         self.run.on_end = self._ended
@@ -498,6 +563,20 @@ class LiveServer:
             "speed": self.run.speed,
         }
 
+    def save(self) -> dict[str, Any]:
+        """The ``saved`` message: the session as a scenario, also written to
+        ``out_dir/session-<UTC time>.json`` when the server has an ``out_dir``."""
+        from aatc.scenario.io import ScenarioError
+
+        try:
+            doc = self.run.session()
+        except ScenarioError as exc:  # a bug, not the user's: say what the loader said
+            raise ValueError(str(exc)) from exc
+        msg: dict[str, Any] = {"type": "saved", "scenario": doc, "path": None}
+        if self.out_dir is not None:
+            msg["path"] = str(write_session(self.out_dir, doc))
+        return msg
+
     # --- from the bench's thread -------------------------------------------------
 
     def _from_run(self, messages: list[dict[str, Any]]) -> None:
@@ -518,6 +597,12 @@ class LiveServer:
 
                 _, self.log_path = write_outputs(self.out_dir, [result.report], [result.log])
                 msg["log"] = str(self.log_path)
+                if self.run.steered:
+                    try:
+                        msg["session"] = str(write_session(self.out_dir, self.run.session()))
+                    except Exception as exc:  # the log is written; say why the session is not
+                        log.exception("live: cannot save the session")
+                        msg["session_error"] = str(exc)
         if self.run.error:
             msg["error"] = self.run.error
         if self._loop is not None:
