@@ -75,6 +75,11 @@ def test_two_browsers_watch_one_hijack_steer_release_and_nobody_is_hurt(
     a, b = Page(driver, live_server), Page(second_driver, live_server)
     a.open()
     b.open()
+    # The page does not connect on load: Connect does.
+    for page in (a, b):
+        assert "press Connect" in page.d.find_element("id", "live-info").text
+        assert page.js("return window.aatcViz.live.ws === undefined")
+        page.d.find_element("id", "live-connect").click()
     me_a, me_b = _me(a), _me(b)
     assert me_a != me_b
     # Both see the same drones before the start, in the waiting state.
@@ -177,6 +182,15 @@ def test_two_browsers_watch_one_hijack_steer_release_and_nobody_is_hurt(
     mine = [e["type"] for e in events if e["uid"] == UID]
     assert {"hijack_start", "hijack_end", "rogue"} <= set(mine), mine
     assert not [e for e in events if e["type"] == "nfz_intrusion" and e["uid"] != UID]
+    # Save session: the server writes a scenario with d1's hijack as moves
+    # (and wrote one at the run's end); both load.
+    a.d.find_element("id", "live-save").click()
+    saved = a.wait("window.aatcViz.live.saved && window.aatcViz.live.saved.path")
+    sessions = sorted(Path(live_server.out_dir or "").glob("session-*.json"))
+    assert Path(saved) in sessions, sessions
+    for path in sessions:
+        sd = {d.uid: d for d in load_scenario(path).drones}
+        assert any(act.action == "move" for act in sd[UID].actions)
     errors = [e["message"] for e in b.d.get_log("browser") if e["level"] == "SEVERE"]
     assert not errors, errors
 

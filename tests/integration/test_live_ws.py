@@ -293,3 +293,23 @@ def test_over_the_embedded_dev_node_a_hijacked_drone_leaves_its_route_and_return
     finally:
         proc.terminate()
         proc.wait(20)
+
+
+def test_save_writes_the_session_as_a_scenario_the_loader_accepts(tmp_path: Path) -> None:
+    srv = _server("crossing.json", 10.0, out_dir=tmp_path)
+    try:
+        a, _, uid = _started(srv)
+        a.send({"type": "hijackInput", "uid": uid, "dx": 0, "dy": 1})
+        a.until(lambda m: m["type"] == "hijacked" and m["by"])
+        for _ in range(4):  # four ticks flown steered
+            a.state()
+        a.send({"type": "save"})
+        saved = a.until(lambda m: m["type"] == "saved")
+        path = Path(saved["path"])
+        assert path.parent == tmp_path and path.name.startswith("session-")
+        sc = load_scenario(path)
+        assert json.loads(path.read_text()) == saved["scenario"]
+        moves = [act for d in sc.drones if d.uid == uid for act in d.actions]
+        assert len(moves) >= 3 and all(act.action == "move" for act in moves)
+    finally:
+        srv.close()

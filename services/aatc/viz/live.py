@@ -10,6 +10,9 @@ run; anyone may take a flying drone with ``hijackInput`` and steer it, until
 drone to the service: it flies the user's direction at the drone's full
 speed (within the drone model), keeps reporting its telemetry, and ignores
 the service's commands; the service has to keep everyone else clear of it.
+Anyone may ``save`` the session as a scenario that ``aatc run`` replays
+(``aatc.viz.session``; with an ``out_dir`` it is written there as
+``session-<UTC time>.json``, and at the end of a run that had a hijack).
 
 Three parts, so that each can be tested alone:
 

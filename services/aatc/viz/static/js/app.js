@@ -467,17 +467,34 @@ app.liveSend = liveSend;
 
 function startLive(info) {
   const live = (app.live = {
-    me: null, holders: {}, started: !!info.started, finished: !!info.finished, errors: [], received: {},
+    info, saved: null, me: null, holders: {}, started: !!info.started, finished: !!info.finished, errors: [], received: {},
     keys: new Set(), controlled: null, lastVec: null, queue: [], env: null, timeLimit: 0, report: null,
   });
   $("live-bar").hidden = false;
   $("live-control").hidden = false;
   $("log-label").hidden = true;
   $("file-label").hidden = true;
-  $("live-info").textContent = `${info.name} · connecting…`;
+  live.name = info.name;
+  $("live-info").textContent = `${info.name} · not connected: press Connect`;
+  $("live-start").disabled = true;
+  $("live-save").disabled = true;
+  $("live-connect").addEventListener("click", () => liveConnect());
   $("live-start").addEventListener("click", () => liveSend({ type: "start" }));
+  $("live-save").addEventListener("click", () => liveSend({ type: "save" }));
   $("hijack").addEventListener("click", () => hijackSelected());
   $("release").addEventListener("click", () => release());
+  // The page does not connect on load: the Connect button (or ?connect=1) does.
+  if (new URLSearchParams(location.search).get("connect") === "1") return liveConnect();
+  return Promise.resolve();
+}
+
+// Open the WebSocket and send "connect"; resolves once the environment is in
+// (or the connection closed).
+function liveConnect() {
+  const live = app.live, info = live.info;
+  if (live.ws) return Promise.resolve();
+  $("live-connect").disabled = true;
+  $("live-info").textContent = `${info.name} · connecting…`;
   return new Promise((resolve) => {
     const proto = location.protocol === "https:" ? "wss:" : "ws:";
     const ws = (live.ws = new WebSocket(`${proto}//${location.host}${info.ws}`));
@@ -492,6 +509,7 @@ function startLive(info) {
     });
     ws.addEventListener("close", () => {
       live.closed = true;
+      $("live-save").disabled = true;
       showMessage("The live server closed the connection (it stopped, or the network went away). Reload to reconnect.");
       resolve();
     });
@@ -583,6 +601,10 @@ function onLiveMessage(m) {
     updateLiveBar();
     if (m.error) showMessage(m.error);
     else if (r) showMessage(`The run is over: ${r.drones_landed} of ${r.drones_total} landed, ${r.drones_dead} dead, losses of separation ${r.losses_of_separation}, NFZ intrusions ${r.nfz_intrusions}.${m.log ? ` Event log: ${m.log}` : ""}`, "info");
+  } else if (m.type === "saved") {
+    live.saved = m;
+    downloadScenario(m.scenario);
+    showMessage(`The session is saved as a scenario${m.path ? ` on the server: ${m.path}` : ""} (downloaded too); aatc run replays it.`, "info");
   } else if (m.type === "error") {
     live.errors.push(m);
     if (live.errors.length > 50) live.errors.shift();
@@ -596,7 +618,21 @@ function updateLiveBar() {
   const live = app.live;
   const who = Object.keys(live.holders).length;
   $("live-info").textContent = `${live.env ? live.env.name : ""} · you are ${live.me || "…"} · ${live.finished ? "finished" : live.started ? `running ×${app.speed}` : "waiting for Start"}${who ? ` · ${who} hijacked` : ""}`;
-  $("live-start").disabled = live.started || live.finished;
+  $("live-start").disabled = !live.env || live.started || live.finished;
+  $("live-save").disabled = !live.env || live.closed;
+  $("live-connect").hidden = !!live.env;
+}
+
+// The saved session as a file in the browser's downloads.
+function downloadScenario(doc) {
+  const blob = new Blob([JSON.stringify(doc, null, 2) + "\n"], { type: "application/json" });
+  const a = document.createElement("a");
+  a.href = URL.createObjectURL(blob);
+  a.download = `session-${new Date().toISOString().replace(/[-:]/g, "").replace(/\.\d+/, "")}.json`;
+  document.body.appendChild(a);
+  a.click();
+  a.remove();
+  setTimeout(() => URL.revokeObjectURL(a.href), 1000);
 }
 
 function updateLiveControls() {
