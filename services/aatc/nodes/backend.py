@@ -47,7 +47,14 @@ import zenoh
 from aatc.constants import TICK_S
 from aatc.geo.areas import AssignmentTable
 from aatc.nodes.live_manned import take_live_manned
-from aatc.nodes.routes import ATTEMPT_TIMEOUT_S, ROUTE_ATTEMPTS, RouteFetcher, RouteNews
+from aatc.nodes.routes import (
+    ATTEMPT_TIMEOUT_S,
+    ROUTE_ATTEMPTS,
+    RouteFetcher,
+    RouteNews,
+    apply_route_news,
+    submit_route_asks,
+)
 from aatc.reactive.constants import ConstantsBook, ConstantsError
 from aatc.scenario.io import ScenarioError, parse_scenario
 from aatc.service.area import Area, DroneStatus
@@ -504,26 +511,15 @@ class AreaMember:
 
     def _ask_routes(self, area: Area) -> None:
         """Hand the core's route asks to the fetcher (its threads query the replicas)."""
-        if self._routes is None:
-            return
-        for ask in area.take_route_asks():
-            self._routes.submit(ask, self._epoch)
-            self.served["route_asks"] += 1
+        submit_route_asks(self._routes, area, self._epoch, self.served)
 
     def _on_route_news(self, news: RouteNews) -> None:
         """An attempt's progress or a route's outcome, for the core (the worker's own)."""
-        area = self._area_core
-        if area is None or news.tag != self._epoch:
-            return  # for a session since replaced
-        if not news.done:
-            area.route_waiting(news.uid, news.ask, news.message)
+        if self._area_core is None:
             return
         now = float(max(self._last_tick, 0.0))
-        if area.deliver_route(
-            news.uid, news.ask, news.status, news.message, news.route, now, news.node
-        ):
-            self.served["routes_delivered" if news.status == "ok" else "routes_failed"] += 1
-            self._events.extend(area.drain_events())
+        if apply_route_news(self._area_core, news, self._epoch, now, self.served):
+            self._events.extend(self._area_core.drain_events())
 
     # --- telemetry -----------------------------------------------------------------------
 

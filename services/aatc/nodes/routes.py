@@ -32,6 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 import zenoh
 
+from aatc.service.area import Area
 from aatc.service.types import RouteAsk
 from aatc.wire import keys
 from aatc.wire.messages import ErrorReply, RouteReply, RouteRequest, WireError
@@ -42,7 +43,9 @@ __all__ = [
     "ROUTE_ATTEMPTS",
     "RouteFetcher",
     "RouteNews",
+    "apply_route_news",
     "replica_order",
+    "submit_route_asks",
 ]
 
 log = logging.getLogger("aatc.nodes.routes")
@@ -235,3 +238,34 @@ class RouteFetcher:
         if time.monotonic() - t0 < 0.9 * self.timeout_s:
             raise _AskFailedError("no reply: the replica is gone")
         raise _AskFailedError(f"no reply within {self.timeout_s:g} s")
+
+
+def submit_route_asks(
+    fetcher: RouteFetcher | None, area: Area, tag: int, served: dict[str, int]
+) -> None:
+    """Hand ``area``'s route asks to ``fetcher`` under ``tag`` (the node's session or epoch,
+    so news for a replaced one is recognised), counting them in ``served``."""
+    if fetcher is None:
+        return
+    for ask in area.take_route_asks():
+        fetcher.submit(ask, tag)
+        served["route_asks"] += 1
+
+
+def apply_route_news(
+    area: Area | None, news: RouteNews, tag: int, now_s: float, served: dict[str, int]
+) -> bool:
+    """An attempt's progress or a route's outcome, given to ``area`` (by the node's worker,
+    the core's only user) unless it is for a session or epoch other than ``tag``.  True
+    when a route's outcome was taken (the area then has events to drain)."""
+    if area is None or news.tag != tag:
+        return False
+    if not news.done:
+        area.route_waiting(news.uid, news.ask, news.message)
+        return False
+    if not area.deliver_route(
+        news.uid, news.ask, news.status, news.message, news.route, now_s, news.node
+    ):
+        return False
+    served["routes_delivered" if news.status == "ok" else "routes_failed"] += 1
+    return True

@@ -51,7 +51,14 @@ import zenoh
 from aatc.constants import MAX_ACCEL_MPS2, MAX_SPEED_MPS, TICK_S
 from aatc.nodes.gate import TelemetryGate
 from aatc.nodes.live_manned import take_live_manned
-from aatc.nodes.routes import ATTEMPT_TIMEOUT_S, ROUTE_ATTEMPTS, RouteFetcher, RouteNews
+from aatc.nodes.routes import (
+    ATTEMPT_TIMEOUT_S,
+    ROUTE_ATTEMPTS,
+    RouteFetcher,
+    RouteNews,
+    apply_route_news,
+    submit_route_asks,
+)
 from aatc.reactive.constants import ConstantsBook, ConstantsError
 from aatc.scenario.io import ScenarioError, parse_scenario
 from aatc.service.area import Area
@@ -535,26 +542,15 @@ class ServiceNode:
 
     def _ask_routes(self, area: Area) -> None:
         """Hand the core's route asks to the fetcher (its threads query the replicas)."""
-        if self._routes is None:
-            return
-        for ask in area.take_route_asks():
-            self._routes.submit(ask, self._session_no)
-            self.served["route_asks"] += 1
+        submit_route_asks(self._routes, area, self._session_no, self.served)
 
     def _on_route_news(self, news: RouteNews) -> None:
         """An attempt's progress or a route's outcome, for the core (the worker's own)."""
-        area = self._area
-        if area is None or news.tag != self._session_no:
-            return  # for an environment since replaced
-        if not news.done:
-            area.route_waiting(news.uid, news.ask, news.message)
+        if self._area is None:
             return
         now = self._now() if self._clock == "realtime" else float(max(self._last_tick, 0.0))
-        if area.deliver_route(
-            news.uid, news.ask, news.status, news.message, news.route, now, news.node
-        ):
-            self.served["routes_delivered" if news.status == "ok" else "routes_failed"] += 1
-            self._events.extend(area.drain_events())
+        if apply_route_news(self._area, news, self._session_no, now, self.served):
+            self._events.extend(self._area.drain_events())
 
     # --- telemetry -----------------------------------------------------------------------
 
