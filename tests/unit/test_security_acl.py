@@ -136,6 +136,13 @@ def test_roles_get_what_the_protocol_gives_them() -> None:
     assert _allowed(acl, fe, "query", "ingress", keys.AREA_ENV_ALL)
     assert not _allowed(acl, op, "query", "ingress", keys.AREA_ENV_ALL)
     assert _allowed(acl, be, "declare_queryable", "ingress", keys.area_key("a1", "env"))
+    # Only operators change the live zones; the frontends (and a dev node) serve them.
+    assert _allowed(acl, op, "query", "ingress", keys.AIRSPACE)
+    assert _allowed(acl, op, "reply", "egress", keys.AIRSPACE)
+    assert _allowed(acl, fe, "declare_queryable", "ingress", keys.AIRSPACE)
+    assert _allowed(acl, fe, "reply", "ingress", keys.AIRSPACE)
+    for cn in (fe, be, D1, "aatc-fleet.loadgen"):
+        assert not _allowed(acl, cn, "query", "ingress", keys.AIRSPACE)
     # Frontends serve the front keys; the planner its route; every service reads the table.
     assert _allowed(acl, fe, "declare_queryable", "ingress", keys.DRONE_REGISTER_ALL)
     assert _allowed(acl, "aatc-planner.planner-1", "declare_queryable", "ingress",

@@ -15,6 +15,8 @@ from aatc.wire import keys
 from aatc.wire.messages import (
     MAX_BYTES,
     SCHEMA_VERSION,
+    AirspaceReply,
+    AirspaceRequest,
     ClockTick,
     Command,
     EnvReply,
@@ -33,7 +35,8 @@ from aatc.wire.messages import (
 from aatc.wire.seq import SeqFilter
 
 ALL = (Telemetry, RegisterRequest, RegisterReply, Command, EnvRequest, EnvReply, LockstepIngest,
-       IngestReply, LockstepTick, TickReply, ClockTick, StatusReply, ErrorReply)  # fmt: skip
+       IngestReply, LockstepTick, TickReply, ClockTick, StatusReply, ErrorReply,
+       AirspaceRequest, AirspaceReply)  # fmt: skip
 
 
 def _p(obj: object) -> bytes:
@@ -53,7 +56,8 @@ def test_keys_are_under_one_prefix_and_name_the_drone() -> None:
     assert keys.drone_telemetry("d1") == "aatc/drone/d1/telemetry"
     assert keys.drone_command("d1") == "aatc/drone/d1/command"
     assert keys.drone_register("d1") == "aatc/drone/d1/register"
-    for k in (keys.ENV, keys.LOCKSTEP_INGEST, keys.LOCKSTEP_TICK, keys.STATUS, keys.CLOCK_TICK):
+    for k in (keys.ENV, keys.LOCKSTEP_INGEST, keys.LOCKSTEP_TICK, keys.STATUS, keys.CLOCK_TICK,
+              keys.AIRSPACE):  # fmt: skip
         assert k.startswith(keys.PREFIX + "/svc/")
     assert keys.uid_from_key("aatc/drone/d1/telemetry") == "d1"
     assert keys.uid_from_key("aatc/svc/env") is None
@@ -100,6 +104,10 @@ def test_every_message_round_trips_exactly() -> None:
             {"ticks": 5},
         ),
         ErrorReply("invalid", "telemetry.pos[1]: must be ..."),
+        AirspaceRequest("add", "z 1", RING, 10.0, 120.0, 5.0, 60.0, 3),
+        AirspaceRequest("add", "z1", RING),
+        AirspaceRequest("remove", "z1"),
+        AirspaceReply("add", "z1", ("z0", "z1"), ("z1",), 12.0),
     ]
     for msg in cases:
         back = type(msg).decode(msg.encode())
@@ -110,6 +118,35 @@ def test_every_message_round_trips_exactly() -> None:
             else:
                 assert a == b, (type(msg).__name__, name)
     assert {type(m) for m in cases} == set(ALL)
+
+
+RING = np.array([[-0.13, 51.5], [-0.12, 51.5], [-0.12, 51.51], [-0.13, 51.5]])
+
+
+@pytest.mark.parametrize(
+    ("obj", "code", "names"),
+    [
+        ({"op": "add", "id": "z1"}, "invalid", "missing field(s) poly"),
+        ({"op": "move", "id": "z1", "poly": RING.tolist()}, "invalid", "airspace.op"),
+        ({"op": "add", "id": "", "poly": RING.tolist()}, "invalid", "airspace.id"),
+        ({"op": "add", "id": "z1", "poly": RING[:3].tolist()}, "invalid", "airspace.poly"),
+        ({"op": "add", "id": "z1", "poly": [*RING[:2].tolist(), [-0.1, 95.0], RING[0].tolist()]},
+         "invalid", "airspace.poly[2][1]"),
+        ({"op": "add", "id": "z1", "poly": [[1.0, 2.0, 3.0], *RING[1:].tolist()]},
+         "invalid", "airspace.poly[0]"),
+        ({"op": "add", "id": "z1", "poly": RING.tolist(), "hi": math.nan}, "invalid",
+         "airspace.hi"),
+        ({"op": "add", "id": "z1", "poly": RING.tolist(), "t0": -1.0}, "invalid", "airspace.t0"),
+        ({"op": "add", "id": "z1", "poly": RING.tolist(), "color": "red"}, "invalid", "color"),
+        ({"op": "remove", "id": "z1", "poly": RING.tolist()}, "invalid", "only the id"),
+    ],
+)  # fmt: skip
+def test_bad_airspace_requests_are_refused_naming_the_field(
+    obj: dict, code: str, names: str
+) -> None:
+    with pytest.raises(WireError) as exc:
+        AirspaceRequest.decode(_p({"v": 1, **obj}))
+    assert exc.value.code == code and names in exc.value.message
 
 
 def test_numpy_values_in_events_are_sent_as_plain_numbers() -> None:

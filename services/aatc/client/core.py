@@ -37,6 +37,8 @@ import zenoh
 from aatc.config import ConfigError, zenoh_config, zenoh_reason
 from aatc.wire import keys
 from aatc.wire.messages import (
+    AirspaceReply,
+    AirspaceRequest,
     Command,
     EnvReply,
     EnvRequest,
@@ -181,6 +183,40 @@ class Client:
         """Lockstep clock: run tick ``t``; commands go out to the drones."""
         payload = LockstepTick(session, t).encode()
         return TickReply.decode(self.query(keys.LOCKSTEP_TICK, payload, timeout_s))
+
+    # --- live geofences (operator) --------------------------------------------------------
+
+    def add_zone(
+        self,
+        zone_id: str,
+        polygon: Sequence[Sequence[float]] | np.ndarray,
+        lower_m: float | None = None,
+        upper_m: float | None = None,
+        start_s: float | None = None,
+        end_s: float | None = None,
+        session: int | None = None,
+        timeout_s: float = REGISTER_TIMEOUT_S,
+    ) -> AirspaceReply:
+        """Operator call: add (or, for a known id, change) a live no-fly zone.
+
+        ``polygon``: its outer ring as (lng, lat) rows, first point repeated last;
+        ``lower_m`` / ``upper_m``: its altitude band (None: ground / sky); ``start_s`` /
+        ``end_s``: when it is in force on the service clock (None: at once / until
+        removed); ``session``: refuse it unless that environment is still the one loaded.
+        A bad zone is a ``ServiceError`` ``bad_zone`` naming it; nothing changes then.
+        """
+        req = AirspaceRequest(
+            "add", zone_id, np.asarray(polygon, dtype=np.float64), lower_m, upper_m,
+            start_s, end_s, session,
+        )  # fmt: skip
+        return AirspaceReply.decode(self.query(keys.AIRSPACE, req.encode(), timeout_s))
+
+    def remove_zone(
+        self, zone_id: str, session: int | None = None, timeout_s: float = REGISTER_TIMEOUT_S
+    ) -> AirspaceReply:
+        """Operator call: remove a live zone (``ServiceError`` ``unknown_zone`` if none)."""
+        req = AirspaceRequest("remove", zone_id, session=session)
+        return AirspaceReply.decode(self.query(keys.AIRSPACE, req.encode(), timeout_s))
 
     # --- lifetime --------------------------------------------------------------------
 

@@ -2,14 +2,15 @@
 
 * people flying scenarios: ``run``, ``validate``, ``viz``, ``live``, ``serve``,
   ``tune``, ``import airspace|adsb|bluesky``, ``export``, ``adsb-feed``,
-  ``scenario generate``;
+  ``airspace add|remove`` (live no-fly zones), ``scenario generate``;
 * global navigation: ``precompute``, ``route``, ``synth-nfz``;
 * operators: ``cluster up|down|status|drill``, ``node
   frontend|backend|planner|router|probe``, ``certs``;
 * benchmarks: ``bench suite|grid|plan|global|region|viz|load``.
 
 Each group's code is a module of this package (``fly``, ``viz``, ``data``, ``formats``,
-``navigation``, ``tune``, ``cluster``, ``security``, ``bench``, ``loadtest``);
+``navigation``, ``tune``, ``cluster``, ``security``, ``bench``, ``loadtest``,
+``airspace``);
 ``COMMANDS`` says which module sets up which command, and only the module of the
 command being run is imported, so ``aatc --help`` loads none of the libraries.
 The spellings of before the groups keep working: ``ALIASES`` rewrites them
@@ -88,6 +89,15 @@ SECTIONS: dict[str, dict[str, Command | Group]] = {
         ),
         "adsb-feed": Command(
             "formats", "add_adsb_feed", "publish a receiver's live ADS-B traffic to the service"
+        ),
+        "airspace": Group(
+            "live no-fly zones of a running service (the operator's)",
+            {
+                "add": Command(
+                    "airspace", "add_add", "add or change a live no-fly zone at run time"
+                ),
+                "remove": Command("airspace", "add_remove", "remove a live no-fly zone"),
+            },
         ),
         "scenario": Group(
             "make scenarios",

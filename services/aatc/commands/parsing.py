@@ -15,12 +15,13 @@ class NumberFriendlyParser(argparse.ArgumentParser):
     argparse takes any word starting with ``-`` for a flag unless it is a plain
     negative number, so a comma list starting with one was "expected one
     argument".  Here a word that is a negative number followed by more numbers
-    (``,`` or ``:`` separated) counts as a value too; no flag of ours looks like
-    that.  Sub-parsers inherit the class (``add_subparsers`` uses the parent's).
+    (``,``, ``:`` or ``;`` separated: ``--polygon -0.13,51.5;...``) counts as a value
+    too; no flag of ours looks like that.  Sub-parsers inherit the class
+    (``add_subparsers`` uses the parent's).
     """
 
     _NUMBERS = re.compile(
-        r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?([,:][-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?)*$"
+        r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?([,:;][-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?)*$"
     )
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:

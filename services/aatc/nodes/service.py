@@ -23,7 +23,11 @@ validates every message with ``aatc.wire.messages`` and answers:
   new, each on its own phase of the second (at most one command per drone
   per tick period, ``tick`` a whole second), from the latest state of all
   the others; it announces each whole second;
-* ``aatc/svc/status`` (query): status and counters.
+* ``aatc/svc/status`` (query): status and counters;
+* ``aatc/svc/airspace`` (query, the operator's): add, change or remove a live no-fly zone
+  (``Area.add_zone`` / ``Area.remove_zone``, on the worker like everything else); the
+  answer lists the live zones, or is an error reply: ``bad_zone`` with the core's
+  ``ZoneError`` message, ``unknown_zone`` for a remove of no such zone.
 
 Bad input never stops the node and never touches the ``Area``: a query gets an
 error reply naming the problem; a publication is dropped, counted by reason
@@ -56,12 +60,15 @@ from aatc.reactive.constants import ConstantsBook, ConstantsError
 from aatc.scenario.io import ScenarioError, parse_scenario
 from aatc.service.area import Area
 from aatc.service.environment import Environment, RegionTooLargeError
+from aatc.service.geofence import ZoneError
 from aatc.service.live_manned import LiveManned
 from aatc.service.types import CommandBatch, Registration, TelemetryBatch
 from aatc.wire import keys
 from aatc.wire.guard import DroneGuard, DropLog
 from aatc.wire.live_manned import LIVE_MANNED
 from aatc.wire.messages import (
+    AirspaceReply,
+    AirspaceRequest,
     ClockTick,
     EnvReply,
     EnvRequest,
@@ -196,6 +203,7 @@ class ServiceNode:
                     (keys.LOCKSTEP_INGEST, "ingest"),
                     (keys.LOCKSTEP_TICK, "tick"),
                     (keys.STATUS, "status"),
+                    (keys.AIRSPACE, "airspace"),
                 )
             ),
         ]
@@ -359,6 +367,8 @@ class ServiceNode:
                     out = self._on_env(payload)
                 elif kind == "tick":
                     out = self._on_tick(payload)
+                elif kind == "airspace":
+                    out = self._on_airspace(payload)
                 else:
                     out = self._status().encode()
                 query.reply(query.key_expr, out)
@@ -529,6 +539,34 @@ class ServiceNode:
         events, self._events = self._events, []
         return RegisterReply(
             req.uid, True, res.status, res.message, res.route, res.route_length_m, events
+        ).encode()
+
+    # --- live geofences ---------------------------------------------------------------------
+
+    def _on_airspace(self, payload: bytes) -> bytes:
+        """Add, change or remove a live zone; the core is untouched by a bad one."""
+        area = self._need_area()
+        req = AirspaceRequest.decode(payload)
+        if req.session is not None:
+            self._check_session(req.session)
+        try:
+            if req.op == "add":
+                area.add_zone(
+                    req.zone_id, req.polygon, lower_m=req.lower_m, upper_m=req.upper_m,
+                    start_s=req.start_s, end_s=req.end_s,
+                )  # fmt: skip
+            else:
+                if req.zone_id not in area.zones:
+                    raise WireError("unknown_zone", f"zone {req.zone_id!r}: no such live zone")
+                area.remove_zone(req.zone_id)
+        except ZoneError as exc:
+            raise WireError("bad_zone", str(exc)) from None
+        self._events.extend(area.drain_events())
+        self.served["zones_added" if req.op == "add" else "zones_removed"] += 1
+        log.info("service node %s: live zone %r: %s", self.node_id, req.zone_id, req.op)
+        t = self._now() if self._clock == "realtime" else float(max(self._last_tick, 0.0))
+        return AirspaceReply(
+            req.op, req.zone_id, tuple(area.zones), tuple(area.zones_in_force()), t
         ).encode()
 
     # --- long routes from the planner replicas -----------------------------------------

@@ -14,7 +14,8 @@ What each role may do, derived from who puts, queries and serves what in
   reply), subscribe to its own commands (and get them); nothing else;
 * a fleet: the same for every drone whose uid starts with its prefix;
 * an operator (bench, ``aatc run --connect``, cluster tools): load the
-  environment, drive the lock-step clock, read status, the assignment table,
+  environment, add, change or remove live no-fly zones (``aatc airspace``), drive the
+  lock-step clock, read status, the assignment table,
   routes and liveliness, fly drones as a fleet of any uid, publish the live manned
   traffic (``aatc adsb-feed``); it may not publish commands nor anything between the
   cluster's own nodes;
@@ -58,9 +59,10 @@ def _area_all(*kinds: str) -> list[str]:
 _MEMBER_SERVES = ("env", "register", "ingest", "tick", "takeover", "snapshot")
 #: What the frontends ask the pairs.
 _FRONT_ASKS = ("env", "register", "ingest", "tick", "takeover")
-#: What the frontends serve to operators and drones.
+#: What the frontends (and a dev node's service) serve to operators and drones; the live
+#: zones (``keys.AIRSPACE``) are the operator's alone, as the environment is.
 _FRONT_SERVES = [keys.DRONE_REGISTER_ALL, keys.ENV, keys.LOCKSTEP_INGEST, keys.LOCKSTEP_TICK,
-                 keys.STATUS]  # fmt: skip
+                 keys.STATUS, keys.AIRSPACE]  # fmt: skip
 
 Rule = tuple[str, Sequence[str], Sequence[str], Sequence[str]]  # suffix, messages, flows, keys
 

@@ -10,6 +10,7 @@ Nodes, the client library and tests build keys only through this module
     aatc/svc/lockstep/ingest       query     bench -> service: take this tick's telemetry
     aatc/svc/lockstep/tick         query     bench -> service: run one tick
     aatc/svc/status                query     anyone -> service: status and counters
+    aatc/svc/airspace              query     operator -> service: add, change or remove a live zone
     aatc/svc/clock/tick            put       service -> anyone: real-time clock ticks
     aatc/manned/live               put       adsb-feed -> services: live manned positions
     aatc/alive/svc/<node>          liveliness token of a running service node
@@ -41,6 +42,7 @@ from __future__ import annotations
 from urllib.parse import quote, unquote
 
 __all__ = [
+    "AIRSPACE",
     "ALIVE_FE_ALL",
     "ALIVE_SVC_ALL",
     "AREA_CMD_ALL",
@@ -78,6 +80,8 @@ ENV = f"{_SVC}/env"
 LOCKSTEP_INGEST = f"{_SVC}/lockstep/ingest"
 LOCKSTEP_TICK = f"{_SVC}/lockstep/tick"
 STATUS = f"{_SVC}/status"
+#: Live geofences: an operator adds, changes or removes a no-fly zone at run time.
+AIRSPACE = f"{_SVC}/airspace"
 CLOCK_TICK = f"{_SVC}/clock/tick"
 #: Live manned traffic (``aatc adsb-feed``, message in ``aatc.wire.live_manned``).
 MANNED_LIVE = f"{PREFIX}/manned/live"

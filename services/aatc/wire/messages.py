@@ -1128,3 +1128,131 @@ class RouteReply:
             f.uid("node"),
             f.number("ms", 0.0, 1e9) if f.has("ms") else 0.0,
         )
+
+
+# --- Live geofences (``docs/protocol.md``, ``airspace``) ---------------------------------------
+
+__all__ += ["AIRSPACE_OPS", "MAX_ZONE_POINTS", "AirspaceReply", "AirspaceRequest"]
+
+MAX_BYTES.update({"airspace": 1024 * 1024, "airspace_reply": 64 * 1024})
+#: What an ``airspace`` request does: add (or, for a known id, change) a zone, or remove one.
+AIRSPACE_OPS = ("add", "remove")
+#: Points of a live zone's outer ring, first repeated last.
+MAX_ZONE_POINTS = 10_000
+#: The fields only an ``add`` takes.
+_ZONE_FIELDS = ("poly", "lo", "hi", "t0", "t1")
+
+
+@dataclass(frozen=True)
+class AirspaceRequest:
+    """Operator -> service (query on ``aatc/svc/airspace``): add, change or remove a live
+    no-fly zone.
+
+    The wire checks the form (types, ranges, point counts); what makes a zone a zone (a
+    closed, simple ring with an area, ``upper_m > lower_m``, ``end_s > start_s``) is the
+    core's ``live_zone``, whose ``ZoneError`` the service answers as ``bad_zone``.
+    """
+
+    op: str
+    zone_id: str
+    #: (K, 2) lng/lat, the outer ring, first point repeated last (``add`` only).
+    polygon: np.ndarray | None = None
+    #: The altitude band (m; None: from the ground / to the sky).
+    lower_m: float | None = None
+    upper_m: float | None = None
+    #: When it is in force, on the service clock (None: at once / until removed).
+    start_s: float | None = None
+    end_s: float | None = None
+    #: The session (``env_reply.sess``) it is meant for; None: the current one.
+    session: int | None = None
+
+    KIND: ClassVar[str] = "airspace"
+
+    def encode(self) -> bytes:
+        msg: dict[str, Any] = {"v": SCHEMA_VERSION, "op": self.op, "id": self.zone_id}
+        if self.polygon is not None:
+            msg["poly"] = np.asarray(self.polygon, float).tolist()
+        optional = {
+            "lo": self.lower_m,
+            "hi": self.upper_m,
+            "t0": self.start_s,
+            "t1": self.end_s,
+            "sess": self.session,
+        }
+        msg.update({k: v for k, v in optional.items() if v is not None})
+        return pack(msg)
+
+    @classmethod
+    def decode(cls, data: bytes) -> AirspaceRequest:
+        f = _Fields(unpack(data, cls.KIND), cls.KIND, ("op", "id"), (*_ZONE_FIELDS, "sess"))
+        op = f.text("op", 16, AIRSPACE_OPS)
+        zone_id = f.uid("id")
+        session = f.integer("sess", 1, MAX_INT) if f.has("sess") else None
+        if op == "remove":
+            extra = [k for k in _ZONE_FIELDS if f.has(k)]
+            if extra:
+                raise WireError(
+                    "invalid", f"{cls.KIND}: a remove takes only the id, not {', '.join(extra)}"
+                )
+            return cls(op, zone_id, session=session)
+        if not f.has("poly"):
+            raise WireError("invalid", f"{cls.KIND}: missing field(s) poly (an add needs it)")
+        items = f.array("poly", 4, MAX_ZONE_POINTS)
+        ring = np.empty((len(items), 2))
+        for i, item in enumerate(items):
+            pair = f.array("", 2, 2, item, f"poly[{i}]")
+            ring[i, 0] = f.number("", *LNG, pair[0], f"poly[{i}][0]")
+            ring[i, 1] = f.number("", *LAT, pair[1], f"poly[{i}][1]")
+
+        def opt(key: str, lo: float, hi: float) -> float | None:
+            return f.number(key, lo, hi) if f.has(key) else None
+
+        return cls(
+            op, zone_id, ring, opt("lo", *ALT), opt("hi", *ALT),
+            opt("t0", 0.0, MAX_TIME_S), opt("t1", 0.0, MAX_TIME_S), session,
+        )  # fmt: skip
+
+
+@dataclass(frozen=True)
+class AirspaceReply:
+    """Service -> operator: the zone was added, changed or removed."""
+
+    op: str
+    zone_id: str
+    #: Every live zone's id, in force or waiting for its start.
+    zones: tuple[str, ...]
+    #: The ids of those in force now.
+    in_force: tuple[str, ...]
+    #: The service clock when it was done.
+    t: float
+
+    KIND: ClassVar[str] = "airspace_reply"
+
+    def encode(self) -> bytes:
+        return pack(
+            {
+                "v": SCHEMA_VERSION,
+                "op": self.op,
+                "id": self.zone_id,
+                "zones": list(self.zones),
+                "on": list(self.in_force),
+                "t": self.t,
+            }
+        )
+
+    @classmethod
+    def decode(cls, data: bytes) -> AirspaceReply:
+        f = _Fields(unpack(data, cls.KIND), cls.KIND, ("op", "id", "zones", "on", "t"))
+
+        def ids(key: str) -> tuple[str, ...]:
+            return tuple(
+                f.uid("", z, f"{key}[{i}]") for i, z in enumerate(f.array(key, 0, 100_000))
+            )
+
+        return cls(
+            f.text("op", 16, AIRSPACE_OPS),
+            f.uid("id"),
+            ids("zones"),
+            ids("on"),
+            f.number("t", -MAX_TIME_S, MAX_TIME_S),
+        )
