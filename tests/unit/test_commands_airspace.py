@@ -28,7 +28,7 @@ def test_the_ring_of_a_geojson_polygon_feature_or_one_feature_collection() -> No
         assert ring_of_geojson(json.loads(json.dumps(doc)), "z.geojson") == SQUARE
     with pytest.raises(UserError, match="want one zone"):
         ring_of_geojson({"type": "FeatureCollection", "features": [feature, feature]}, "z")
-    with pytest.raises(UserError, match="want a GeoJSON Polygon.*'MultiPolygon'"):
+    with pytest.raises(UserError, match=r"want a GeoJSON Polygon.*'MultiPolygon'"):
         ring_of_geojson({"type": "MultiPolygon", "coordinates": []}, "z")
 
 

@@ -56,8 +56,8 @@ def test_keys_are_under_one_prefix_and_name_the_drone() -> None:
     assert keys.drone_telemetry("d1") == "aatc/drone/d1/telemetry"
     assert keys.drone_command("d1") == "aatc/drone/d1/command"
     assert keys.drone_register("d1") == "aatc/drone/d1/register"
-    for k in (keys.ENV, keys.LOCKSTEP_INGEST, keys.LOCKSTEP_TICK, keys.STATUS, keys.CLOCK_TICK,
-              keys.AIRSPACE):  # fmt: skip
+    svc = (keys.ENV, keys.LOCKSTEP_INGEST, keys.LOCKSTEP_TICK, keys.STATUS, keys.CLOCK_TICK)
+    for k in (*svc, keys.AIRSPACE):
         assert k.startswith(keys.PREFIX + "/svc/")
     assert keys.uid_from_key("aatc/drone/d1/telemetry") == "d1"
     assert keys.uid_from_key("aatc/svc/env") is None

@@ -60,21 +60,18 @@ def ring_of_geojson(doc: Any, source: str) -> list[tuple[float, float]]:
         raise UserError(f"{source}: the Polygon has no coordinates")
     ring = []
     for i, pt in enumerate(rings[0]):
-        if not isinstance(pt, list) or len(pt) < 2:
-            raise UserError(f"{source}: coordinates[0][{i}]: want [lng, lat], got {pt!r}")
+        point = pt if isinstance(pt, list) and len(pt) >= 2 else None
         try:
-            ring.append((float(pt[0]), float(pt[1])))
+            ring.append((float(point[0]), float(point[1])))  # type: ignore[index]
         except (TypeError, ValueError):
-            raise UserError(
-                f"{source}: coordinates[0][{i}]: want [lng, lat], got {pt!r}"
-            ) from None
+            bad = f"coordinates[0][{i}]: want [lng, lat], got {pt!r}"
+            raise UserError(f"{source}: {bad}") from None
     return ring
 
 
 def _read_geojson(path: str) -> list[tuple[float, float]]:
-    with map_errors(rules=(OS_ERRORS,)):
-        with open(path, encoding="utf-8-sig") as fh:
-            text = fh.read()
+    with map_errors(rules=(OS_ERRORS,)), open(path, encoding="utf-8-sig") as fh:
+        text = fh.read()
     try:
         doc = json.loads(text)
     except json.JSONDecodeError as exc:
