@@ -53,6 +53,7 @@ from aatc.nodes.routes import (
     RouteFetcher,
     RouteNews,
     apply_route_news,
+    fetcher_for,
     submit_route_asks,
 )
 from aatc.reactive.constants import ConstantsBook, ConstantsError
@@ -462,14 +463,10 @@ class AreaMember:
             raise WireError("invalid", str(exc)) from None
         region = scenario.settings.region
         self._area_core = Area(env, constants=constants, remote_routes=region)
-        if region and self._routes is None:
-            self._routes = RouteFetcher(
-                self.session,
-                lambda news: self._inbox.put(("route", news)),
-                f"{self.node_id}-routes",
-                attempts=self._route_attempts,
-                timeout_s=self._route_timeout_s,
-            )
+        self._routes = fetcher_for(
+            self._routes, region, self.session, self._inbox.put, self.node_id,
+            self._route_attempts, self._route_timeout_s,
+        )  # fmt: skip
         if req.clock == "realtime":  # the session's t = 0 is its epoch on the wall clock
             self._area_core.live_manned = LiveManned(env.frame)
             self._area_core.live_epoch_s = epoch / 1000.0

@@ -44,6 +44,7 @@ __all__ = [
     "RouteFetcher",
     "RouteNews",
     "apply_route_news",
+    "fetcher_for",
     "replica_order",
     "submit_route_asks",
 ]
@@ -269,3 +270,25 @@ def apply_route_news(
         return False
     served["routes_delivered" if news.status == "ok" else "routes_failed"] += 1
     return True
+
+
+def fetcher_for(
+    current: RouteFetcher | None,
+    wanted: bool,
+    session: zenoh.Session,
+    put: Callable[[tuple[str, RouteNews]], None],
+    node_id: str,
+    attempts: int,
+    timeout_s: float,
+) -> RouteFetcher | None:
+    """A node's fetcher: made when a region session first needs one (its news put in the
+    node's inbox as ``("route", news)``), kept from then on."""
+    if current is not None or not wanted:
+        return current
+    return RouteFetcher(
+        session,
+        lambda news: put(("route", news)),
+        f"{node_id}-routes",
+        attempts=attempts,
+        timeout_s=timeout_s,
+    )

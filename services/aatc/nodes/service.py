@@ -61,6 +61,7 @@ from aatc.nodes.routes import (
     RouteFetcher,
     RouteNews,
     apply_route_news,
+    fetcher_for,
     submit_route_asks,
 )
 from aatc.reactive.constants import ConstantsBook, ConstantsError
@@ -455,14 +456,10 @@ class ServiceNode:
                     ).encode()
                 )
         self._area = Area(env, constants=constants, remote_routes=region)
-        if region and self._routes is None:
-            self._routes = RouteFetcher(
-                self.session,
-                lambda news: self._inbox.put(("route", news)),
-                f"{self.node_id}-routes",
-                attempts=self._route_attempts,
-                timeout_s=self._route_timeout_s,
-            )
+        self._routes = fetcher_for(
+            self._routes, region, self.session, self._inbox.put, self.node_id,
+            self._route_attempts, self._route_timeout_s,
+        )  # fmt: skip
         self._gate.guard.expiry_s = max(self._expiry_floor_s, self._area.config.lost_after_s)
         self._env_name = scenario.name
         self._clock = req.clock
