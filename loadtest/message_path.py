@@ -3,7 +3,7 @@
     python loadtest/message_path.py --drones 5000 --rounds 5 [--profile OUT.prof]
 
 What limits the real-time load test on a small machine is per-message Python
-work, not Zenoh (DESIGN.md, the load test issue): the dev node's single
+work, not Zenoh (docs/loadtest.md, docs/benchmarks.md): the dev node's single
 worker thread and the load generator share two cores.  This measures, in one
 process over a real loopback Zenoh link, each step a message takes, as CPU
 microseconds per message of the thread doing it:
