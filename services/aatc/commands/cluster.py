@@ -189,6 +189,12 @@ def _cmd_cluster(args: argparse.Namespace) -> int:
         launcher = ClusterLauncher(config, args.logs)
         if args.action == "up":
             _issue_first_certificates(launcher.config)
+            pre = launcher.prepare_store()
+            if pre is not None:
+                print(
+                    f"aatc cluster: patch store {launcher.config.store}: {pre.computed} patches "
+                    f"computed, {pre.skipped} already stored ({pre.seconds:.1f} s)"
+                )
             with Progress("aatc cluster up", unit="") as bar:
                 procs = launcher.up(progress=bar)
             print(f"aatc cluster: {len(procs)} processes up; logs in {args.logs}")
@@ -275,11 +281,20 @@ def _cmd_backend(args: argparse.Namespace) -> int:
             f"(areas: {', '.join(cfg.table.areas)})"
         )
     name = args.node or f"{args.area}-{args.role}"
+    # The region's airspace first: a bad file is a clear error before any networking.
+    whole = cfg.load_airspace()
+    share = cfg.area_airspace(args.area, whole) if whole is not None else None
+    del whole  # the member keeps its share only
     session, table = _join(cfg, "backend", name)
     with map_errors(also=(ErrorRule("builtins:ValueError"),)):
-        member = AreaMember(session, table, args.area, args.role, name)
+        member = AreaMember(session, table, args.area, args.role, name, airspace=share)
     print(
-        f"aatc backend {member.node_id}: area {args.area}, {member.role}, term {member.term}",
+        f"aatc backend {member.node_id}: area {args.area}, {member.role}, term {member.term}"
+        + (
+            f", airspace {share.source}: {len(share.zones)} of {share.total_zones} zones"
+            if share is not None
+            else ""
+        ),
         flush=True,
     )
     wait_for_signal()

@@ -43,15 +43,19 @@ class LocalFrame:
     ref_lat: float
 
     @classmethod
-    def around(cls, lng: float, lat: float) -> LocalFrame:
-        """The frame whose origin is the point (lng, lat), in that point's zone."""
+    def around(cls, lng: float, lat: float, zone_number: int | None = None) -> LocalFrame:
+        """The frame whose origin is the point (lng, lat), in that point's zone, or in
+        ``zone_number`` (frames of one region share its zone, so that their east and north
+        are the same directions: ``aatc.service.airspace``)."""
         if not (np.isfinite(lng) and np.isfinite(lat)):
             raise ValueError(f"reference point must be finite, got lng={lng}, lat={lat}")
         if not (-180.0 <= lng <= 180.0 and -80.0 <= lat <= 84.0):
             raise ValueError(
                 f"reference point outside the UTM domain (lat -80..84): lng={lng}, lat={lat}"
             )
-        e, n, zone, _letter = utm.from_latlon(lat, lng)
+        if zone_number is not None and not 1 <= zone_number <= 60:
+            raise ValueError(f"UTM zone number must be 1..60, got {zone_number}")
+        e, n, zone, _letter = utm.from_latlon(lat, lng, force_zone_number=zone_number)
         return cls(int(zone), lat >= 0.0, float(e), float(n), float(lng), float(lat))
 
     def to_local(

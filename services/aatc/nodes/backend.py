@@ -58,6 +58,7 @@ from aatc.nodes.routes import (
 )
 from aatc.reactive.constants import ConstantsBook, ConstantsError
 from aatc.scenario.io import ScenarioError, parse_scenario
+from aatc.service.airspace import AreaAirspace
 from aatc.service.area import Area, DroneStatus
 from aatc.service.environment import Environment, RegionTooLargeError
 from aatc.service.live_manned import LiveManned
@@ -122,10 +123,14 @@ class AreaMember:
         start_worker: bool = True,
         route_timeout_s: float = ATTEMPT_TIMEOUT_S,
         route_attempts: int = ROUTE_ATTEMPTS,
+        airspace: AreaAirspace | None = None,
     ) -> None:
         """``start_worker`` False: no worker thread; the caller drives ``_handle`` itself
         (the in-process fuzzers do).  ``route_timeout_s``, ``route_attempts``: asking the
-        planner replicas for a long route (``aatc.nodes.routes``)."""
+        planner replicas for a long route (``aatc.nodes.routes``).  ``airspace``: this
+        area's share of a region's airspace (``aatc.service.airspace``): the area then
+        plans by it, in its own frame over its own box, whatever zones a posted scenario
+        has, and every route that leaves the box is asked of the planner replicas."""
         if area not in table.areas:
             raise ValueError(
                 f"area {area!r} is not in the assignment table (areas: {', '.join(table.areas)})"
@@ -167,6 +172,7 @@ class AreaMember:
         self._routes: RouteFetcher | None = None
         self._route_timeout_s = route_timeout_s
         self._route_attempts = route_attempts
+        self.airspace = airspace
 
         put = self._inbox.put
         self._live_sub = session.liveliness().declare_subscriber(
@@ -454,14 +460,20 @@ class AreaMember:
                 if req.constants
                 else ConstantsBook()
             )
-            try:
-                env = Environment.from_scenario(scenario)
-            except RegionTooLargeError:
-                # Too large for a grid: every route comes from the planner replicas.
-                env = Environment.from_scenario(scenario, grid=False)
+            if self.airspace is not None:
+                # The region's airspace, not the scenario's: the scenario's zones must be
+                # some of it (the bench checks against them), and the grid is this area's.
+                scenario = self.airspace.scenario_for(scenario)
+                env = Environment.over_box(scenario, self.airspace.frame, self.airspace.bounds_m)
+            else:
+                try:
+                    env = Environment.from_scenario(scenario)
+                except RegionTooLargeError:
+                    # Too large for a grid: every route comes from the planner replicas.
+                    env = Environment.from_scenario(scenario, grid=False)
         except (ScenarioError, ConstantsError, ValueError) as exc:
             raise WireError("invalid", str(exc)) from None
-        region = scenario.settings.region
+        region = scenario.settings.region or self.airspace is not None
         self._area_core = Area(env, constants=constants, remote_routes=region)
         self._routes = fetcher_for(
             self._routes, region, self.session, self._inbox.put, self.node_id,

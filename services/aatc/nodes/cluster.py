@@ -12,6 +12,8 @@ A cluster config (``deploy/cluster.local.json5``; ``docs/cluster.md``)::
       halo_m: 400,              // how far beyond its border an area sees traffic
       areas: { a1: ["gcpuu", ...], ... },
       security: { certs: "certs" },   // optional: mutual TLS + ACL (docs/security.md)
+      airspace: "airspace.geojson",   // optional: the region's airspace (aatc.service.airspace)
+      store: "out/store",             // optional: the planners' patch store
     }
 
 With ``security`` (the folder of ``aatc certs``, relative to the config file)
@@ -38,7 +40,7 @@ import time
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, TextIO
 
 import zenoh
 
@@ -47,7 +49,12 @@ from aatc.geo.areas import AssignmentError, AssignmentTable
 from aatc.nodes.endpoints import names_of, parse_endpoints, router_name
 from aatc.progress import Progress
 from aatc.security.runtime import ClusterSecurity
+from aatc.service.airspace import AirspaceError, AreaAirspace, DeploymentAirspace, area_airspace
+from aatc.service.environment import GRID_MAX_SIDE_M, GRID_PADDING_M
 from aatc.wire import keys
+
+if TYPE_CHECKING:
+    from aatc.planning.precompute import PrecomputeResult
 
 __all__ = [
     "AssignmentServer",
@@ -60,7 +67,7 @@ __all__ = [
 DEFAULT_CONFIG = "deploy/cluster.local.json5"
 _KEYS = {
     "routers", "frontends", "planners", "store", "lease_ms", "precision", "bbox", "halo_m", "areas",
-    "security",
+    "security", "airspace",
 }  # fmt: skip
 
 
@@ -76,6 +83,9 @@ class ClusterConfig:
     store: str | None = None
     #: Mutual TLS and access control (``security: {certs: DIR}``), if any.
     security: ClusterSecurity | None = None
+    #: The region's airspace file (``airspace``, relative to the config file), if any: each
+    #: area then plans by its own share of it, not by a posted scenario's zones.
+    airspace: str | None = None
 
     def router_name(self, index: int) -> str:
         """Router ``index``'s name: its identity, log and process name."""
@@ -98,6 +108,37 @@ class ClusterConfig:
         """A Zenoh client config for the cluster tools (an operator identity if secured)."""
         extra = self.security.operator_extra() if self.security else None
         return zenoh_config("client", connect=list(self.routers), extra=extra)
+
+    def load_airspace(self) -> DeploymentAirspace | None:
+        """The region's airspace, read and checked against the region (None: no
+        ``airspace``, the areas plan by the posted scenario's zones)."""
+        if self.airspace is None:
+            return None
+        try:
+            with open(self.airspace, encoding="utf-8") as fh:
+                doc = json.load(fh)
+        except OSError as exc:
+            raise ConfigError(
+                f"{self.path}: airspace {self.airspace}: cannot read: {exc.strerror}"
+            ) from None
+        except ValueError as exc:
+            raise ConfigError(f"{self.path}: airspace {self.airspace}: not JSON: {exc}") from None
+        try:
+            airspace = DeploymentAirspace.parse(doc, self.airspace)
+            airspace.check_covers(self.table.bbox)
+        except AirspaceError as exc:
+            raise ConfigError(str(exc)) from None
+        return airspace
+
+    def area_airspace(self, area: str, airspace: DeploymentAirspace) -> AreaAirspace:
+        """Area ``area``'s share of ``airspace``: its zones within the halo and the grid's
+        padding of its cells, in its own frame."""
+        try:
+            return area_airspace(
+                airspace, self.table, area, self.table.halo_m + GRID_PADDING_M, GRID_MAX_SIDE_M
+            )
+        except AirspaceError as exc:
+            raise ConfigError(f"{self.path}: {exc}") from None
 
     def check_identities(self) -> None:
         """Raise (naming the first missing one) unless every node has its identity."""
@@ -149,6 +190,11 @@ class ClusterConfig:
         store = doc.get("store")
         if store is not None and (not isinstance(store, str) or not store):
             raise ConfigError(f"{where}: store must be a directory path, got {store!r}")
+        airspace = doc.get("airspace")
+        if airspace is not None:
+            if not isinstance(airspace, str) or not airspace:
+                raise ConfigError(f"{where}: airspace must be a file path, got {airspace!r}")
+            airspace = str((base_dir or Path.cwd()) / airspace)
         return cls(
             where,
             routers,
@@ -158,6 +204,7 @@ class ClusterConfig:
             table,
             store,
             security,
+            airspace,
         )
 
 
@@ -252,6 +299,24 @@ class ClusterLauncher:
                 )
             )
         return procs
+
+    def prepare_store(self, progress: TextIO | None = sys.stderr) -> PrecomputeResult | None:
+        """Precompute the planners' store from the region's airspace over the region, if
+        the config names both: the first start computes every patch (progress on
+        ``progress``), a later one only what changed (the store keeps finished patches)."""
+        cfg = self.config
+        if cfg.store is None or cfg.airspace is None:
+            return None
+        from aatc.planning.nfzset import NfzError, load_nfz_file
+        from aatc.planning.patches import PatchParams
+        from aatc.planning.precompute import precompute
+
+        cfg.load_airspace()  # a bad file, or one that misses the region: its own error
+        try:
+            zones = load_nfz_file(cfg.airspace)
+        except NfzError as exc:
+            raise ConfigError(f"{cfg.path}: {exc}") from None
+        return precompute(cfg.store, cfg.table.bbox, zones, PatchParams(), progress=progress)
 
     def _connect_args(self) -> list[str]:
         out = []

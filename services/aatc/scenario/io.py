@@ -51,6 +51,7 @@ __all__ = [
     "ScenarioIssue",
     "load_scenario",
     "load_scenarios",
+    "parse_no_fly_zones",
     "parse_scenario",
     "save_scenario",
     "scenario_to_json",
@@ -844,6 +845,24 @@ def parse_scenario(data: object, source: str = "<scenario>", path_prefix: str = 
     if scenario is None or parser.issues:
         raise ScenarioError(parser.issues or [ScenarioIssue(path_prefix, "invalid")], source)
     return scenario
+
+
+def parse_no_fly_zones(features: object, source: str = "<zones>") -> tuple[NoFlyZone, ...]:
+    """Validate a list of GeoJSON Features (a scenario's ``noFlyZones``, or the
+    ``features`` of an airspace file) by the scenario format's own rules.
+
+    Raises :class:`ScenarioError` listing every bad feature by index (``features[i]``).
+    """
+    parser = _Parser()
+    zones: list[NoFlyZone] = []
+    if not _is_array(features):
+        parser.add("features", f"must be an array of GeoJSON Features, got {_describe(features)}")
+    else:
+        for i, feature in enumerate(features):  # type: ignore[arg-type]
+            zones.extend(parser.no_fly_zone(feature, _index("features", i)) or ())
+    if parser.issues:
+        raise ScenarioError(parser.issues, source)
+    return tuple(zones)
 
 
 def _read_json(path: str | os.PathLike[str]) -> tuple[object, str]:

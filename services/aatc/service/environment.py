@@ -21,6 +21,7 @@ import numpy as np
 import shapely
 
 from aatc.constants import MAX_AREA_SIDE_M
+from aatc.geo.frame import LocalFrame
 from aatc.planning import Grid, RoutePlanner, build_grid
 from aatc.planning.grid import PADDING_ALLOWANCE_M, GridError
 from aatc.reactive.apf import MannedObstacles, NFZObstacles
@@ -79,6 +80,29 @@ class Environment:
             bands_m=bands,
         )
         return cls(local, s, g, nfz, tuple(float(v) for v in bounds))
+
+    @classmethod
+    def over_box(
+        cls, scenario: Scenario, frame: LocalFrame, bounds_m: tuple[float, float, float, float]
+    ) -> Environment:
+        """The scenario's environment in ``frame`` with its grid over ``bounds_m`` (local
+        metres): an area of a region cluster plans over its own box, wherever the
+        scenario's drones are (``aatc.service.airspace``)."""
+        local = LocalScenario.build(scenario, frame)
+        s = scenario.settings
+        bands = list(local.nfz_bands_m)
+        polys = list(local.nfz_polygons)
+        side_m = max(bounds_m[2] - bounds_m[0], bounds_m[3] - bounds_m[1])
+        if side_m > GRID_MAX_SIDE_M:
+            raise GridError(
+                f"a planning box of {side_m / 1000:.1f} km a side is larger than a grid's "
+                f"{GRID_MAX_SIDE_M / 1000:g} km"
+            )
+        nfz = NFZObstacles.build(polys, bands)
+        g = build_grid(
+            polys, bounds_m, cell_size_m=s.cell_size_m, margin_m=s.nfz_margin_m, bands_m=bands
+        )
+        return cls(local, s, g, nfz, tuple(float(v) for v in bounds_m))
 
     def with_zones(
         self,
