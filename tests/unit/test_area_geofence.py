@@ -9,7 +9,7 @@ from builders import drone, scenario, wp
 
 from aatc.service.area import Area, DroneStatus
 from aatc.service.environment import Environment
-from aatc.service.geofence import ZoneError
+from aatc.service.geofence import ZoneError, check_lnglat_zone
 from aatc.service.types import Registration, TelemetryBatch
 
 BOX = [(400, -100), (600, -100), (600, 100), (400, 100), (400, -100)]
@@ -194,3 +194,25 @@ def test_a_drone_registered_but_not_yet_flying_is_replanned_once_it_reports() ->
     assert area.route_of("a") is before  # no position yet: replanned on its first tick
     _fly(area, 1.0, a=(0, 0), b=(0, 300))
     assert area.route_of("a").length_m > 1000.0
+
+
+def test_a_zone_in_lnglat_is_checked_without_an_area_and_gives_its_bounds() -> None:
+    # A cluster's frontend checks a zone before any area's frame is at hand.
+    w, s, e, n = check_lnglat_zone("z1", RING, lower_m=0.0, upper_m=150.0)
+    ring = np.array(RING)
+    assert (w, s, e, n) == (ring[:, 0].min(), ring[:, 1].min(), ring[:, 0].max(), ring[:, 1].max())
+    bow_tie = [RING[0], RING[2], RING[1], RING[3], RING[0]]
+    for kwargs, words in (
+        ({"polygon_lnglat": bow_tie}, "self-intersecting"),
+        ({"polygon_lnglat": RING[:-1]}, "not closed"),
+        ({"polygon_lnglat": RING, "lower_m": 80.0, "upper_m": 50.0}, "upper_m 50 must be above"),
+        ({"polygon_lnglat": [(0.0, 89.0), (1.0, 89.0), (1.0, 89.5), (0.0, 89.0)]}, "latitude"),
+        ({"polygon_lnglat": "nope"}, "list of [lng, lat] points"),
+    ):
+        with pytest.raises(ZoneError, match="zone 'bad'") as err:
+            check_lnglat_zone("bad", **kwargs)
+        assert words in str(err.value)
+        # The area says the same of it.
+        with pytest.raises(ZoneError, match="zone 'bad'") as same:
+            _area().add_zone("bad", **kwargs)
+        assert words in str(same.value)

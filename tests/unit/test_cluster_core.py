@@ -88,6 +88,32 @@ def test_owners_and_halo_areas() -> None:
     assert t.halo_fits_cells()
 
 
+def test_a_zone_goes_to_the_areas_of_the_cells_within_the_halo_of_its_bounds() -> None:
+    t = _table(halo_m=400.0)
+    w, s, e, n = cell_bounds("gcpvj")  # a2, in the middle of the region
+    cx, cy = (w + e) / 2, (s + n) / 2
+    d = 0.002  # about 140 m of longitude, 220 m of latitude
+    mid = (cx - d, cy - d, cx + d, cy + d)
+    assert t.areas_near(mid, 400.0) == ("a2",)
+    # 70 m inside the east border: the east neighbour steers halo drones there too.
+    east = str(t.owners(np.array([e + 0.001]), np.array([cy]))[0])
+    near_east = (e - 0.002, cy - d, e - 0.001, cy + d)
+    assert t.areas_near(near_east, 400.0) == tuple(sorted({"a2", east}))
+    assert t.areas_near(near_east, 0.0) == ("a2",)
+    # Over the cell's north-east corner: the four cells round it, one of each area.
+    corner = (e - 0.0005, n - 0.0005, e + 0.0005, n + 0.0005)
+    assert t.areas_near(corner, 0.0) == ("a1", "a2", "a3", "a4")
+    # Outside the region: within the halo of its west border, or beyond it.
+    rw = t.bbox[0]
+    west_cell = str(t.owners(np.array([rw + 1e-4]), np.array([cy]))[0])
+    assert t.areas_near((rw - 0.004, cy, rw - 0.003, cy + d), 400.0) == (west_cell,)
+    assert t.areas_near((rw - 0.02, cy, rw - 0.01, cy + d), 400.0) == ()
+    # A zone over the whole region and more: every area.
+    assert t.areas_near((-1.0, 51.0, 1.0, 52.0), 400.0) == t.areas
+    with pytest.raises(ValueError, match="bad bounds"):
+        t.areas_near((cx + d, cy, cx - d, cy), 400.0)
+
+
 def test_cluster_config_errors_name_the_problem(tmp_path) -> None:
     base = {"routers": ["tcp/127.0.0.1:7447"], "precision": 5, "bbox": BBOX, "areas": FOUR}
     cfg = ClusterConfig.from_dict(base)

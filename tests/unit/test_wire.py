@@ -108,6 +108,8 @@ def test_every_message_round_trips_exactly() -> None:
         AirspaceRequest("add", "z1", RING),
         AirspaceRequest("remove", "z1"),
         AirspaceReply("add", "z1", ("z0", "z1"), ("z1",), 12.0),
+        # A cluster's: the areas that took it, and those that did not with why.
+        AirspaceReply("add", "z1", ("z1",), ("z1",), 3.0, ("a1", "a2"), (("a3", "not_ready"),)),
     ]
     for msg in cases:
         back = type(msg).decode(msg.encode())

@@ -146,6 +146,30 @@ class AssignmentTable:
             out[i] = {a for a in probe[i] if a != own[i] and a != NO_AREA}
         return out
 
+    def areas_near(self, bounds: Sequence[float], margin_m: float) -> tuple[str, ...]:
+        """The areas owning a cell that meets the lng/lat box ``bounds`` (W, S, E, N)
+        grown by ``margin_m`` on every side, sorted (none: the box misses the region).
+
+        A live zone goes to these areas with ``margin_m`` = ``halo_m``: an area steers
+        the halo drones beyond its border too, so a zone that far outside its cells must
+        be in its model.  Conservative, like ``halo_areas``: the margin in longitude is
+        taken at the latitude nearest a pole, so it is never short.
+        """
+        w, s, e, n = (float(v) for v in bounds)
+        if not (w <= e and s <= n) or not math.isfinite(margin_m) or margin_m < 0:
+            raise ValueError(f"areas_near: bad bounds {list(bounds)} or margin {margin_m!r}")
+        dlat = margin_m / _M_PER_DEG
+        s, n = max(s - dlat, -90.0), min(n + dlat, 90.0)
+        dlng = dlat / max(math.cos(math.radians(max(abs(s), abs(n)))), 1e-6)
+        w, e = w - dlng, e + dlng
+        # Only the part inside the region can hold cells of the table.
+        rw, rs, re, rn = self.bbox
+        w, s, e, n = max(w, rw), max(s, rs), min(e, re), min(n, rn)
+        if w > e or s > n:
+            return ()
+        return tuple(sorted({self.cells[c] for c in _cells_in_bbox((w, s, e, n), self.precision)
+                             if c in self.cells}))  # fmt: skip
+
     def cell_of(self, lng: float, lat: float) -> str:
         return str(encode(np.array([lng]), np.array([lat]), self.precision)[0])
 

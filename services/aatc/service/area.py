@@ -44,7 +44,7 @@ from aatc.reactive.apf import (
 )
 from aatc.reactive.constants import APFConstants, ConstantsBook, drone_class_problem
 from aatc.service.environment import Environment
-from aatc.service.geofence import LiveZone, ZoneError, live_zone
+from aatc.service.geofence import LiveZone, ZoneError, live_zone, lnglat_ring
 from aatc.service.live_manned import LiveManned
 from aatc.service.types import (
     ROUTE_PENDING,
@@ -254,19 +254,11 @@ class Area:
             )
         ring = polygon_m
         if polygon_lnglat is not None:
+            ll = lnglat_ring(zone_id, polygon_lnglat)
             try:
-                ll = np.asarray(polygon_lnglat, dtype=np.float64)
-            except (TypeError, ValueError):
-                raise ZoneError(
-                    f"zone {zone_id!r}: the polygon must be a list of [lng, lat] points"
-                ) from None
-            if ll.ndim != 2 or ll.shape[1] != 2 or not np.isfinite(ll).all():
-                raise ZoneError(
-                    f"zone {zone_id!r}: the polygon must be a list of finite [lng, lat] points"
-                )
-            if (np.abs(ll[:, 0]) > 180.0).any() or (np.abs(ll[:, 1]) > 90.0).any():
-                raise ZoneError(f"zone {zone_id!r}: coordinates must be lng -180..180, lat -90..90")
-            ring = self.env.frame.to_local(ll[:, 0], ll[:, 1], np.zeros(len(ll)))[:, :2]
+                ring = self.env.frame.to_local(ll[:, 0], ll[:, 1], np.zeros(len(ll)))[:, :2]
+            except ValueError as exc:  # outside the frame's projection (near a pole)
+                raise ZoneError(f"zone {zone_id!r}: {exc}") from None
         zone = live_zone(zone_id, ring, lower_m, upper_m, start_s, end_s)
         zones = {**self._zones, zone_id: zone}
         self._apply_zones(zones, self._now_s, changed=zone)

@@ -5,7 +5,10 @@ a closed, simple polygon with an area, an optional altitude band (``upper_m > lo
 and an optional time window (``end_s > start_s``; before its start the zone is not
 active, from its end on it is gone).  A bad zone is a ``ZoneError`` naming the zone id
 and what is wrong; nothing is built from it.  ``Area.add_zone`` / ``Area.remove_zone``
-apply zones (see there).  Pure: no I/O, no clock, no Zenoh.
+apply zones (see there).  ``lnglat_ring`` checks a ring given in lng/lat, and
+``check_lnglat_zone`` a whole zone so given, before any area's frame is at hand (a
+cluster's frontend refuses a bad zone before any area sees it).  Pure: no I/O, no clock,
+no Zenoh.
 """
 
 from __future__ import annotations
@@ -16,7 +19,9 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 
-__all__ = ["LiveZone", "ZoneError", "live_zone"]
+from aatc.geo.frame import LocalFrame
+
+__all__ = ["LiveZone", "ZoneError", "check_lnglat_zone", "live_zone", "lnglat_ring"]
 
 
 class ZoneError(ValueError):
@@ -104,3 +109,47 @@ def live_zone(
     if t0 is not None and t1 is not None and t1 <= t0:
         raise ZoneError(f"zone {zone_id!r}: end_s {t1:g} must be after start_s {t0:g}")
     return LiveZone(zone_id, poly, lo, hi, t0, t1)
+
+
+def lnglat_ring(zone_id: str, polygon_lnglat: object) -> np.ndarray:
+    """The ring ``polygon_lnglat`` as a (K, 2) array of finite lng/lat degrees in range;
+    ``ZoneError`` otherwise (the ring's shape is ``live_zone``'s to check)."""
+    try:
+        ll = np.asarray(polygon_lnglat, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ZoneError(
+            f"zone {zone_id!r}: the polygon must be a list of [lng, lat] points"
+        ) from None
+    if ll.ndim != 2 or ll.shape[1] != 2 or not np.isfinite(ll).all():
+        raise ZoneError(f"zone {zone_id!r}: the polygon must be a list of finite [lng, lat] points")
+    if (np.abs(ll[:, 0]) > 180.0).any() or (np.abs(ll[:, 1]) > 90.0).any():
+        raise ZoneError(f"zone {zone_id!r}: coordinates must be lng -180..180, lat -90..90")
+    if (ll[:, 1] < -80.0).any() or (ll[:, 1] > 84.0).any():
+        raise ZoneError(
+            f"zone {zone_id!r}: latitudes must be -80..84 (the areas' local frames are UTM)"
+        )
+    return ll
+
+
+def check_lnglat_zone(
+    zone_id: str,
+    polygon_lnglat: object,
+    lower_m: float | None = None,
+    upper_m: float | None = None,
+    start_s: float | None = None,
+    end_s: float | None = None,
+) -> tuple[float, float, float, float]:
+    """The lng/lat bounds (W, S, E, N) of the zone, once ``live_zone`` has taken it in a
+    frame round its first corner: ``ZoneError`` exactly where an area would refuse it (a
+    zone's shape does not depend on which area's frame it is drawn in)."""
+    ll = lnglat_ring(zone_id, polygon_lnglat)
+    if len(ll) == 0:
+        raise ZoneError(f"zone {zone_id!r}: the polygon has no points")
+    try:
+        frame = LocalFrame.around(float(ll[0, 0]), float(ll[0, 1]))
+    except ValueError as exc:
+        raise ZoneError(f"zone {zone_id!r}: {exc}") from None
+    ring = frame.to_local(ll[:, 0], ll[:, 1], np.zeros(len(ll)))[:, :2]
+    live_zone(zone_id, ring, lower_m, upper_m, start_s, end_s)
+    return (float(ll[:, 0].min()), float(ll[:, 1].min()), float(ll[:, 0].max()),
+            float(ll[:, 1].max()))  # fmt: skip

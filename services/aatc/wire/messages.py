@@ -1215,44 +1215,68 @@ class AirspaceRequest:
 
 @dataclass(frozen=True)
 class AirspaceReply:
-    """Service -> operator: the zone was added, changed or removed."""
+    """Service -> operator: the zone was added, changed or removed.
+
+    From a cluster's frontend also ``areas`` (the areas that took it: both members of each
+    pair answered and did it) and ``failed`` ((area, why) of those that did not); a dev
+    node leaves both empty, and they are then absent on the wire.
+    """
 
     op: str
     zone_id: str
-    #: Every live zone's id, in force or waiting for its start.
+    #: Every live zone's id, in force or waiting for its start (a cluster: of the areas
+    #: that took it).
     zones: tuple[str, ...]
     #: The ids of those in force now.
     in_force: tuple[str, ...]
     #: The service clock when it was done.
     t: float
+    areas: tuple[str, ...] = ()
+    failed: tuple[tuple[str, str], ...] = ()
 
     KIND: ClassVar[str] = "airspace_reply"
 
     def encode(self) -> bytes:
-        return pack(
-            {
-                "v": SCHEMA_VERSION,
-                "op": self.op,
-                "id": self.zone_id,
-                "zones": list(self.zones),
-                "on": list(self.in_force),
-                "t": self.t,
-            }
-        )
+        msg: dict[str, Any] = {
+            "v": SCHEMA_VERSION,
+            "op": self.op,
+            "id": self.zone_id,
+            "zones": list(self.zones),
+            "on": list(self.in_force),
+            "t": self.t,
+        }
+        if self.areas:
+            msg["areas"] = list(self.areas)
+        if self.failed:
+            msg["failed"] = [[a, why] for a, why in self.failed]
+        return pack(msg)
 
     @classmethod
     def decode(cls, data: bytes) -> AirspaceReply:
-        f = _Fields(unpack(data, cls.KIND), cls.KIND, ("op", "id", "zones", "on", "t"))
+        f = _Fields(
+            unpack(data, cls.KIND), cls.KIND, ("op", "id", "zones", "on", "t"), ("areas", "failed")
+        )
 
-        def ids(key: str) -> tuple[str, ...]:
+        def ids(key: str, optional: bool = False) -> tuple[str, ...]:
+            if optional and not f.has(key):
+                return ()
             return tuple(
                 f.uid("", z, f"{key}[{i}]") for i, z in enumerate(f.array(key, 0, 100_000))
             )
 
+        failed = []
+        for i, item in enumerate(f.array("failed", 0, 100_000) if f.has("failed") else ()):
+            pair = f.array("", 2, 2, item, f"failed[{i}]")
+            failed.append(
+                (f.uid("", pair[0], f"failed[{i}][0]"), f.text("", value=pair[1],
+                 path=f"failed[{i}][1]"))
+            )  # fmt: skip
         return cls(
             f.text("op", 16, AIRSPACE_OPS),
             f.uid("id"),
             ids("zones"),
             ids("on"),
             f.number("t", -MAX_TIME_S, MAX_TIME_S),
+            ids("areas", optional=True),
+            tuple(failed),
         )
