@@ -1,9 +1,9 @@
 """Fuzz every endpoint of the cluster nodes in process, with real decoding.
 
 The frontend: its drone-facing endpoints (telemetry, register, env, lockstep
-ingest and tick, status) and what it receives from members and frontends
-(command batches, session announcements).  The area member: env, register,
-ingest, rows, tick, takeover, snapshot and hand-over.  Same checks as the
+ingest and tick, status, the operator's live zones) and what it receives from
+members and frontends (command batches, session announcements).  The area member: env, register,
+ingest, rows, tick, takeover, snapshot, airspace and hand-over.  Same checks as the
 service node's fuzzers: every query answered once and never ``internal``, no
 exception out of a handler, a valid drone still served, state bounded.
 """
@@ -55,6 +55,7 @@ from aatc.nodes.backend import STALE_RETRY_S, AreaMember
 from aatc.wire import keys
 from aatc.wire.cluster import AreaEnv, AreaRows, AreaTick, HandoverMsg, MemberReply
 from aatc.wire.messages import (
+    AirspaceRequest,
     EnvRequest,
     ErrorReply,
     LockstepIngest,
@@ -135,6 +136,24 @@ def test_fuzz_frontend_lockstep_tick() -> None:
 
 def test_fuzz_frontend_status() -> None:
     _fe_run("status", "realtime", [b""], _fe_query("status", keys.STATUS))
+
+
+def _airspace(session: int | None = None) -> list[bytes]:
+    """Valid live-zone requests: a box round the scenario's first start, its removal."""
+    lng, lat = float(START[0]), float(START[1])
+    d = 0.001
+    ring = np.array([(lng - d, lat - d), (lng + d, lat - d), (lng + d, lat + d),
+                     (lng - d, lat + d), (lng - d, lat - d)])  # fmt: skip
+    return [
+        AirspaceRequest("add", "z1", ring, 0.0, 120.0, session=session).encode(),
+        AirspaceRequest("add", "z2", ring, start_s=5.0, end_s=9.0, session=session).encode(),
+        AirspaceRequest("remove", "z1", session=session).encode(),
+    ]
+
+
+def test_fuzz_frontend_airspace() -> None:
+    # No member answers here: a valid zone is checked, routed and refused as unavailable.
+    _fe_run("airspace", "lockstep", _airspace(), _fe_query("airspace", keys.AIRSPACE))
 
 
 def test_fuzz_frontend_command_batches() -> None:
@@ -251,6 +270,12 @@ def test_fuzz_member_takeover() -> None:
 
 def test_fuzz_member_snapshot() -> None:
     _m_run("snapshot", [b"", b"\x80"], _m_query("snapshot"))
+
+
+def test_fuzz_member_airspace() -> None:
+    # For a session not the member's: decoded and refused before the core rebuilds its grid
+    # (10,000 new grids would take minutes); a mutation that drops the session reaches it.
+    _m_run("airspace", _airspace(EPOCH + 1), _m_query("airspace"))
 
 
 def _records() -> list[bytes]:

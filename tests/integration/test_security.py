@@ -274,6 +274,8 @@ def _served(net: Net, server: str, key: str) -> tuple[list[str], object]:
         ("fe-1", keys.ENV, "operator"),
         ("fe-1", keys.LOCKSTEP_TICK, "operator"),
         ("fe-1", keys.STATUS, "operator"),
+        ("fe-1", keys.AIRSPACE, "operator"),
+        ("a1-a", keys.area_key("a1", "airspace"), "fe-1"),
         ("a1-a", keys.area_key("a1", "env"), "fe-1"),
         ("a1-a", keys.area_key("a1", "register"), "fe-1"),
         ("a1-a", keys.area_key("a1", "snapshot"), "a1-a"),

@@ -143,6 +143,15 @@ def test_roles_get_what_the_protocol_gives_them() -> None:
     assert _allowed(acl, fe, "reply", "ingress", keys.AIRSPACE)
     for cn in (fe, be, D1, "aatc-fleet.loadgen"):
         assert not _allowed(acl, cn, "query", "ingress", keys.AIRSPACE)
+    # In a cluster the frontends pass a zone on to both members of the areas it concerns;
+    # no one else may ask the members (an operator goes through a frontend).
+    member_zone = keys.area_key("a1", "airspace")
+    assert _allowed(acl, fe, "query", "ingress", member_zone)
+    assert _allowed(acl, fe, "reply", "egress", member_zone)
+    assert _allowed(acl, be, "declare_queryable", "ingress", member_zone)
+    assert _allowed(acl, be, "reply", "ingress", member_zone)
+    for cn in (be, op, D1, "aatc-fleet.loadgen", "aatc-planner.planner-1"):
+        assert not _allowed(acl, cn, "query", "ingress", member_zone)
     # Frontends serve the front keys; the planner its route; every service reads the table.
     assert _allowed(acl, fe, "declare_queryable", "ingress", keys.DRONE_REGISTER_ALL)
     assert _allowed(acl, "aatc-planner.planner-1", "declare_queryable", "ingress",

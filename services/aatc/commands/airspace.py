@@ -4,13 +4,16 @@ Thin: read the polygon (``--geojson FILE`` or ``--polygon "lng,lat;..."``), send
 service at ``--connect`` (``aatc.client.Client.add_zone`` / ``remove_zone``, the query on
 ``aatc/svc/airspace``: ``docs/protocol.md``, "Live geofences") and print its answer.  The
 service validates the zone; a bad one is refused with its reason (``bad_zone``), one line,
-exit code 2.  The dev node (``aatc serve``) serves it; the cluster does not yet.
+exit code 2.  The dev node (``aatc serve``) serves it, and so do a cluster's frontends,
+which pass it on to the areas it concerns and say which took it: one that did not is
+named on stderr, with why, and the exit code is 1.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 from typing import Any
 
 from aatc.commands.common import OVER_ZENOH
@@ -86,14 +89,20 @@ def _client(args: argparse.Namespace) -> Any:
         return Client(list(args.connect), args.config)
 
 
-def _say(reply: Any) -> None:
+def _say(reply: Any) -> int:
+    """Print the answer; 1 if some area of a cluster did not take it (0 otherwise)."""
     zones = ", ".join(reply.zones) or "none"
     on = ", ".join(reply.in_force) or "none"
     done = "added or changed" if reply.op == "add" else "removed"
+    # A cluster's frontend names the areas that took it (a dev node names none).
+    where = f" in areas: {', '.join(reply.areas)}" if reply.areas else ""
     print(
-        f"aatc airspace: zone {reply.zone_id!r} {done} at service time {reply.t:g} s; "
+        f"aatc airspace: zone {reply.zone_id!r} {done}{where} at service time {reply.t:g} s; "
         f"live zones: {zones} (in force: {on})"
     )
+    for area, why in reply.failed:
+        print(f"aatc airspace: area {area} did not take it: {why}", file=sys.stderr)
+    return 1 if reply.failed else 0
 
 
 def _cmd_add(args: argparse.Namespace) -> int:
@@ -105,15 +114,13 @@ def _cmd_add(args: argparse.Namespace) -> int:
             args.id, ring, lower_m=args.lower_m, upper_m=args.upper_m,
             start_s=args.start_s, end_s=args.end_s,
         )  # fmt: skip
-    _say(reply)
-    return 0
+    return _say(reply)
 
 
 def _cmd_remove(args: argparse.Namespace) -> int:
     with _client(args) as client, map_errors(also=OVER_ZENOH):
         reply = client.remove_zone(args.id)
-    _say(reply)
-    return 0
+    return _say(reply)
 
 
 def _common(p: argparse.ArgumentParser) -> None:

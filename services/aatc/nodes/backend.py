@@ -60,6 +60,7 @@ from aatc.reactive.constants import ConstantsBook, ConstantsError
 from aatc.scenario.io import ScenarioError, parse_scenario
 from aatc.service.area import Area, DroneStatus
 from aatc.service.environment import Environment, RegionTooLargeError
+from aatc.service.geofence import ZoneError
 from aatc.service.live_manned import LiveManned
 from aatc.service.types import CommandBatch, Registration, TelemetryBatch
 from aatc.wire import keys
@@ -74,6 +75,8 @@ from aatc.wire.cluster import (
 )
 from aatc.wire.live_manned import LIVE_MANNED
 from aatc.wire.messages import (
+    AirspaceReply,
+    AirspaceRequest,
     EnvReply,
     EnvRequest,
     ErrorReply,
@@ -102,6 +105,8 @@ STALE_RETRY_S = 4.0
 #: far ahead of this member's clock is refused: accepted, it would make every later,
 #: genuine session look older, and the member would refuse them all as stale.
 MAX_EPOCH_AHEAD_MS = 10 * 60 * 1000
+#: The queries a member serves on ``aatc/area/<area>/<kind>`` (``keys.AREA_KINDS``).
+MEMBER_QUERIES = ("env", "register", "ingest", "tick", "takeover", "snapshot", "airspace")
 
 
 def command_seq(t: float) -> int:
@@ -192,7 +197,7 @@ class AreaMember:
                 session.declare_queryable(
                     keys.area_key(area, kind), lambda q, k=kind: put(("q", k, q)), complete=False
                 )
-                for kind in ("env", "register", "ingest", "tick", "takeover", "snapshot")
+                for kind in MEMBER_QUERIES
             ),
         ]
         self._thread = threading.Thread(target=self._run, name=f"aatc-{node_id}", daemon=True)
@@ -410,6 +415,8 @@ class AreaMember:
             return self._on_ingest(payload), False
         if kind == "tick":
             return self._on_tick(payload)
+        if kind == "airspace":
+            return self._on_airspace(payload), False
         return self._on_takeover(payload)
 
     def _need(self, epoch: int | None = None) -> Area:
@@ -503,6 +510,38 @@ class AreaMember:
         return RegisterReply(
             req.uid, True, res.status, res.message, res.route, res.route_length_m, events
         ).encode()
+
+    # --- live geofences ---------------------------------------------------------------
+
+    def _on_airspace(self, payload: bytes) -> bytes:
+        """A frontend's live zone (``aatc/area/<area>/airspace``): add, change or remove it
+        in this member's ``Area``, as the dev node does; a bad one changes nothing.  Both
+        members of the pair get it, so both models (and the snapshot a restarted member
+        takes: ``Area.export_state`` holds the zones) keep it."""
+        req = AirspaceRequest.decode(payload)
+        area = self._need(req.session)
+        try:
+            if req.op == "add":
+                area.add_zone(
+                    req.zone_id, req.polygon, lower_m=req.lower_m, upper_m=req.upper_m,
+                    start_s=req.start_s, end_s=req.end_s,
+                )  # fmt: skip
+            else:
+                if req.zone_id not in area.zones:
+                    raise WireError(
+                        "unknown_zone", f"area {self.area}: zone {req.zone_id!r}: no such live zone"
+                    )
+                area.remove_zone(req.zone_id)
+        except ZoneError as exc:
+            raise WireError("bad_zone", f"area {self.area}: {exc}") from None
+        self._events.extend(area.drain_events())
+        self.served["zones_added" if req.op == "add" else "zones_removed"] += 1
+        log.info("area %s: member %s: live zone %r: %s", self.area, self.node_id, req.zone_id,
+                 req.op)  # fmt: skip
+        return AirspaceReply(
+            req.op, req.zone_id, tuple(area.zones), tuple(area.zones_in_force()),
+            float(max(self._last_tick, 0.0)),
+        ).encode()  # fmt: skip
 
     # --- long routes from the planner replicas -----------------------------------------
 

@@ -53,11 +53,14 @@ from aatc.geo.areas import NO_AREA, AssignmentTable
 from aatc.nodes.backend import command_seq
 from aatc.nodes.gate import TelemetryGate
 from aatc.nodes.service import INGEST_DEADLINE_S, MAX_BACKLOG
+from aatc.service.geofence import ZoneError, check_lnglat_zone
 from aatc.service.types import CommandKind
 from aatc.wire import keys
 from aatc.wire.cluster import AreaEnv, AreaRows, AreaTick, CommandBatchMsg, MemberReply
 from aatc.wire.guard import DroneGuard, DropLog
 from aatc.wire.messages import (
+    AirspaceReply,
+    AirspaceRequest,
     Command,
     EnvReply,
     EnvRequest,
@@ -89,6 +92,8 @@ RT_FLUSH_S = 0.1
 BACKUP_GRACE_S = 0.05
 #: How often silent drones are looked for.
 EXPIRY_CHECK_S = 1.0
+#: How long a frontend waits for the members to apply a live zone (a new grid each).
+AIRSPACE_TIMEOUT_S = 30.0
 #: Largest epoch (wall-clock ms) a session announcement may carry: exact in a double.
 MAX_EPOCH_MS = 2**53
 
@@ -166,6 +171,7 @@ class Frontend:
                     (keys.LOCKSTEP_INGEST, "ingest"),
                     (keys.LOCKSTEP_TICK, "tick"),
                     (keys.STATUS, "status"),
+                    (keys.AIRSPACE, "airspace"),
                 )
             ),
         ]
@@ -368,6 +374,8 @@ class Frontend:
                     out = self._on_env(payload)
                 elif kind == "tick":
                     out = self._on_tick(payload)
+                elif kind == "airspace":
+                    out = self._on_airspace(payload)
                 else:
                     out = self._status().encode()
                 query.reply(query.key_expr, out)
@@ -653,6 +661,117 @@ class Frontend:
             raise WireError("unavailable", f"no live backend for area {area}")
         self.served["registrations"] += 1
         return best.body
+
+    # --- live geofences ------------------------------------------------------------------------
+
+    def _on_airspace(self, payload: bytes) -> bytes:
+        """The operator's live zone: to both members of every area it concerns.
+
+        An add goes to every area owning a cell within ``halo_m`` of the zone's bounds
+        (an area steers its halo drones too), after the zone is checked here: a bad one
+        is ``bad_zone`` and no area sees it.  The other live areas are asked to remove
+        the id, so a zone changed away from an area leaves it.  A remove goes to every
+        live area.  The reply names the areas that took it and those that did not, and why.
+        """
+        req = AirspaceRequest.decode(payload)
+        if req.op == "add":
+            try:
+                bounds = check_lnglat_zone(
+                    req.zone_id, req.polygon, req.lower_m, req.upper_m, req.start_s, req.end_s
+                )
+            except ZoneError as exc:
+                raise WireError("bad_zone", str(exc)) from None
+            targets = self.table.areas_near(bounds, self.table.halo_m)
+            if not targets:
+                w, s, e, n = bounds
+                raise WireError(
+                    "outside_region",
+                    f"zone {req.zone_id!r}: its bounds [{w:.6f}, {s:.6f}, {e:.6f}, {n:.6f}] "
+                    f"are more than halo_m {self.table.halo_m:g} m outside the cluster's "
+                    f"region {list(self.table.bbox)}: no area would take it",
+                )
+            # Only a live area can hold an old version of the zone to drop.
+            others = sorted(self._live_areas() - set(targets))
+            unzone = AirspaceRequest("remove", req.zone_id, session=req.session).encode()
+        else:
+            # An area with no live member holds no zone: its next members load afresh.
+            targets = tuple(sorted(self._live_areas() & set(self.table.areas)))
+            others, unzone = [], b""
+            if not targets:
+                raise WireError("unavailable", "no area of the cluster has a live member")
+        body = req.encode()
+        handles = [(a, self._query(keys.area_key(a, "airspace"), body, AIRSPACE_TIMEOUT_S))
+                   for a in targets]  # fmt: skip
+        handles += [(a, self._query(keys.area_key(a, "airspace"), unzone, AIRSPACE_TIMEOUT_S))
+                    for a in others]  # fmt: skip
+        took: list[str] = []
+        failed: list[tuple[str, str, str]] = []  # area, code, message
+        answers: list[AirspaceReply] = []
+        for area, handle in handles:
+            oks, errors = self._area_answers(handle)
+            target = area in targets
+            if target and errors and all(e.code == "unknown_zone" for e in errors) and not oks:
+                continue  # a remove: this area does not hold the zone
+            if not target:
+                errors = [e for e in errors if e.code != "unknown_zone"]
+                if not errors:
+                    continue  # it held no old version, or dropped it
+            if errors or not oks:
+                why = "; ".join(f"{e.code}: {e.message}" for e in errors)
+                failed.append((area, errors[0].code if errors else "unavailable",
+                               why or f"no live member of area {area} answered"))  # fmt: skip
+                continue
+            took.append(area)
+            answers += oks
+        self._log_airspace(req, took, failed)
+        if not took:
+            if not failed:
+                raise WireError("unknown_zone", f"zone {req.zone_id!r}: no area holds such a zone")
+            codes = {code for _, code, _ in failed}
+            raise WireError(
+                codes.pop() if len(codes) == 1 else "unavailable",
+                f"zone {req.zone_id!r}: no area took the {req.op}: "
+                + "; ".join(f"{a}: {why}" for a, _, why in failed),
+            )
+        self.served["zones_added" if req.op == "add" else "zones_removed"] += 1
+        return AirspaceReply(
+            req.op, req.zone_id,
+            tuple(sorted({z for r in answers for z in r.zones})),
+            tuple(sorted({z for r in answers for z in r.in_force})),
+            max(r.t for r in answers), tuple(sorted(took)),
+            tuple((a, why) for a, _, why in failed),
+        ).encode()  # fmt: skip
+
+    def _area_answers(self, handle: Any) -> tuple[list[AirspaceReply], list[ErrorReply]]:
+        """Every member's answer to one area's airspace query, successes and refusals
+        apart (``_receive`` keeps a refusal only when no member succeeded: here a pair
+        whose members disagree must be told)."""
+        oks: list[AirspaceReply] = []
+        errors: list[ErrorReply] = []
+        for reply in handle:
+            try:
+                if reply.ok is not None:
+                    oks.append(
+                        AirspaceReply.decode(MemberReply.decode(reply.ok.payload.to_bytes()).body)
+                    )
+                else:
+                    errors.append(ErrorReply.decode(reply.err.payload.to_bytes()))
+            except WireError as exc:
+                log.warning("frontend %s: bad member airspace reply: %s", self.node_id, exc)
+                errors.append(
+                    ErrorReply("invalid", f"a member's reply did not decode: {exc.message}")
+                )
+        return oks, errors
+
+    def _log_airspace(
+        self, req: AirspaceRequest, took: list[str], failed: list[tuple[str, str, str]]
+    ) -> None:
+        log.log(
+            logging.WARNING if failed else logging.INFO,
+            "frontend %s: live zone %r %s: taken by %s%s", self.node_id, req.zone_id, req.op,
+            ", ".join(took) or "no area",
+            "".join(f"; not by {a} ({why})" for a, _, why in failed),
+        )  # fmt: skip
 
     # --- lockstep ----------------------------------------------------------------------------
 

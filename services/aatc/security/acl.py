@@ -55,10 +55,11 @@ def _area_all(*kinds: str) -> list[str]:
     return [f"{_AREA_BASE}/{kind}" for kind in kinds]
 
 
-#: Served by a pair's members, queried by the frontends.
-_MEMBER_SERVES = ("env", "register", "ingest", "tick", "takeover", "snapshot")
+#: Served by a pair's members, queried by the frontends (``airspace``: the operator's live
+#: zones, which only a frontend passes on).
+_MEMBER_SERVES = ("env", "register", "ingest", "tick", "takeover", "snapshot", "airspace")
 #: What the frontends ask the pairs.
-_FRONT_ASKS = ("env", "register", "ingest", "tick", "takeover")
+_FRONT_ASKS = ("env", "register", "ingest", "tick", "takeover", "airspace")
 #: What the frontends (and a dev node's service) serve to operators and drones; the live
 #: zones (``keys.AIRSPACE``) are the operator's alone, as the environment is.
 _FRONT_SERVES = [keys.DRONE_REGISTER_ALL, keys.ENV, keys.LOCKSTEP_INGEST, keys.LOCKSTEP_TICK,

@@ -27,6 +27,7 @@ Cluster mode (``docs/cluster.md``) adds, between its own nodes::
     aatc/area/<area>/snapshot      query     member -> active: the whole state, to catch up
     aatc/area/<area>/cmd           put       active -> frontends: the tick's command batch
     aatc/area/<area>/handover      put       neighbour's active -> both members: route records
+    aatc/area/<area>/airspace      query     frontend -> both members: add or remove a live zone
     aatc/alive/area/<area>/<node>/<role>/<term>   liveliness token of an area member
     aatc/alive/fe/<node>           liveliness token of a frontend
     aatc/fe/session                put       frontend -> frontends: a new session (epoch, clock)
@@ -136,6 +137,7 @@ _AREA = f"{PREFIX}/area"
 #: What an area pair serves or receives: ``area_key(area, kind)``.
 AREA_KINDS = (
     "env", "register", "ingest", "rows", "tick", "takeover", "snapshot", "cmd", "handover",
+    "airspace",
 )  # fmt: skip
 AREA_TICK_ALL = f"{_AREA}/*/tick"
 AREA_ENV_ALL = f"{_AREA}/*/env"
