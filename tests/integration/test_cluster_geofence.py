@@ -8,7 +8,8 @@ to both members of both areas (``east`` steers its halo drones there), and the d
 route goes round it with the margin, as on the dev node.  A zone deep in ``east`` goes to
 ``east`` alone.  A backup that joins afterwards has the zone from the active's snapshot.  A
 bad polygon, a band the wrong way round, a zone outside the region and a stale session are
-refused by name and change nothing; removing works everywhere.  (That a drone's credential
+refused by name and change nothing; removing works everywhere.  With one pair gone, the
+other still takes a zone and the answer names the gone area.  (That a drone's credential
 may not ask, and only a frontend may ask the members, is the ACL's:
 ``tests/integration/test_security.py`` checks both over mutual TLS.)
 """
@@ -191,3 +192,14 @@ def test_a_zone_reaches_both_members_of_every_area_it_touches_and_is_flown_aroun
         # Routes planned afterwards are straight again.
         reg_b = client.drone("b").register([_lla(0, -20), _lla(1000, -20)], t=3.0)
         assert reg_b.accepted and reg_b.route_length_m == pytest.approx(1000.0, abs=1.0)
+
+        # With east's pair gone, west still takes the zone, and the answer names east.
+        for name in ("east-a", "east-b"):
+            cluster.members.pop(name).close()
+        polygon = ";".join(f"{lng:.7f},{lat:.7f}" for lng, lat in BOX[:-1])
+        assert main(["airspace", "add", "--connect", ep, "--id", "z3", "--polygon", polygon]) == 1
+        out, err = capsys.readouterr()
+        assert "zone 'z3' added or changed in areas: west at" in out, out
+        assert "area east did not take it: no live member of area east answered" in err, err
+        assert _zones(cluster) == {"west-a": ("z3",), "west-b": ("z3",), "west-c": ("z3",)}
+        assert client.remove_zone("z3").areas == ("west",)

@@ -691,7 +691,7 @@ class Frontend:
                     f"region {list(self.table.bbox)}: no area would take it",
                 )
             # Only a live area can hold an old version of the zone to drop.
-            others = sorted(self._live_areas() - set(targets))
+            others = sorted((self._live_areas() & set(self.table.areas)) - set(targets))
             unzone = AirspaceRequest("remove", req.zone_id, session=req.session).encode()
         else:
             # An area with no live member holds no zone: its next members load afresh.
@@ -708,7 +708,7 @@ class Frontend:
         failed: list[tuple[str, str, str]] = []  # area, code, message
         answers: list[AirspaceReply] = []
         for area, handle in handles:
-            oks, errors = self._area_answers(handle)
+            oks, errors = self._area_answers(area, handle)
             target = area in targets
             if target and errors and all(e.code == "unknown_zone" for e in errors) and not oks:
                 continue  # a remove: this area does not hold the zone
@@ -742,8 +742,8 @@ class Frontend:
             tuple((a, why) for a, _, why in failed),
         ).encode()  # fmt: skip
 
-    def _area_answers(self, handle: Any) -> tuple[list[AirspaceReply], list[ErrorReply]]:
-        """Every member's answer to one area's airspace query, successes and refusals
+    def _area_answers(self, area: str, handle: Any) -> tuple[list[AirspaceReply], list[ErrorReply]]:
+        """Every member's answer to area ``area``'s airspace query, successes and refusals
         apart (``_receive`` keeps a refusal only when no member succeeded: here a pair
         whose members disagree must be told)."""
         oks: list[AirspaceReply] = []
@@ -751,9 +751,10 @@ class Frontend:
         for reply in handle:
             try:
                 if reply.ok is not None:
-                    oks.append(
-                        AirspaceReply.decode(MemberReply.decode(reply.ok.payload.to_bytes()).body)
-                    )
+                    member = MemberReply.decode(reply.ok.payload.to_bytes())
+                    if member.area != area:
+                        raise WireError("invalid", f"a member of area {member.area!r} answered")
+                    oks.append(AirspaceReply.decode(member.body))
                 else:
                     errors.append(ErrorReply.decode(reply.err.payload.to_bytes()))
             except WireError as exc:
