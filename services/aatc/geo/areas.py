@@ -167,8 +167,8 @@ class AssignmentTable:
         w, s, e, n = max(w, rw), max(s, rs), min(e, re), min(n, rn)
         if w > e or s > n:
             return ()
-        return tuple(sorted({self.cells[c] for c in _cells_in_bbox((w, s, e, n), self.precision)
-                             if c in self.cells}))  # fmt: skip
+        cells = _cells_in_bbox((w, s, e, n), self.precision)
+        return tuple(sorted({self.cells[c] for c in cells if c in self.cells}))
 
     def cell_of(self, lng: float, lat: float) -> str:
         return str(encode(np.array([lng]), np.array([lat]), self.precision)[0])

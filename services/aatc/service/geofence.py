@@ -140,8 +140,9 @@ def check_lnglat_zone(
     end_s: float | None = None,
 ) -> tuple[float, float, float, float]:
     """The lng/lat bounds (W, S, E, N) of the zone, once ``live_zone`` has taken it in a
-    frame round its first corner: ``ZoneError`` exactly where an area would refuse it (a
-    zone's shape does not depend on which area's frame it is drawn in)."""
+    frame round its first corner: ``ZoneError`` where an area would refuse it (closed,
+    simple, with an area, band and times the right way round: none of it depends on the
+    frame, bar a ring so thin that the frames' few parts in 10,000 of scale decide)."""
     ll = lnglat_ring(zone_id, polygon_lnglat)
     if len(ll) == 0:
         raise ZoneError(f"zone {zone_id!r}: the polygon has no points")
