@@ -66,7 +66,14 @@ def write_secured_config(path: Path, **over: Any) -> Path:
 
 
 class InProcessCluster:
-    def __init__(self, frontends: int = 1, pairs: bool = True, doc: dict[str, Any] | None = None):
+    def __init__(
+        self,
+        frontends: int = 1,
+        pairs: bool = True,
+        doc: dict[str, Any] | None = None,
+        **member_args: Any,
+    ):
+        """``member_args``: given to every ``AreaMember`` (e.g. ``route_timeout_s``)."""
         port = free_port()
         self.endpoints = [f"tcp/127.0.0.1:{port}"]
         body = dict(doc or local_areas())
@@ -79,12 +86,14 @@ class InProcessCluster:
         )
         self.router = open_router(self.endpoints)
         self.server = AssignmentServer(self.router, self.config.table)
+        #: A region cluster's airspace (``airspace`` in ``doc``): each member gets its share.
+        self.airspace = self.config.load_airspace()
         self.sessions: list[zenoh.Session] = []
         self.members: dict[str, AreaMember] = {}
         self.frontends: dict[str, Frontend] = {}
         for area in self.config.table.areas:
             for role in ("active", "backup") if pairs else ("active",):
-                self.start_member(area, role)
+                self.start_member(area, role, **member_args)
         for fe in self.config.frontends:
             s = self._session()
             self.frontends[fe] = Frontend(s, fetch_table(s), fe)
@@ -95,10 +104,15 @@ class InProcessCluster:
         self.sessions.append(s)
         return s
 
-    def start_member(self, area: str, role: str, name: str | None = None) -> AreaMember:
+    def start_member(
+        self, area: str, role: str, name: str | None = None, **member_args: Any
+    ) -> AreaMember:
         name = name or f"{area}-{role[0]}"
         s = self._session()
-        m = AreaMember(s, fetch_table(s), area, role, name)
+        share = (
+            self.config.area_airspace(area, self.airspace) if self.airspace is not None else None
+        )
+        m = AreaMember(s, fetch_table(s), area, role, name, airspace=share, **member_args)
         self.members[name] = m
         return m
 

@@ -181,7 +181,7 @@ def test_bad_airspace_files_are_clear_errors(region: ClusterConfig, tmp_path: Pa
         ClusterConfig.load(cfg_path).load_airspace()
     # A missing file names itself.
     cfg_path.write_text(text.replace(str(small), str(tmp_path / "nowhere.geojson")))
-    with pytest.raises(ConfigError, match="nowhere.geojson: cannot read"):
+    with pytest.raises(ConfigError, match=r"nowhere\.geojson: cannot read"):
         ClusterConfig.load(cfg_path).load_airspace()
 
 

@@ -121,7 +121,14 @@ def cmd_import_airspace(args: argparse.Namespace) -> int:
             + (" (see --types: ALL keeps every type)" if res.other_types else "")
             + (" (see --bbox)" if res.outside_bbox else "")
         )
-    write_json(args.output, {"type": "FeatureCollection", "features": res.features})
+    doc: dict[str, Any] = {"type": "FeatureCollection"}
+    box = bbox_arg(args.bbox)
+    if box is not None:
+        # Every zone of these types that meets the box is in the file: a region cluster
+        # checks its region against it (aatc.service.airspace).
+        doc["coverage"] = [float(v) for v in box]
+    doc["features"] = res.features
+    write_json(args.output, doc)
     print(f"wrote {args.output}")
     return 0
 

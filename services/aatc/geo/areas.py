@@ -24,7 +24,7 @@ import numpy as np
 
 from aatc.geo.geohash import cell_bounds, cell_size_deg, encode, is_geohash
 
-__all__ = ["NO_AREA", "AssignmentError", "AssignmentTable"]
+__all__ = ["NO_AREA", "AssignmentError", "AssignmentTable", "block_areas"]
 
 #: ``owners`` value of a position no area owns.
 NO_AREA = ""
@@ -214,6 +214,33 @@ class AssignmentTable:
     def _hash(self) -> str:
         doc = {"p": self.precision, "b": self.bbox, "h": self.halo_m, "c": self.cells}
         return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def block_areas(bbox: Sequence[float], precision: int, max_block_m: float) -> dict[str, list[str]]:
+    """The region's cells in contiguous blocks at most ``max_block_m`` a side (the least
+    number of block columns and rows that keeps them that small): the areas of a region
+    cluster, each of which must fit one grid (``aatc.service.airspace``).  Blocks are named
+    ``r<row>c<col>`` from the south-west, both from 1."""
+    w, s, e, n = (float(v) for v in bbox)
+    cells = _cells_in_bbox((w, s, e, n), precision)
+    b = np.array([cell_bounds(c) for c in cells])
+    cw, ch = cell_size_deg(precision)
+    col = np.round((b[:, 0] - b[:, 0].min()) / cw).astype(int)
+    row = np.round((b[:, 1] - b[:, 1].min()) / ch).astype(int)
+    # Cells per block along each axis, sized where a cell is widest (nearest the equator).
+    cell_w_m = cw * _M_PER_DEG * math.cos(math.radians(min(abs(b[:, 1].min()), abs(b[:, 3].max()))))
+    cell_h_m = ch * _M_PER_DEG
+    per_col = max(1, int(max_block_m // cell_w_m))
+    per_row = max(1, int(max_block_m // cell_h_m))
+    ncols = math.ceil((col.max() + 1) / per_col)
+    nrows = math.ceil((row.max() + 1) / per_row)
+    # Even blocks: the columns (rows) shared out as equally as the counts allow.
+    bc = (col * ncols) // (col.max() + 1)
+    br = (row * nrows) // (row.max() + 1)
+    out: dict[str, list[str]] = {}
+    for c, i, j in zip(cells, br, bc, strict=True):
+        out.setdefault(f"r{i + 1}c{j + 1}", []).append(c)
+    return {k: sorted(v) for k, v in sorted(out.items())}
 
 
 def _cells_in_bbox(bbox: tuple[float, float, float, float], precision: int) -> list[str]:
