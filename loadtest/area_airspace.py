@@ -13,7 +13,8 @@ process ``--runs`` times, this measures:
 * ``read_s``: reading and checking the whole airspace file;
 * ``share_s``: picking the area's zones and frame;
 * ``grid_s``: building the area's environment (its grid and NFZ index);
-* ``rss_mb``: the process's peak resident memory afterwards (imports included).
+* ``rss_mb``: the process's peak resident memory afterwards, and ``rss_import_mb`` the
+  part of it the imports (numpy, shapely, the planners' kernels) took before the build.
 
 Bounded: areas x runs processes, each one build.  Memory and time per area depend on
 the area's size and its zones, not on the region's: compare a London-sized region
@@ -44,6 +45,7 @@ def _build(airspace: str, bbox: list[float], block_m: float, area: str) -> dict[
     from aatc.service.environment import GRID_MAX_SIDE_M, GRID_PADDING_M, Environment
 
     t_import = time.perf_counter() - t0
+    rss_import_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     halo_m = 400.0
     table = AssignmentTable.build(5, bbox, block_areas(bbox, 5, block_m), halo_m)
     t0 = time.perf_counter()
@@ -55,15 +57,9 @@ def _build(airspace: str, bbox: list[float], block_m: float, area: str) -> dict[
     del whole, doc
     t_share = time.perf_counter() - t0
     lng, lat = share.frame.ref_lng, share.frame.ref_lat
-    scenario = parse_scenario(
-        {
-            "name": f"area {area}",
-            "timeLimit": 60,
-            "drones": [{"uid": "d", "startTime": 0, "waypoints": [
-                {"lng": lng, "lat": lat, "alt": 60}, {"lng": lng + 0.001, "lat": lat, "alt": 60}
-            ]}],
-        }  # fmt: skip
-    )
+    hop = [{"lng": lng, "lat": lat, "alt": 60}, {"lng": lng + 0.001, "lat": lat, "alt": 60}]
+    drones = [{"uid": "d", "startTime": 0, "waypoints": hop}]
+    scenario = parse_scenario({"name": f"area {area}", "timeLimit": 60, "drones": drones})
     t0 = time.perf_counter()
     env = Environment.over_box(share.scenario_for(scenario), share.frame, share.bounds_m)
     t_grid = time.perf_counter() - t0
@@ -77,6 +73,7 @@ def _build(airspace: str, bbox: list[float], block_m: float, area: str) -> dict[
         "total_zones": share.total_zones,
         "side_km": max(share.bounds_m[2] - share.bounds_m[0], share.bounds_m[3] - share.bounds_m[1])
         / 1000.0,
+        "rss_import_mb": rss_import_mb,
         "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
     }
 
@@ -133,6 +130,7 @@ def main(argv: list[str] | None = None) -> int:
             f"  {area}: {med['zones']:.0f} of {med['total_zones']:.0f} zones, box "
             f"{med['side_km']:.1f} km; read {med['read_s']:.2f} s, share {med['share_s']:.2f} s, "
             f"grid {med['grid_s']:.2f} s; peak RSS {med['rss_mb']:.0f} MB "
+            f"({med['rss_import_mb']:.0f} MB of it the imports) "
             f"(medians of {len(runs)})",
             flush=True,
         )
