@@ -11,7 +11,7 @@ import itertools
 
 import numpy as np
 import pytest
-from builders import drone, scenario, wp
+from builders import drone, scenario, square_nfz, wp
 
 from aatc.service.area import Area, DroneStatus
 from aatc.service.environment import Environment
@@ -86,6 +86,27 @@ def test_a_route_that_misses_a_goal_is_no_route() -> None:
     (ask,) = area.take_route_asks()
     assert area.deliver_route("far", ask.ask, "ok", "", _lla((0, 0), (8000, 0)), 1.0)
     assert area.status_of("far") == DroneStatus.NO_ROUTE
+
+
+def test_a_replica_route_through_a_zone_the_area_knows_is_refused() -> None:
+    """The replicas' store may lack a zone the area has (a live one): the area never flies
+    a route through it, and says why."""
+    zone = square_nfz(2400, -300, 2600, 300, "live")
+    env = Environment.from_scenario(scenario([drone("d0", (0, 0), (2000, 0))], nfz=[zone]))
+    area = Area(env, remote_routes=True)
+    area.register(Registration("far", _lla((0, 0), (9000, 0))))
+    (ask,) = area.take_route_asks()
+    # Straight through the zone: refused.
+    assert area.deliver_route("far", ask.ask, "ok", "", _lla((0, 0), (9000, 0)), 1.0)
+    assert area.status_of("far") == DroneStatus.NO_ROUTE
+    kind, why = _fly(area, "far", 1.0, (0, 0))
+    assert kind == CommandKind.HOLD and "crosses a zone this area knows" in why
+    # Round it: flown.
+    area.register(Registration("round", _lla((0, 0), (9000, 0))))
+    (ask,) = area.take_route_asks()
+    route = _lla((0, 0), (2500, 500), (9000, 0))
+    assert area.deliver_route("round", ask.ask, "ok", "", route, 2.0)
+    assert area.route_of("round") is not None
 
 
 def test_a_new_registration_supersedes_the_old_ask() -> None:

@@ -893,6 +893,15 @@ class Area:
             route = self._route_from_lla(np.asarray(route_lla, np.float64), local)
             if route is None:
                 status, message = "unreachable", "the replica's route misses a goal"
+            elif not self.env.segments_clear(route.points_m[:-1], route.points_m[1:]).all():
+                # The replicas' store does not know every zone this area does (a live
+                # geofence, a zone added since the store was computed): never fly through.
+                route = None
+                status, message = (
+                    "unreachable",
+                    "the replicas' route crosses a zone this area knows and their store does "
+                    "not (a live zone?)",
+                )
         if route is None:
             if status == "ok":
                 status, message = "unreachable", "the replica answered an empty route"
