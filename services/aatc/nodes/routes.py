@@ -79,6 +79,9 @@ class RouteNews:
     node: str = ""
     #: What the asker attached to the ask (the service node: its session).
     tag: object = None
+    #: An outcome's wall-clock wait since the ask was submitted (ms): the fetcher's queue,
+    #: every attempt, and the replica's planning.
+    wait_ms: float | None = None
 
 
 def replica_order(uid: str, replicas: list[str] | set[str]) -> list[str]:
@@ -118,7 +121,7 @@ class RouteFetcher:
         self._live: set[str] = set()
         self._lock = threading.Lock()
         self._stop = threading.Event()
-        self._jobs: queue.SimpleQueue[tuple[RouteAsk, object] | None] = queue.SimpleQueue()
+        self._jobs: queue.SimpleQueue[tuple[RouteAsk, object, float] | None] = queue.SimpleQueue()
         self._sub = session.liveliness().declare_subscriber(
             keys.ALIVE_PLANNER_ALL, self._on_alive, history=True
         )
@@ -147,7 +150,7 @@ class RouteFetcher:
 
     def submit(self, ask: RouteAsk, tag: object = None) -> None:
         """Ask for ``ask``'s route; ``tag`` comes back on every ``RouteNews`` of it."""
-        self._jobs.put((ask, tag))
+        self._jobs.put((ask, tag, time.monotonic()))
 
     def close(self, timeout_s: float = 2.0) -> None:
         self._stop.set()
@@ -172,14 +175,14 @@ class RouteFetcher:
                 self._fetch(*job)
             except Exception:  # never lose the thread; the drone is told why
                 log.exception("%s: asking for the route of %r failed", self.name, job[0].uid)
-                ask, tag = job
+                ask, tag, _t0 = job
                 self.deliver(
                     RouteNews(
                         ask.uid, ask.ask, True, PLANNER_UNAVAILABLE, "internal error", tag=tag
                     )
                 )
 
-    def _fetch(self, ask: RouteAsk, tag: object) -> None:
+    def _fetch(self, ask: RouteAsk, tag: object, t0: float) -> None:
         payload = RouteRequest(ask.waypoints, "auto", ask.uid).encode()
         failures: list[str] = []
         for attempt in range(1, self.attempts + 1):
@@ -204,6 +207,7 @@ class RouteFetcher:
                 RouteNews(
                     ask.uid, ask.ask, True, reply.status, reply.message,
                     reply.route if reply.status == "ok" else None, reply.node, tag,
+                    1000.0 * (time.monotonic() - t0),
                 )
             )  # fmt: skip
             return
@@ -211,7 +215,7 @@ class RouteFetcher:
             RouteNews(
                 ask.uid, ask.ask, True, PLANNER_UNAVAILABLE,
                 f"no planner replica gave a route in {self.attempts} attempts: "
-                + "; ".join(failures), tag=tag,
+                + "; ".join(failures), tag=tag, wait_ms=1000.0 * (time.monotonic() - t0),
             )
         )  # fmt: skip
 
@@ -265,7 +269,7 @@ def apply_route_news(
         area.route_waiting(news.uid, news.ask, news.message)
         return False
     if not area.deliver_route(
-        news.uid, news.ask, news.status, news.message, news.route, now_s, news.node
+        news.uid, news.ask, news.status, news.message, news.route, now_s, news.node, news.wait_ms
     ):
         return False
     served["routes_delivered" if news.status == "ok" else "routes_failed"] += 1

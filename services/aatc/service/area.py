@@ -873,10 +873,13 @@ class Area:
         route_lla: np.ndarray | None,
         now_s: float,
         source: str = "",
+        wait_ms: float | None = None,
     ) -> bool:
         """The replicas' answer to ask ``ask``: a route (status ``ok``, (K, 3) lng/lat/alt
         through every goal in order) or why there is none.  False (nothing changed) when
-        the ask is no longer outstanding."""
+        the ask is no longer outstanding.  ``wait_ms``: how long the answer took (wall
+        clock, from the ask), given in the event."""
+        waited = {} if wait_ms is None else {"wait_ms": round(float(wait_ms), 1)}
         entry = self._asked.get(uid)
         row = self._row.get(uid)
         if entry is None or entry[0] != ask or row is None:
@@ -906,11 +909,11 @@ class Area:
             if status == "ok":
                 status, message = "unreachable", "the replica answered an empty route"
             if replan:
-                self._emit(now_s, "replan_failed", uid, status=status, message=message)
+                self._emit(now_s, "replan_failed", uid, status=status, message=message, **waited)
                 return True
             self._status[row] = DroneStatus.NO_ROUTE
             self._reason[row] = f"no route: {message}"
-            self._emit(now_s, "no_route", uid, status=status, message=message)
+            self._emit(now_s, "no_route", uid, status=status, message=message, **waited)
             return True
         self._set_route(row, route)
         self._route_ver[row] += 1
@@ -918,12 +921,12 @@ class Area:
         shape = np.round(route.points_lla, 7).tolist()
         length = round(route.length_m, 2)
         if replan:
-            self._emit(now_s, "replan", uid, length_m=length, route=shape, source=source)
+            self._emit(now_s, "replan", uid, length_m=length, route=shape, source=source, **waited)
             return True
         seen = np.isfinite(self._t_seen[row])
         self._status[row] = DroneStatus.ACTIVE if seen else DroneStatus.REGISTERED
         self._reason[row] = ""
-        self._emit(now_s, "route", uid, length_m=length, route=shape, source=source)
+        self._emit(now_s, "route", uid, length_m=length, route=shape, source=source, **waited)
         return True
 
     def _route_from_lla(self, lla: np.ndarray, goals_local: np.ndarray) -> Route | None:
