@@ -6,16 +6,25 @@
     aatc run SCENARIO.json --connect ... --out OUT   # lockstep through the cluster
     python loadtest/region_journeys.py check --airspace AIRSPACE.geojson --bbox=W,S,E,N \
         --events OUT/events.json
+    python loadtest/region_journeys.py latency --events OUT/events.json
 
 ``generate`` writes a region scenario (``settings.region``) of ``--drones`` journeys of
 ``--min-km``..``--max-km`` (straight line) between points of the region at least 500 m clear
 of every zone (each zone at every height: the patch store's rule), starts at least 60 m
-apart and 20 s apart in time, cruise altitudes 60-120 m, and the airspace's zones as its
-own (a region cluster checks them against its airspace; the bench checks intrusions
-against them).  ``check`` compares each drone's flown route with the exact planner's
+apart and ``--every-s`` (20 s) apart in time, cruise altitudes 60-120 m, and the airspace's
+zones as its own (a region cluster checks them against its airspace; the bench checks
+intrusions against them); ``--time-limit`` ends the flight early (a latency run needs only
+the registrations).
+
+``check`` compares each drone's flown route with the exact planner's
 (``aatc.planning.exact``) run on the whole region in one frame, with the 30 m margin: the
-ratio of lengths, and the least clearance from any zone.  Bounded: one scenario, one
-visibility graph.
+ratio of lengths, and the least clearance from any zone.
+
+``latency`` reads the ``route`` events' ``wait_ms`` (from the area's ask to the replica's
+answer, wall clock): each replica's first route (a cold replica: its patch cache empty)
+and the rest (warm).
+
+Bounded: one scenario, one visibility graph.
 """
 
 from __future__ import annotations
@@ -94,7 +103,7 @@ def generate(args: argparse.Namespace) -> int:
         drones.append(
             {
                 "uid": f"j{i:02d}",
-                "startTime": 1 + 20 * i,
+                "startTime": round(1 + args.every_s * i, 3),
                 "waypoints": [
                     {"lng": round(float(a[0]), 6), "lat": round(float(a[1]), 6), "alt": alt},
                     {"lng": round(float(b[0]), 6), "lat": round(float(b[1]), 6), "alt": alt},
@@ -111,7 +120,8 @@ def generate(args: argparse.Namespace) -> int:
         "description": f"{args.drones} journeys of {args.min_km:g}-{args.max_km:g} km across "
         f"{bbox} over {Path(args.airspace).name}; seed {args.seed}",
         # The last start, the longest journey at 5 m/s with half again for detours.
-        "timeLimit": int(1 + 20 * len(drones) + 1.5 * longest_km * 1000 / 5.0 + 600),
+        "timeLimit": args.time_limit
+        or int(1 + args.every_s * len(drones) + 1.5 * longest_km * 1000 / 5.0 + 600),
         "settings": {"region": True},
         "drones": drones,
         "noFlyZones": feats,
@@ -159,6 +169,26 @@ def check(args: argparse.Namespace) -> int:
     return 0
 
 
+def latency(args: argparse.Namespace) -> int:
+    log = json.loads(Path(args.events).read_text())["scenarios"][0]
+    seen: set[str] = set()
+    cold, warm = [], []
+    for e in sorted(log["events"], key=lambda e: e["t"]):
+        if e["type"] != "route" or "wait_ms" not in e:
+            continue
+        (warm if e["source"] in seen else cold).append(e["wait_ms"])
+        seen.add(e["source"])
+    if not warm:
+        raise SystemExit(f"{args.events}: no route event with wait_ms after the first ones")
+    w = np.asarray(warm)
+    print(
+        f"warm: {len(w)} routes, p50 {np.percentile(w, 50):.0f} ms, p99 "
+        f"{np.percentile(w, 99):.0f} ms, max {w.max():.0f} ms; cold (each replica's first): "
+        + ", ".join(f"{c:.0f} ms" for c in cold)
+    )
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -170,12 +200,16 @@ def main(argv: list[str] | None = None) -> int:
     g.add_argument("--max-km", type=float, default=110.0)
     g.add_argument("--seed", type=int, default=1)
     g.add_argument("--out", required=True)
+    g.add_argument("--every-s", type=float, default=20.0, help="seconds between starts")
+    g.add_argument("--time-limit", type=int, help="end the flight here (s)")
     c = sub.add_parser("check")
     c.add_argument("--airspace", required=True)
     c.add_argument("--bbox", required=True)
     c.add_argument("--events", required=True)
+    lat = sub.add_parser("latency")
+    lat.add_argument("--events", required=True)
     args = ap.parse_args(argv)
-    return generate(args) if args.cmd == "generate" else check(args)
+    return {"generate": generate, "check": check, "latency": latency}[args.cmd](args)
 
 
 if __name__ == "__main__":
