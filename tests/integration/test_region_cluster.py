@@ -18,6 +18,7 @@ cluster of ``deploy/cluster.region.json5`` flies London -> Oxford the same way
 from __future__ import annotations
 
 import json
+import time
 from collections import Counter
 from collections.abc import Iterator
 from pathlib import Path
@@ -28,6 +29,7 @@ import shapely
 import zenoh
 from cluster.harness import InProcessCluster
 
+from aatc.client import connect
 from aatc.config import zenoh_config
 from aatc.geo import LocalFrame
 from aatc.geo.areas import block_areas
@@ -155,3 +157,45 @@ def test_long_journeys_fly_through_the_region_s_areas_on_the_replicas_routes(
         assert line.length <= 1.02 * ref.length_m, (uid, line.length, ref.length_m)
         bent += line.length > 1.001 * np.linalg.norm(xy[-1] - xy[0])
     assert bent >= 2  # the zones were in the way
+
+
+def test_a_live_zone_reaches_the_areas_and_the_replicas_and_long_routes_go_round_it(
+    region: tuple[InProcessCluster, Path],
+) -> None:
+    """A zone added through the frontend is taken by the areas it concerns and by both
+    replicas, which recompute the patches it touches: a long journey registered across it
+    then gets a replica route round it (which the area, holding the zone, accepts)."""
+    cluster, _store = region
+    start, goal = (-0.190, 51.514, 60.0), (-0.110, 51.514, 60.0)  # leaves the area's box
+    notam = _square(-0.160, 51.514, 300.0, "notam")
+    ring = notam["geometry"]["coordinates"][0]
+    hop = [_wp(-0.185, 51.486), _wp(-0.180, 51.486)]
+    with connect(cluster.endpoints) as client:
+        scn = {"name": "live zone", "timeLimit": 600, "noFlyZones": ZONES,
+               "drones": [{"uid": "hop", "startTime": 1, "waypoints": hop}]}  # fmt: skip
+        sess = client.load_environment(scn).session
+        reply = client.add_zone("notam", ring, session=sess)
+        assert reply.planners == ("planner-1", "planner-2")
+        assert reply.areas and not reply.failed
+        drone = client.drone("across")
+        res = drone.register([start, goal], t=0.0)
+        assert res.accepted and res.status == "route_pending", res.message
+        route = None
+        for t in range(1, 40):
+            seq = drone.send_telemetry(start, (0.0, 0.0, 0.0), float(t))
+            client.lockstep_ingest(sess, float(t), [("across", seq)])
+            rep = client.lockstep_tick(sess, float(t))
+            got = [
+                e for e in rep.events if e["uid"] == "across" and e["type"] in ("route", "no_route")
+            ]
+            if got:
+                route = got[0]
+                break
+            time.sleep(0.05)
+        assert route is not None and route["type"] == "route", route
+        xy = FRAME.xy(*np.asarray(route["route"])[:, :2].T).reshape(-1, 2)
+        zone = shapely.Polygon(FRAME.xy(*np.asarray(ring).T).reshape(-1, 2))
+        assert shapely.LineString(xy).distance(zone) >= PARAMS.margin_m * (1 - 1e-3)
+        # Removed: from the replicas too.
+        gone = client.remove_zone("notam", session=sess)
+        assert gone.planners == ("planner-1", "planner-2")

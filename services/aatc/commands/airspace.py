@@ -96,6 +96,8 @@ def _say(reply: Any) -> int:
     done = "added or changed" if reply.op == "add" else "removed"
     # A cluster's frontend names the areas that took it (a dev node names none).
     where = f" in areas: {', '.join(reply.areas)}" if reply.areas else ""
+    if reply.planners:  # and the planner replicas that route round it
+        where += f" and planner replicas: {', '.join(reply.planners)}"
     print(
         f"aatc airspace: zone {reply.zone_id!r} {done}{where} at service time {reply.t:g} s; "
         f"live zones: {zones} (in force: {on})"

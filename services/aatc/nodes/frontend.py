@@ -704,6 +704,8 @@ class Frontend:
                    for a in targets]  # fmt: skip
         handles += [(a, self._query(keys.area_key(a, "airspace"), unzone, AIRSPACE_TIMEOUT_S))
                     for a in others]  # fmt: skip
+        # Every planner replica too, at the same time: long routes go round the zone.
+        replicas = self._query(keys.PLANNER_AIRSPACE, body, AIRSPACE_TIMEOUT_S)
         took: list[str] = []
         failed: list[tuple[str, str, str]] = []  # area, code, message
         answers: list[AirspaceReply] = []
@@ -723,6 +725,7 @@ class Frontend:
                 continue
             took.append(area)
             answers += oks
+        planners = self._planner_answers(req, replicas)
         self._log_airspace(req, took, failed)
         if not took:
             if not failed:
@@ -739,8 +742,27 @@ class Frontend:
             tuple(sorted({z for r in answers for z in r.zones})),
             tuple(sorted({z for r in answers for z in r.in_force})),
             max(r.t for r in answers), tuple(sorted(took)),
-            tuple((a, why) for a, _, why in failed),
+            tuple((a, why) for a, _, why in failed), planners,
         ).encode()  # fmt: skip
+
+    def _planner_answers(self, req: AirspaceRequest, handle: Any) -> tuple[str, ...]:
+        """The replicas that took the zone (a refusal is logged: the areas decide the
+        answer, and refuse a replica's route through a zone they hold)."""
+        took: list[str] = []
+        for reply in handle:
+            try:
+                if reply.ok is not None:
+                    took += AirspaceReply.decode(reply.ok.payload.to_bytes()).planners
+                    continue
+                err = ErrorReply.decode(reply.err.payload.to_bytes())
+                if not (req.op == "remove" and err.code == "unknown_zone"):
+                    log.warning(
+                        "frontend %s: a planner replica refused live zone %r: %s: %s",
+                        self.node_id, req.zone_id, err.code, err.message,
+                    )  # fmt: skip
+            except WireError as exc:
+                log.warning("frontend %s: bad planner airspace reply: %s", self.node_id, exc)
+        return tuple(sorted(took))
 
     def _area_answers(self, area: str, handle: Any) -> tuple[list[AirspaceReply], list[ErrorReply]]:
         """Every member's answer to area ``area``'s airspace query, successes and refusals

@@ -16,6 +16,13 @@ any replica gives the same answer.
 A thin adapter: Zenoh's callback only queues the query; one worker thread owns the planner
 (no locks), validates with ``aatc.wire.messages``, and replies; a bad request gets an error
 reply naming the field, and the node keeps serving.
+
+Live zones (``aatc/planner/airspace``, from a cluster frontend that has just given an
+operator's zone to its areas) are queued like routes: the worker recomputes the patches the
+zone touches before it answers the next route (``LongRangePlanner.set_live_zones``), so no
+route it gives afterwards crosses the zone.  A replica keeps its live zones until they are
+removed; one started later does not know them, and the areas then refuse its routes that
+cross one (``Area.deliver_route``).
 """
 
 from __future__ import annotations
@@ -27,13 +34,22 @@ import time
 from typing import Any
 
 import numpy as np
+import shapely
 import zenoh
 
 from aatc.planning.longrange import DEFAULT_CACHE_PATCHES, DEFAULT_DIRECT_MAX_M, LongRangePlanner
 from aatc.planning.patches import sphere_distance_m
 from aatc.planning.store import PatchStore, StoreError
+from aatc.service.geofence import ZoneError, check_lnglat_zone, lnglat_ring
 from aatc.wire import keys
-from aatc.wire.messages import ErrorReply, RouteReply, RouteRequest, WireError
+from aatc.wire.messages import (
+    AirspaceReply,
+    AirspaceRequest,
+    ErrorReply,
+    RouteReply,
+    RouteRequest,
+    WireError,
+)
 
 __all__ = ["STORE_ENV", "PlannerNode"]
 
@@ -91,6 +107,11 @@ class PlannerNode:
         self._own_queryable = session.declare_queryable(
             keys.planner_route_of(node_id), self._inbox.put, complete=True
         )
+        #: Live zones by id (lng/lat polygons), avoided beside the store's.
+        self.live_zones: dict[str, shapely.Polygon] = {}
+        self._airspace_queryable = session.declare_queryable(
+            keys.PLANNER_AIRSPACE, lambda q: self._inbox.put(("airspace", q))
+        )
         self._token = session.liveliness().declare_token(keys.alive_planner(node_id))
         self._thread = threading.Thread(target=self._run, name=f"aatc-{node_id}", daemon=True)
         if start_worker:  # False: the caller drives ``serve`` (the in-process fuzzers do)
@@ -103,6 +124,7 @@ class PlannerNode:
             self._thread.join(timeout_s)
         self._queryable.undeclare()
         self._own_queryable.undeclare()
+        self._airspace_queryable.undeclare()
         self._token.undeclare()
         if self.store is not None:
             self.store.close()
@@ -119,7 +141,10 @@ class PlannerNode:
             if query is None:
                 return
             try:
-                self.serve(query)
+                if isinstance(query, tuple):
+                    self.serve_airspace(query[1])
+                else:
+                    self.serve(query)
             except Exception:  # a reply that could not be sent: the replica keeps serving
                 log.exception("planner %s: could not answer a query", self.node_id)
 
@@ -140,6 +165,47 @@ class PlannerNode:
                 log.exception("planner %s: internal error", self.node_id)
                 query.reply_err(ErrorReply("internal", f"internal error: {exc}").encode())
 
+    def serve_airspace(self, query: Any) -> None:
+        """Take a live zone (add, change or remove) and reply, or say why not."""
+        with query:
+            try:
+                payload = query.payload.to_bytes() if query.payload is not None else b""
+                reply = self.take_zone(AirspaceRequest.decode(payload))
+                query.reply(query.key_expr, reply.encode())
+            except WireError as exc:
+                log.warning("planner %s: live zone refused: %s", self.node_id, exc.message)
+                query.reply_err(ErrorReply.of(exc).encode())
+            except Exception as exc:
+                log.exception("planner %s: internal error on a live zone", self.node_id)
+                query.reply_err(ErrorReply("internal", f"internal error: {exc}").encode())
+
+    def take_zone(self, req: AirspaceRequest) -> AirspaceReply:
+        """Add, change or remove live zone ``req.zone_id``; the patches it touches are
+        recomputed before the next route."""
+        live = dict(self.live_zones)
+        if req.op == "add":
+            try:
+                check_lnglat_zone(
+                    req.zone_id, req.polygon, req.lower_m, req.upper_m, req.start_s, req.end_s
+                )
+            except ZoneError as exc:
+                raise WireError("bad_zone", str(exc)) from None
+            live[req.zone_id] = shapely.Polygon(lnglat_ring(req.zone_id, req.polygon))
+        elif live.pop(req.zone_id, None) is None:
+            raise WireError(
+                "unknown_zone", f"planner {self.node_id}: zone {req.zone_id!r}: no such live zone"
+            )
+        self.live_zones = live
+        if self.planner is not None:
+            t0 = time.perf_counter()
+            redone = self.planner.set_live_zones(live)
+            log.info(
+                "planner %s: live zone %r %s: %d patch(es) recomputed in %.2f s",
+                self.node_id, req.zone_id, req.op, len(redone), time.perf_counter() - t0,
+            )  # fmt: skip
+        ids = tuple(sorted(live))
+        return AirspaceReply(req.op, req.zone_id, ids, ids, 0.0, planners=(self.node_id,))
+
     def plan(self, req: RouteRequest) -> RouteReply:
         """Every leg of the request, joined (pure apart from the store reads)."""
         t0 = time.perf_counter()
@@ -155,6 +221,7 @@ class PlannerNode:
         if now != self._nfz_hash:
             log.info("planner %s: the store's NFZ set changed; reloading", self.node_id)
             self.planner = LongRangePlanner(self.store, self._cache_patches, self._direct_max_m)
+            self.planner.set_live_zones(self.live_zones)
             self._nfz_hash = now
         wps = np.asarray(req.waypoints, dtype=np.float64)
         parts: list[np.ndarray] = []

@@ -27,6 +27,13 @@ A route from ``start`` to ``goal`` (lng/lat), over a store of patch matrices
 
 The result carries its length (metres in the start's frame), the patches it crossed, and
 counters (nodes expanded, patches loaded, cache hits).  Pure apart from reading the store.
+
+**Live zones** (``set_live_zones``: zones added at run time, ``docs/cluster.md``, "Live
+geofences") are avoided beside the store's: every patch a changed zone can matter to is
+recomputed in memory with it (``compute_matrix``, as the precompute does; the store is
+never written) before the next route, and the direct legs and the straightening check
+against them too.  A live zone is avoided at every height and at once, whatever its band
+and start time: conservative, as the store's zones are.
 """
 
 from __future__ import annotations
@@ -36,7 +43,7 @@ import itertools
 import math
 import time
 from collections import OrderedDict
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -49,14 +56,16 @@ from aatc.planning.patches import (
     PatchGraph,
     PatchId,
     PatchParams,
+    compute_matrix,
     patch_geometry,
     patch_graph,
     sphere_distance_m,
     square_from_condensed,
+    zone_query_box,
     zones_to_local,
 )
 from aatc.planning.result import PlanStatus, polyline_length
-from aatc.planning.store import PatchStore, StoreError
+from aatc.planning.store import PatchRecord, PatchStore, StoreError
 
 __all__ = ["DEFAULT_CACHE_PATCHES", "LoadedPatch", "LongRangePlanner", "LongRoute", "PatchCache"]
 
@@ -101,6 +110,8 @@ class PatchCache:
         self.capacity = int(capacity)
         self._lru: OrderedDict[str, LoadedPatch] = OrderedDict()
         self._absent: set[str] = set()
+        #: Patches recomputed in memory for live zones: used instead of the store's.
+        self._overrides: dict[str, PatchRecord] = {}
         self.hits = 0
         self.misses = 0
         self.evictions = 0
@@ -121,7 +132,7 @@ class PatchCache:
         if gh in self._absent:
             return None
         self.misses += 1
-        rec = self.store.get(gh)
+        rec = self._overrides.get(gh) or self.store.get(gh)
         if rec is None:
             self._absent.add(gh)
             return None
@@ -146,6 +157,16 @@ class PatchCache:
             self._lru.popitem(last=False)
             self.evictions += 1
         return p
+
+    def override(self, rec: PatchRecord | None, geohash: str) -> None:
+        """Use ``rec`` for patch ``geohash`` instead of the store's (None: the store's
+        again); the patch is loaded afresh on its next use."""
+        if rec is None:
+            self._overrides.pop(geohash, None)
+        else:
+            self._overrides[geohash] = rec
+        self._lru.pop(geohash, None)
+        self._absent.discard(geohash)
 
     def graph(self, p: LoadedPatch) -> PatchGraph:
         """The patch's exact planning graph (built on first use, kept with the patch)."""
@@ -204,8 +225,46 @@ class LongRangePlanner:
         self.params = store.params
         self.cache = PatchCache(store, self.params, cache_patches)
         self.direct_max_m = float(direct_max_m)
-        self.zones: tuple[shapely.Geometry, ...] = store.nfz()
+        self._store_zones: tuple[shapely.Geometry, ...] = store.nfz()
+        self._live: dict[str, shapely.Geometry] = {}
+        self.zones: tuple[shapely.Geometry, ...] = self._store_zones
         self._tree = shapely.STRtree(list(self.zones)) if self.zones else None
+
+    # --- live zones ------------------------------------------------------------------
+
+    @property
+    def live_zones(self) -> dict[str, shapely.Geometry]:
+        return dict(self._live)
+
+    def set_live_zones(self, live: Mapping[str, shapely.Geometry]) -> tuple[str, ...]:
+        """Avoid ``live`` (id -> lng/lat polygon) beside the store's zones from the next
+        route on; returns the stored patches recomputed for the zones that changed."""
+        old = self._live
+        changed = [z for k, z in old.items() if k not in live or not live[k].equals(z)]
+        changed += [z for k, z in live.items() if k not in old or not old[k].equals(z)]
+        self._live = dict(live)
+        self.zones = (*self._store_zones, *self._live.values())
+        self._tree = shapely.STRtree(list(self.zones)) if self.zones else None
+        if not changed:
+            return ()
+        changed_tree = shapely.STRtree(changed)
+        live_ids = {id(z) for z in self._live.values()}
+        redone: list[str] = []
+        for gh in self.store.geohashes():
+            pid = PatchId.from_geohash(gh)
+            box = zone_query_box(pid, self.params)
+            if not len(changed_tree.query(box, "intersects")):
+                continue
+            hits = self._tree.query(box, "intersects") if self._tree is not None else []
+            mine = [self.zones[int(k)] for k in sorted(hits)]
+            if not any(id(z) in live_ids for z in mine):
+                self.cache.override(None, gh)  # no live zone left here: the store's again
+            else:
+                m = compute_matrix(pid, self.params, mine)
+                rec = PatchRecord(gh, m.content_hash, m.points, m.costs, tuple(mine), m.seconds)
+                self.cache.override(rec, gh)
+            redone.append(gh)
+        return tuple(redone)
 
     # --- helpers ---------------------------------------------------------------------
 

@@ -121,7 +121,7 @@ ROLE_RULES: dict[str, list[Rule]] = {
         *_listen("in", [keys.DRONE_TELEMETRY_ALL, keys.AREA_CMD_ALL, keys.FE_SESSION]),
         *_publish("out", [keys.DRONE_COMMAND_ALL, *_area_all("rows"), keys.FE_SESSION]),
         *_serve("front", _FRONT_SERVES),
-        *_ask("area", [*_area_all(*_FRONT_ASKS), keys.ASSIGN_TABLE]),
+        *_ask("area", [*_area_all(*_FRONT_ASKS), keys.ASSIGN_TABLE, keys.PLANNER_AIRSPACE]),
         *_alive("alive", [keys.ALIVE_FE_ALL], [keys.ALIVE_FE_ALL, ALIVE_AREA_ALL]),
     ],
     "backend": [
@@ -135,7 +135,7 @@ ROLE_RULES: dict[str, list[Rule]] = {
         *_alive("alive", [ALIVE_AREA_ALL], [ALIVE_AREA_ALL, keys.ALIVE_PLANNER_ALL]),
     ],
     "planner": [
-        *_serve("route", [keys.PLANNER_ROUTE, keys.PLANNER_NODE_ROUTE_ALL]),
+        *_serve("route", [keys.PLANNER_ROUTE, keys.PLANNER_NODE_ROUTE_ALL, keys.PLANNER_AIRSPACE]),
         *_ask("table", [keys.ASSIGN_TABLE]),
         *_alive("alive", [keys.ALIVE_PLANNER_ALL], [keys.ALIVE_PLANNER_ALL]),
     ],

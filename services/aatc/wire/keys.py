@@ -198,6 +198,7 @@ def parse_alive_fe(key: str) -> str | None:
 #
 #     aatc/planner/route             query     anyone -> one planner replica: a route
 #     aatc/planner/node/<node>/route query     anyone -> that replica: a route
+#     aatc/planner/airspace          query     frontend -> every replica: a live zone
 #     aatc/alive/planner/<node>      liveliness token of a planner replica
 #
 # Every replica declares the route queryable ``complete``: Zenoh's default query target
@@ -208,6 +209,7 @@ def parse_alive_fe(key: str) -> str | None:
 
 __all__ += [
     "ALIVE_PLANNER_ALL",
+    "PLANNER_AIRSPACE",
     "PLANNER_NODE_ROUTE_ALL",
     "PLANNER_ROUTE",
     "alive_planner",
@@ -217,6 +219,8 @@ __all__ += [
 
 PLANNER_ROUTE = f"{PREFIX}/planner/route"
 PLANNER_NODE_ROUTE_ALL = f"{PREFIX}/planner/node/*/route"
+#: A live zone for every replica (``aatc.nodes.planner``): queried with target ALL.
+PLANNER_AIRSPACE = f"{PREFIX}/planner/airspace"
 ALIVE_PLANNER_ALL = f"{PREFIX}/alive/planner/*"
 
 

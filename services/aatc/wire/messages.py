@@ -1233,6 +1233,8 @@ class AirspaceReply:
     t: float
     areas: tuple[str, ...] = ()
     failed: tuple[tuple[str, str], ...] = ()
+    #: From a cluster's frontend: the planner replicas that took it (they route round it).
+    planners: tuple[str, ...] = ()
 
     KIND: ClassVar[str] = "airspace_reply"
 
@@ -1249,12 +1251,17 @@ class AirspaceReply:
             msg["areas"] = list(self.areas)
         if self.failed:
             msg["failed"] = [[a, why] for a, why in self.failed]
+        if self.planners:
+            msg["planners"] = list(self.planners)
         return pack(msg)
 
     @classmethod
     def decode(cls, data: bytes) -> AirspaceReply:
         f = _Fields(
-            unpack(data, cls.KIND), cls.KIND, ("op", "id", "zones", "on", "t"), ("areas", "failed")
+            unpack(data, cls.KIND),
+            cls.KIND,
+            ("op", "id", "zones", "on", "t"),
+            ("areas", "failed", "planners"),
         )
 
         def ids(key: str, optional: bool = False) -> tuple[str, ...]:
@@ -1279,4 +1286,5 @@ class AirspaceReply:
             f.number("t", -MAX_TIME_S, MAX_TIME_S),
             ids("areas", optional=True),
             tuple(failed),
+            ids("planners", optional=True),
         )
