@@ -280,6 +280,7 @@ def _served(net: Net, server: str, key: str) -> tuple[list[str], object]:
         ("a1-a", keys.area_key("a1", "register"), "fe-1"),
         ("a1-a", keys.area_key("a1", "snapshot"), "a1-a"),
         ("planner-1", keys.PLANNER_ROUTE, "operator"),
+        ("planner-1", keys.PLANNER_AIRSPACE, "fe-1"),
         ("fe-1", keys.drone_register("d1"), "d1"),
     ],
 )
