@@ -48,6 +48,7 @@ GROUPS: dict[str, str] = {
     "tests/fuzz/test_fuzz_planner_live.py": "planner-live",
     "tests/integration/test_planner_replicas.py": "planner-replicas",
     "tests/integration/test_long_routes.py": "long-routes",
+    "tests/integration/test_region_cluster.py": "region-cluster",
     "tests/integration/test_security.py": "security",
     "tests/integration/test_tune.py": "tune",
     "tests/integration/test_tune_classes.py": "tune-classes",
@@ -80,6 +81,7 @@ LONGEST_FIRST: tuple[str, ...] = (
     "tests/compose/test_compose.py",
     "tests/compose/test_compose_tools.py",
     "tests/fuzz/test_fuzz_planner_live.py",
+    "tests/integration/test_region_cluster.py",
 )
 
 
