@@ -176,8 +176,9 @@ def latency(args: argparse.Namespace) -> int:
     for e in sorted(log["events"], key=lambda e: e["t"]):
         if e["type"] != "route" or "wait_ms" not in e:
             continue
-        (warm if e["source"] in seen else cold).append(e["wait_ms"])
-        seen.add(e["source"])
+        replica = e.get("planner", "")  # the bench log's name for the route's source
+        (warm if replica in seen else cold).append(e["wait_ms"])
+        seen.add(replica)
     if not warm:
         raise SystemExit(f"{args.events}: no route event with wait_ms after the first ones")
     w = np.asarray(warm)

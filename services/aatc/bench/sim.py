@@ -241,7 +241,10 @@ class _Bench:
         self._record_frame(t)
         for ev in self.service.drain_events():
             self._take_route(t, ev)
-            self.events.append(self._with_route({**ev, "source": "service"}))
+            # ``source`` in the log is who emitted the event; a route's own ``source`` (the
+            # planner replica that planned it) is kept as ``planner``.
+            extra = {"planner": ev["source"]} if ev.get("source") else {}
+            self.events.append(self._with_route({**ev, "source": "service", **extra}))
         self._release_grounded(t)
         self.done = not self._active() or t >= self.s.time_limit_s
         return not self.done
