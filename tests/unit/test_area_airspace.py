@@ -114,25 +114,26 @@ def test_both_members_of_a_pair_build_the_same_state(region: ClusterConfig) -> N
 def test_an_area_builds_its_environment_over_its_own_box_and_routes_round_its_zones(
     region: ClusterConfig,
 ) -> None:
-    """The shipped airspace and the London -> Oxford scenario: the area holding Denham
-    plans a local route round it, and asks the replicas for the journeys it cannot hold."""
+    """The shipped airspace and the London -> Oxford scenario: the area holding White
+    Waltham plans a local route round it, and asks the replicas for the journeys it cannot
+    hold."""
     asp = region.load_airspace()
     assert asp is not None
     scn = load_scenario(LONDON_OXFORD)
-    owner = region.table.owners(np.array([-0.50]), np.array([51.58]))[0]  # Denham ATZ
+    owner = region.table.owners(np.array([-0.78]), np.array([51.50]))[0]  # White Waltham ATZ
     share = region.area_airspace(str(owner), asp)
-    assert "DENHAM" in [z.name for z in share.zones]
+    assert "WHITE WALTHAM" in [z.name for z in share.zones]
     local_scn = share.scenario_for(scn)
     env = Environment.over_box(local_scn, share.frame, share.bounds_m)
     assert env.grid is not None and env.bounds_m == share.bounds_m
     area = Area(env, remote_routes=True)
-    denham = next(z for z in share.zones if z.name == "DENHAM")
-    ring = np.asarray(denham.exterior)
+    zone = next(z for z in share.zones if z.name == "WHITE WALTHAM")
+    ring = np.asarray(zone.exterior)
     lo_lng, hi_lng = ring[:, 0].min(), ring[:, 0].max()
     lat = float(ring[:, 1].mean())
     start = (lo_lng - 0.01, lat, 60.0)
     goal = (hi_lng + 0.01, lat, 60.0)
-    res = area.register(Registration("across-denham", (start, goal), time_s=0.0))
+    res = area.register(Registration("across-the-atz", (start, goal), time_s=0.0))
     assert res.accepted and res.status == "ok", res.message
     route = np.asarray(res.route)
     assert len(route) > 2  # bent round the zone, planned here
