@@ -57,6 +57,20 @@ def zenoh_reason(exc: BaseException) -> str:
     return _RUST_LOCATION.sub("", str(exc)).strip()
 
 
+def read_json(path: str | os.PathLike[str], what: str = "") -> Any:
+    """The document in a JSON file (a large one: json5's parser is slow for megabytes);
+    a ``ConfigError`` names the file (and ``what`` it is)."""
+    try:
+        with open(path, encoding="utf-8") as fh:
+            return json.load(fh)
+    except OSError as exc:
+        raise ConfigError(
+            f"{path}: cannot read{f' {what}' if what else ''}: {exc.strerror}"
+        ) from None
+    except ValueError as exc:
+        raise ConfigError(f"{path}: not valid JSON: {exc}") from None
+
+
 def read_json5(path: str | os.PathLike[str], what: str = "") -> Any:
     """The document in a json5 file; a ``ConfigError`` names the file (and ``what`` it is)."""
     try:

@@ -46,6 +46,7 @@ import zenoh
 
 from aatc.constants import TICK_S
 from aatc.geo.areas import AssignmentTable
+from aatc.nodes.airspace import take_zone
 from aatc.nodes.live_manned import take_live_manned
 from aatc.nodes.routes import (
     ATTEMPT_TIMEOUT_S,
@@ -61,7 +62,6 @@ from aatc.scenario.io import ScenarioError, parse_scenario
 from aatc.service.airspace import AreaAirspace
 from aatc.service.area import Area, DroneStatus
 from aatc.service.environment import Environment, RegionTooLargeError
-from aatc.service.geofence import ZoneError
 from aatc.service.live_manned import LiveManned
 from aatc.service.types import CommandBatch, Registration, TelemetryBatch
 from aatc.wire import keys
@@ -532,20 +532,7 @@ class AreaMember:
         takes: ``Area.export_state`` holds the zones) keep it."""
         req = AirspaceRequest.decode(payload)
         area = self._need(req.session)
-        try:
-            if req.op == "add":
-                area.add_zone(
-                    req.zone_id, req.polygon, lower_m=req.lower_m, upper_m=req.upper_m,
-                    start_s=req.start_s, end_s=req.end_s,
-                )  # fmt: skip
-            else:
-                if req.zone_id not in area.zones:
-                    raise WireError(
-                        "unknown_zone", f"area {self.area}: zone {req.zone_id!r}: no such live zone"
-                    )
-                area.remove_zone(req.zone_id)
-        except ZoneError as exc:
-            raise WireError("bad_zone", f"area {self.area}: {exc}") from None
+        take_zone(area, req, f"area {self.area}: ")
         self._events.extend(area.drain_events())
         self.served["zones_added" if req.op == "add" else "zones_removed"] += 1
         log.info("area %s: member %s: live zone %r: %s", self.area, self.node_id, req.zone_id,

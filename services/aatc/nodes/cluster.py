@@ -44,7 +44,7 @@ from typing import TYPE_CHECKING, Any, TextIO
 
 import zenoh
 
-from aatc.config import ConfigError, merge_maps, read_json5, zenoh_config
+from aatc.config import ConfigError, merge_maps, read_json, read_json5, zenoh_config
 from aatc.geo.areas import AssignmentError, AssignmentTable
 from aatc.nodes.endpoints import names_of, parse_endpoints, router_name
 from aatc.progress import Progress
@@ -114,15 +114,7 @@ class ClusterConfig:
         ``airspace``, the areas plan by the posted scenario's zones)."""
         if self.airspace is None:
             return None
-        try:
-            with open(self.airspace, encoding="utf-8") as fh:
-                doc = json.load(fh)
-        except OSError as exc:
-            raise ConfigError(
-                f"{self.path}: airspace {self.airspace}: cannot read: {exc.strerror}"
-            ) from None
-        except ValueError as exc:
-            raise ConfigError(f"{self.path}: airspace {self.airspace}: not JSON: {exc}") from None
+        doc = read_json(self.airspace, f"the airspace of {self.path}")
         try:
             airspace = DeploymentAirspace.parse(doc, self.airspace)
             airspace.check_covers(self.table.bbox)

@@ -53,6 +53,7 @@ import numpy as np
 import zenoh
 
 from aatc.constants import MAX_ACCEL_MPS2, MAX_SPEED_MPS, TICK_S
+from aatc.nodes.airspace import take_zone
 from aatc.nodes.gate import TelemetryGate
 from aatc.nodes.live_manned import take_live_manned
 from aatc.nodes.routes import (
@@ -68,7 +69,6 @@ from aatc.reactive.constants import ConstantsBook, ConstantsError
 from aatc.scenario.io import ScenarioError, parse_scenario
 from aatc.service.area import Area
 from aatc.service.environment import Environment, RegionTooLargeError
-from aatc.service.geofence import ZoneError
 from aatc.service.live_manned import LiveManned
 from aatc.service.types import CommandBatch, Registration, TelemetryBatch
 from aatc.wire import keys
@@ -553,18 +553,7 @@ class ServiceNode:
         req = AirspaceRequest.decode(payload)
         if req.session is not None:
             self._check_session(req.session)
-        try:
-            if req.op == "add":
-                area.add_zone(
-                    req.zone_id, req.polygon, lower_m=req.lower_m, upper_m=req.upper_m,
-                    start_s=req.start_s, end_s=req.end_s,
-                )  # fmt: skip
-            else:
-                if req.zone_id not in area.zones:
-                    raise WireError("unknown_zone", f"zone {req.zone_id!r}: no such live zone")
-                area.remove_zone(req.zone_id)
-        except ZoneError as exc:
-            raise WireError("bad_zone", str(exc)) from None
+        take_zone(area, req)
         self._events.extend(area.drain_events())
         self.served["zones_added" if req.op == "add" else "zones_removed"] += 1
         log.info("service node %s: live zone %r: %s", self.node_id, req.zone_id, req.op)
