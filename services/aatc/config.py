@@ -20,7 +20,7 @@ import json
 import os
 import re
 import socket
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import json5
@@ -60,28 +60,24 @@ def zenoh_reason(exc: BaseException) -> str:
 def read_json(path: str | os.PathLike[str], what: str = "") -> Any:
     """The document in a JSON file (a large one: json5's parser is slow for megabytes);
     a ``ConfigError`` names the file (and ``what`` it is)."""
-    try:
-        with open(path, encoding="utf-8") as fh:
-            return json.load(fh)
-    except OSError as exc:
-        raise ConfigError(
-            f"{path}: cannot read{f' {what}' if what else ''}: {exc.strerror}"
-        ) from None
-    except ValueError as exc:
-        raise ConfigError(f"{path}: not valid JSON: {exc}") from None
+    return _read_doc(path, what, json.load, "not valid JSON")
 
 
 def read_json5(path: str | os.PathLike[str], what: str = "") -> Any:
     """The document in a json5 file; a ``ConfigError`` names the file (and ``what`` it is)."""
+    return _read_doc(path, what, json5.load, "invalid json5")
+
+
+def _read_doc(path: str | os.PathLike[str], what: str, load: Callable[[Any], Any], bad: str) -> Any:
     try:
         with open(path, encoding="utf-8") as fh:
-            return json5.load(fh)
+            return load(fh)
     except OSError as exc:
         raise ConfigError(
             f"{path}: cannot read{f' {what}' if what else ''}: {exc.strerror}"
         ) from None
     except ValueError as exc:
-        raise ConfigError(f"{path}: invalid json5: {exc}") from None
+        raise ConfigError(f"{path}: {bad}: {exc}") from None
 
 
 def load_config_file(path: str | os.PathLike[str]) -> dict[str, Any]:
