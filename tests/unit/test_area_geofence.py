@@ -97,6 +97,27 @@ def test_a_drone_inside_a_new_zone_is_led_out_the_shortest_way(planner) -> None:
     assert area.status_of("a") == DroneStatus.ACTIVE  # never grounded
 
 
+def test_a_zone_over_a_drone_s_goal_holds_it_clear_of_the_zone() -> None:
+    """No way round a zone over the goal: the drone holds where it is, with the reason,
+    instead of flying its old route on into the zone."""
+    area = _area()
+    _fly(area, 1.0, a=(0, 0), b=(0, 300))
+    over_goal = [(wp(x, y)["lng"], wp(x, y)["lat"]) for x, y in
+                 [(900, -100), (1100, -100), (1100, 100), (900, 100), (900, -100)]]  # fmt: skip
+    area.add_zone("z-goal", over_goal)
+    area.drain_events()
+    _fly(area, 2.0, a=(5, 0), b=(5, 300))
+    _fly(area, 3.0, a=(5, 0), b=(10, 300))
+    assert area.status_of("a") == DroneStatus.NO_ROUTE
+    events = [e for e in area.drain_events() if e["uid"] == "a"]
+    assert [e["type"] for e in events] == ["no_route"], events
+    area.ingest(TelemetryBatch.single("a", 4.0, _lla(5, 0), (0.0, 0.0, 0.0)))
+    cmds = area.tick(4.0)
+    i = cmds.uids.index("a")
+    assert cmds.reason[i].startswith("no route: ") and "holding clear of the zone" in cmds.reason[i]
+    assert area.status_of("b") == DroneStatus.ACTIVE  # its goal is clear: it flies on
+
+
 def test_removed_zone_no_longer_shapes_new_routes() -> None:
     area = _area()
     area.add_zone("z1", RING)

@@ -60,6 +60,8 @@ class CommandArrivals:
     tick_s: np.ndarray  # (K,) float: the command's tick
     kind: np.ndarray  # (K,) int8: CommandKind
     vel_enu_mps: np.ndarray  # (K, 3)
+    #: (K, 3) lng/lat/alt of the waypoint each command steers to (NaN: none, e.g. HOLD).
+    next_wp: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.index)
@@ -189,6 +191,8 @@ class Fleet:
         tick: list[float] = []
         kind: list[int] = []
         vel: list[tuple[float, float, float]] = []
+        nxt: list[tuple[float, float, float]] = []
+        nan3 = (np.nan, np.nan, np.nan)
         for sample in items:
             key = str(sample.key_expr)
             try:
@@ -215,12 +219,14 @@ class Fleet:
             tick.append(cmd.tick)
             kind.append(cmd.kind)
             vel.append(cmd.vel)
+            nxt.append(cmd.next_waypoint or nan3)
         return CommandArrivals(
             np.array(idx, np.int64),
             np.array(recv, np.float64),
             np.array(tick, np.float64),
             np.array(kind, np.int8),
             np.array(vel, np.float64).reshape(-1, 3),
+            np.array(nxt, np.float64).reshape(-1, 3),
         )
 
     def close(self) -> None:

@@ -92,6 +92,17 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
         "(e.g. 10000); the summary's latencies are the other drones'",
     )
     p.add_argument("--flood-uid", default=None, help="the flooding drone's uid")
+    p.add_argument(
+        "--zone-at",
+        type=float,
+        default=None,
+        metavar="S",
+        help="add a live no-fly zone S seconds into the flight (as the operator) and measure "
+        "how fast the drones it concerns are steered round it",
+    )
+    p.add_argument(
+        "--zone-km", type=float, default=2.0, help="side of that square zone (km; default 2)"
+    )
     p.add_argument("--out", default="out/loadtest", help="directory for loadtest.json and .png")
     p.add_argument("--quiet", action="store_true", help="no live progress line")
 
@@ -160,6 +171,8 @@ def _cmd(args: argparse.Namespace) -> int:
         watch=watch,
         flood_hz=args.flood_hz,
         flood_uid=args.flood_uid,
+        zone_at_s=args.zone_at,
+        zone_side_m=1000.0 * args.zone_km,
         progress=None if args.quiet else (live.show if not quiet else print),
     )
     with map_errors(rules=_AS_BEFORE):

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+import shapely
 from scipy.spatial import cKDTree
 
 from aatc.client.core import Client, ServiceError
@@ -32,12 +33,14 @@ from aatc.config import free_port
 from aatc.constants import TICK_S
 from aatc.geo import LocalFrame
 from aatc.loadgen.flood import Flooder
+from aatc.loadgen.geofence import ZoneProbe
 from aatc.loadgen.ledger import Ledger, percentiles_ms
 from aatc.loadgen.missions import MissionError, MissionSource
 from aatc.loadgen.procstat import ProcWatch, read_rss_kb
 from aatc.loadgen.registrar import Registrar, outcome, tally
 from aatc.loadgen.sim import DroneSim, SeparationMonitor
 from aatc.nodes.service import RT_BATCH_S
+from aatc.service.types import CommandKind
 
 __all__ = ["LoadConfig", "LoadError", "run_load"]
 
@@ -83,6 +86,11 @@ class LoadConfig:
     flood_hz: float = 0.0
     #: The flooding drone's uid (default: ``<tag>flood``).
     flood_uid: str | None = None
+    #: Add a live zone (a square of ``zone_side_m`` round the middle of the missions' starts)
+    #: this many seconds into the flight, and judge how the drones are steered round it
+    #: (``aatc.loadgen.geofence``); None: no zone.
+    zone_at_s: float | None = None
+    zone_side_m: float = 2000.0
 
 
 def _van_der_corput(n: int, start: int = 0) -> np.ndarray:
@@ -229,6 +237,34 @@ def run_load(cfg: LoadConfig, source: MissionSource) -> dict[str, Any]:
             node.stop()
 
 
+#: The id of the load test's live zone.
+ZONE_ID = "loadtest-zone"
+
+
+def _send_zone(
+    client: Client,
+    probe: ZoneProbe,
+    ring: np.ndarray | None,
+    now: float,
+    t0: float,
+    pos_m: np.ndarray,
+    airborne: np.ndarray,
+    wp_m: np.ndarray,
+) -> None:
+    """Arm ``probe`` and add the zone as the operator, on a thread of its own: the service
+    answers once every area took it, and the loop must keep flying meanwhile."""
+    probe.arm(now, pos_m, airborne, wp_m)
+
+    def add() -> None:
+        try:
+            client.add_zone(ZONE_ID, np.asarray(ring))
+            probe.reply_s = time.monotonic() - t0
+        except Exception as exc:  # said in the result: the run goes on
+            probe.reply_error = f"{type(exc).__name__}: {exc}"
+
+    threading.Thread(target=add, name="aatc-loadgen-zone", daemon=True).start()
+
+
 def _self_pid() -> int:
     import os
 
@@ -272,6 +308,17 @@ def _run(
     frame = LocalFrame.around(float(missions[0][0, 0]), float(missions[0][0, 1]))
     starts = np.array([m[0] for m in missions])
     start_m = frame.to_local(starts[:, 0], starts[:, 1], starts[:, 2])
+
+    probe: ZoneProbe | None = None
+    zone_ring: np.ndarray | None = None
+    if cfg.zone_at_s is not None:
+        if cfg.ramp:
+            raise LoadError("a zone (zone_at_s) and a ramp do not go together: one at a time")
+        mid = 0.5 * (start_m[:, :2].min(axis=0) + start_m[:, :2].max(axis=0))
+        h = 0.5 * cfg.zone_side_m
+        sq = mid + np.array([(-h, -h), (h, -h), (h, h), (-h, h), (-h, -h)])
+        probe = ZoneProbe(shapely.Polygon(sq))
+        zone_ring = frame.to_lnglatalt(sq)[:, :2]
 
     n0 = cfg.drones
     fleet = Fleet(client, tag, uids[:n0])
@@ -343,12 +390,24 @@ def _run(
     sec_shown = 0
     t_latest_send = t0
 
+    #: The waypoint each drone's last command steered to (local metres; NaN: none yet).
+    wp_m = np.full((len(start_m), 3), np.nan)
+
     def drain(now: float) -> None:
         nonlocal landed_total
         arr = fleet.drain()
         if not len(arr):
             return
         ledger.received(arr.index, arr.recv_s, arr.tick_s)
+        if probe is not None and arr.next_wp is not None:
+            got = np.isfinite(arr.next_wp).all(axis=1)
+            wps = np.full((len(arr), 3), np.nan)
+            if got.any():
+                g = arr.next_wp[got]
+                wps[got] = frame.to_local(g[:, 0], g[:, 1], g[:, 2])
+                wp_m[arr.index[got]] = wps[got]
+            hold = arr.kind == int(CommandKind.HOLD)
+            probe.commands(now, arr.index, wps, sim.pos_m[arr.index], hold)
         land = sim.take_commands(arr.index, arr.kind, arr.vel_enu_mps, now)
         sec = int(now)
         recv_count[sec] = recv_count.get(sec, 0) + len(arr)
@@ -431,8 +490,13 @@ def _run(
             sec = int(now)
             lag_by_sec[sec] = max(lag_by_sec.get(sec, 0.0), now - last_now - cfg.step_s)
             n_by_sec[sec] = int((registered & sim.airborne).sum())
+            if probe is not None and probe.sent_s is None and now >= (cfg.zone_at_s or 0.0):
+                _send_zone(client, probe, zone_ring, now, t0, sim.pos_m, sim.airborne, wp_m)
+                say(f"zone: sent at {now:.1f} s; {probe.result()['affected']} drones affected")
             if now - last_sep >= cfg.sep_check_s:
                 take_off()
+                if probe is not None:
+                    probe.check(sim.pos_m, sim.airborne)
                 los = monitor.check(sim.pos_m, sim.airborne)
                 if los:
                     los_by_sec[sec] = los_by_sec.get(sec, 0) + los
@@ -519,6 +583,7 @@ def _run(
             "registrar_error": registrar.error,
             # The flooding drone is not in the fleet: every latency above is the others'.
             "flood": flood_doc,
+            "zone": probe.result() if probe is not None else None,
         },
     )
 

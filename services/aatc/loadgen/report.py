@@ -61,6 +61,21 @@ def format_summary(result: dict[str, Any]) -> str:
                 + (f"; error: {fl['error']}" if fl.get("error") else ""),
             )
         )
+    zn = s.get("zone")
+    if zn:
+        rows.append(
+            (
+                "live zone added",
+                f"sent at {_v(zn['sent_s'], ' s')}, answered "
+                + (f"at {_v(zn['reply_s'], ' s')}" if zn["reply_s"] is not None else "never")
+                + f"; {zn['affected']} drones affected, {zn['commanded_within']} commanded "
+                f"round it within {zn['within_s']:g} s ({zn['commanded_round']} in all, "
+                f"{zn.get('of_them_held', 0)} of them held short of it; p50 "
+                f"{_v(zn['answer_p50_ms'], ' ms')}, p99 {_v(zn['answer_p99_ms'], ' ms')}, max "
+                f"{_v(zn['answer_max_ms'], ' ms')}); intrusions {zn['intrusions']}"
+                + (f"; error: {zn['reply_error']}" if zn.get("reply_error") else ""),
+            )
+        )
     for name, p in s["processes"].items():
         rows.append(
             (

@@ -1120,6 +1120,13 @@ class Area:
             return
         new, status, message = self._plan(pts)
         if new is None:
+            if self._route_blocked(row):
+                # No way round, and the old way crosses a zone (a live one over the goal):
+                # hold clear of it rather than fly on into it.
+                self._status[row] = DroneStatus.NO_ROUTE
+                self._reason[row] = f"no route: {message}; holding clear of the zone"
+                self._emit(now_s, "no_route", uid, status=status, message=message)
+                return
             self._emit(now_s, "replan_failed", uid, status=status, message=message)
             return
         if exit_m is not None:  # the straight way out first, then the planned route
@@ -1132,6 +1139,16 @@ class Area:
         # The new route's shape goes with the event: a log shows what the drone flies.
         route = np.round(new.points_lla, 7).tolist()
         self._emit(now_s, "replan", uid, length_m=round(new.length_m, 2), route=route)
+
+    def _route_blocked(self, row: int) -> bool:
+        """Does the rest of the drone's route, from where it is, cross a zone in force?"""
+        route = self._routes[row]
+        if route is None:
+            return False
+        rest = np.vstack([self._pos[row], route.points_m[self._wp[row] :]])
+        if len(rest) < 2:
+            return False
+        return not bool(self.env.segments_clear(rest[:-1], rest[1:]).all())
 
     # --- live geofences --------------------------------------------------------------
 
