@@ -29,7 +29,7 @@ from aatc.scenario.io import load_scenario
 from aatc.viz.browser import BrowserUnavailableError, open_chromium
 from aatc.viz.compact import encode_compact
 from aatc.viz.report import write_outputs
-from aatc.viz.server import VizServer, missing_libraries
+from aatc.viz.server import VizServer, install_hint, missing_libraries
 from aatc.viz.synthetic import big_log
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -122,8 +122,7 @@ def new_driver() -> Any:
     try:
         if missing:
             raise BrowserUnavailableError(
-                "needs the JavaScript libraries: apt-get install "
-                + " ".join(m.package for m in missing)
+                "needs the JavaScript libraries: " + install_hint(missing)
             )
         return open_chromium(WAIT_S)
     except BrowserUnavailableError as exc:

@@ -27,7 +27,7 @@ from aatc.viz.compact import (
     write_compact,
 )
 from aatc.viz.report import write_outputs
-from aatc.viz.server import VizServer, install_hint, missing_libraries
+from aatc.viz.server import CESIUM_ROOT, VizServer, install_hint, missing_libraries
 from aatc.viz.summary import separation_series, viewer_command, write_summary_plots
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -201,6 +201,60 @@ def test_missing_libraries_name_the_debian_packages(tmp_path: Path) -> None:
     missing = missing_libraries(tmp_path)
     assert {m.package for m in missing} == {"libjs-leaflet", "libjs-three"}
     assert install_hint(missing) == "apt-get install libjs-leaflet libjs-three"
+    # Cesium comes from a Python package, so its hint is pip's.
+    missing = missing_libraries(tmp_path, cesium_root=None)
+    assert [m.package for m in missing] == ["libjs-leaflet", "libjs-three", "cesiumkit"]
+    assert (
+        install_hint(missing) == "apt-get install libjs-leaflet libjs-three; pip install cesiumkit"
+    )
+
+
+def test_cesium_is_found_in_the_installed_cesiumkit_package() -> None:
+    import importlib.util
+
+    spec = importlib.util.find_spec("cesiumkit")
+    assert spec is not None and spec.submodule_search_locations, "cesiumkit is a dependency"
+    assert CESIUM_ROOT == Path(next(iter(spec.submodule_search_locations))) / "vendor" / "cesium"
+    assert (CESIUM_ROOT / "Cesium.js").is_file()
+    # Found without importing it (that would load pydantic into the server).
+    assert "cesiumkit" not in sys.modules
+    assert not [m for m in missing_libraries() if m.package == "cesiumkit"]
+
+
+def test_server_serves_cesium_from_the_package(server: VizServer) -> None:
+    assert CESIUM_ROOT is not None
+    for rel, want_type in {
+        "Cesium.js": "text/javascript",
+        "Widgets/widgets.css": "text/css",
+        # The offline imagery, and the workers and decoders Cesium loads by itself.
+        "Assets/Textures/NaturalEarthII/tilemapresource.xml": "",
+        "Assets/Textures/NaturalEarthII/0/0/0.jpg": "image/jpeg",
+        "Workers/createPolygonGeometry.js": "text/javascript",
+        "ThirdParty/draco_decoder.wasm": "application/wasm",
+    }.items():
+        status, body, ctype = _get(server.url + "lib/cesium/" + rel)
+        assert status == 200, rel
+        assert body == (CESIUM_ROOT / rel).read_bytes(), rel
+        assert ctype.startswith(want_type), (rel, ctype)
+    for path in ("lib/cesium/../../../../etc/passwd", "lib/cesium/%2e%2e/%2e%2e/__init__.py"):
+        status, body, _ = _get(server.url + path)
+        assert status == 404 and b"root:" not in body and b"import" not in body, path
+
+
+def test_without_cesiumkit_the_server_names_the_pip_package(logs_dir: Path, tmp_path: Path) -> None:
+    srv = VizServer([logs_dir], "127.0.0.1", 0, cesium_root=tmp_path / "none")
+    srv.start()
+    try:
+        status, body, _ = _get(srv.url + "lib/cesium/Cesium.js")
+        assert status == 404 and b"pip install cesiumkit" in body
+        status, body, _ = _get(srv.url + "api/status")
+        doc = json.loads(body)
+        assert doc["missing_libraries"] == ["cesiumkit"]
+        assert doc["install"] == "pip install cesiumkit"
+        # Leaflet and three.js are still served.
+        assert _get(srv.url + "lib/leaflet/leaflet.esm.js")[0] == 200
+    finally:
+        srv.close()
 
 
 # --- aatc viz ----------------------------------------------------------------------

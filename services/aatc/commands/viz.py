@@ -79,8 +79,8 @@ def _cmd_viz(args: argparse.Namespace) -> int:
     if missing:
         names = ", ".join(m.name for m in missing)
         print(
-            f"aatc viz: warning: {names} not found under /usr/share/javascript; the page "
-            f"cannot draw without it. Install with: {install_hint(missing)}",
+            f"aatc viz: warning: {names} not found; the page cannot draw the views that "
+            f"need it. Install with: {install_hint(missing)}",
             file=sys.stderr,
         )
     try:

@@ -29,7 +29,7 @@ def run_bench(drones: int, ticks: int, runs: int, out: Any = None) -> dict[str, 
     """Time ``runs`` loads and the playback; the per-run figures and their medians."""
     from aatc.viz.browser import BrowserUnavailableError, open_chromium
     from aatc.viz.compact import encode_compact
-    from aatc.viz.server import VizServer, missing_libraries
+    from aatc.viz.server import VizServer, install_hint, missing_libraries
     from aatc.viz.synthetic import big_log
 
     def say(line: str) -> None:
@@ -38,10 +38,7 @@ def run_bench(drones: int, ticks: int, runs: int, out: Any = None) -> dict[str, 
 
     missing = missing_libraries()
     if missing:
-        raise BrowserUnavailableError(
-            "needs the JavaScript libraries: apt-get install "
-            + " ".join(m.package for m in missing)
-        )
+        raise BrowserUnavailableError("needs the JavaScript libraries: " + install_hint(missing))
     with tempfile.TemporaryDirectory(prefix="aatc-viz-bench-") as tmp:
         log_path = Path(tmp) / "events.aatcviz"
         t0 = time.perf_counter()

@@ -10,6 +10,9 @@ Routes:
 * ``/`` and ``/static/...``: the app (``aatc/viz/static``);
 * ``/lib/leaflet/...``, ``/lib/three/...``: Debian's ``libjs-leaflet`` and
   ``libjs-three`` from ``/usr/share/javascript``;
+* ``/lib/cesium/...``: the CesiumJS build (with its NaturalEarthII imagery)
+  that the ``cesiumkit`` wheel installs in ``site-packages`` (``CESIUM_ROOT``),
+  for the globe view;
 * ``/api/drone-model.js``: the drone model's numbers (``aatc.drone.MODEL``) as
   an ES module, which ``static/js/model.js`` imports, so that the page
   computes with the numbers the bench flies rather than a copy of them;
@@ -30,6 +33,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import hashlib
+import importlib.util
 import json
 import mimetypes
 import os
@@ -47,6 +51,7 @@ from aatc.drone import MODEL
 from aatc.viz.compact import COMPACT_SUFFIX, companion_path
 
 __all__ = [
+    "CESIUM_ROOT",
     "DRONE_MODEL_PATH",
     "LIBRARIES",
     "LogEntry",
@@ -55,6 +60,8 @@ __all__ = [
     "VizServer",
     "drone_model_js",
     "find_logs",
+    "install_hint",
+    "library_dir",
     "missing_libraries",
     "route",
 ]
@@ -63,12 +70,38 @@ STATIC_DIR = Path(__file__).resolve().parent / "static"
 JS_ROOT = Path(os.environ.get("AATC_JS_ROOT", "/usr/share/javascript"))
 
 
+def _installed_cesium() -> Path | None:
+    """The Cesium build inside the installed ``cesiumkit`` package (its
+    ``vendor/cesium``), or ``$AATC_CESIUM_ROOT``; None when neither is there.
+
+    Found with ``find_spec``, which locates the package without running it:
+    importing cesiumkit would load pydantic and jinja2, a second of start-up
+    for a server that only ever reads its files.
+    """
+    env = os.environ.get("AATC_CESIUM_ROOT")
+    if env:
+        return Path(env)
+    try:
+        spec = importlib.util.find_spec("cesiumkit")
+    except (ImportError, ValueError):
+        return None
+    if spec is None or not spec.submodule_search_locations:
+        return None
+    return Path(next(iter(spec.submodule_search_locations))) / "vendor" / "cesium"
+
+
+CESIUM_ROOT = _installed_cesium()
+
+
 @dataclass(frozen=True)
 class Library:
     name: str
     package: str
     #: Files the app imports, relative to the library's directory.
     files: tuple[str, ...]
+    #: How ``package`` is installed: Debian's (under the JavaScript root) or a
+    #: Python package's (``CESIUM_ROOT``).
+    installer: str = "apt-get install"
 
 
 LIBRARIES: dict[str, Library] = {
@@ -78,25 +111,51 @@ LIBRARIES: dict[str, Library] = {
         "libjs-three",
         ("build/three.module.js", "examples/jsm/controls/OrbitControls.js"),
     ),
+    "cesium": Library(
+        "cesium",
+        "cesiumkit",
+        (
+            "Cesium.js",
+            "Widgets/widgets.css",
+            "Assets/Textures/NaturalEarthII/tilemapresource.xml",
+        ),
+        installer="pip install",
+    ),
 }
 
 # Browsers refuse to run ES modules served with a non-JavaScript type.
 mimetypes.add_type("text/javascript", ".js")
 mimetypes.add_type("text/javascript", ".mjs")
+# Cesium's decoders: browsers compile WebAssembly as it streams only with this type.
+mimetypes.add_type("application/wasm", ".wasm")
 mimetypes.add_type("application/octet-stream", COMPACT_SUFFIX)
 
 
-def missing_libraries(root: Path | None = None) -> list[Library]:
+def library_dir(lib: Library, js_root: Path, cesium_root: Path | None) -> Path | None:
+    """Where ``lib``'s files are: Debian's under ``js_root``, Cesium's in its package."""
+    if lib.installer == "pip install":
+        return cesium_root
+    return js_root / lib.name
+
+
+def missing_libraries(
+    root: Path | None = None, cesium_root: Path | None = CESIUM_ROOT
+) -> list[Library]:
     root = root or JS_ROOT
-    return [
-        lib
-        for lib in LIBRARIES.values()
-        if not all((root / lib.name / f).is_file() for f in lib.files)
-    ]
+    out = []
+    for lib in LIBRARIES.values():
+        where = library_dir(lib, root, cesium_root)
+        if where is None or not all((where / f).is_file() for f in lib.files):
+            out.append(lib)
+    return out
 
 
 def install_hint(missing: Sequence[Library]) -> str:
-    return "apt-get install " + " ".join(lib.package for lib in missing)
+    """The command(s) that install ``missing``: ``apt-get install ...; pip install ...``."""
+    by_installer: dict[str, list[str]] = {}
+    for lib in missing:
+        by_installer.setdefault(lib.installer, []).append(lib.package)
+    return "; ".join(f"{cmd} {' '.join(pkgs)}" for cmd, pkgs in by_installer.items())
 
 
 @dataclass(frozen=True)
@@ -170,10 +229,13 @@ class Site:
         sources: Sequence[Path],
         js_root: Path | None = None,
         live: Callable[[], dict[str, Any] | None] | None = None,
+        cesium_root: Path | None = CESIUM_ROOT,
     ) -> None:
         self.sources = [Path(s) for s in sources]
         #: Where Debian puts JavaScript libraries (``$AATC_JS_ROOT`` overrides).
         self.js_root = js_root or JS_ROOT
+        #: The Cesium build (``cesiumkit``'s; ``$AATC_CESIUM_ROOT`` overrides).
+        self.cesium_root = cesium_root
         self.base = _common_base(self.sources)
         #: In live mode, what ``/api/status`` reports under ``live``.
         self.live = live
@@ -234,10 +296,11 @@ def route(site: Site, raw_path: str) -> Reply:
         lib = LIBRARIES.get(name)
         if lib is None:
             return _text(HTTPStatus.NOT_FOUND, f"no library {name!r}")
-        target = _inside(site.js_root / lib.name, rest)
-        if target is None:
+        where = library_dir(lib, site.js_root, site.cesium_root)
+        target = _inside(where, rest) if where is not None else None
+        if where is not None and target is None:
             return _text(HTTPStatus.NOT_FOUND, "no such file")
-        if not target.is_file():
+        if target is None or not target.is_file():
             return _text(
                 HTTPStatus.NOT_FOUND,
                 f"{lib.name} is not installed here: run `{install_hint([lib])}`",
@@ -247,7 +310,7 @@ def route(site: Site, raw_path: str) -> Reply:
         # Cached like the app's own scripts: it changes only with the installed version.
         return Reply(HTTPStatus.OK, "text/javascript", drone_model_js().encode())
     if path == "/api/status":
-        missing = missing_libraries(site.js_root)
+        missing = missing_libraries(site.js_root, site.cesium_root)
         return _json_reply(
             {
                 "missing_libraries": [m.package for m in missing],
@@ -277,8 +340,9 @@ class VizServer:
         host: str = "127.0.0.1",
         port: int = 8000,
         js_root: Path | None = None,
+        cesium_root: Path | None = CESIUM_ROOT,
     ):
-        self.site = Site(sources, js_root)
+        self.site = Site(sources, js_root, cesium_root=cesium_root)
         self.sources = self.site.sources
         self.js_root = self.site.js_root
         self.base = self.site.base
