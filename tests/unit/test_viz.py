@@ -214,7 +214,8 @@ def test_cesium_is_found_in_the_installed_cesiumkit_package() -> None:
 
     spec = importlib.util.find_spec("cesiumkit")
     assert spec is not None and spec.submodule_search_locations, "cesiumkit is a dependency"
-    assert CESIUM_ROOT == Path(next(iter(spec.submodule_search_locations))) / "vendor" / "cesium"
+    package_dir = Path(next(iter(spec.submodule_search_locations)))
+    assert package_dir / "vendor" / "cesium" == CESIUM_ROOT
     assert (CESIUM_ROOT / "Cesium.js").is_file()
     # Found without importing it (that would load pydantic into the server).
     assert "cesiumkit" not in sys.modules

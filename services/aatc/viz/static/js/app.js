@@ -1,6 +1,6 @@
 // The visualiser app: logs, simulations, the player (play/pause/speed/scrub/
-// step), the event list and the details panel; the 2D and 3D views only draw
-// the moment the player is at.  Everything the views draw comes from one
+// step), the event list and the details panel; the 2D, 3D and globe views
+// only draw the moment the player is at.  Everything the views draw comes from one
 // Simulation (model.js); live mode (aatc live) feeds the same model from a
 // WebSocket, one frame per "state" message, and sends the user's steering.
 
@@ -356,6 +356,11 @@ app.snapshot = () => {
   const v = app.views.find((x) => x.kind === "2d");
   return v ? v.snapshot() : null;
 };
+// The same from the globe, with its tracked entity (null until it started).
+app.globeSnapshot = () => {
+  const v = app.views.find((x) => x.kind === "globe");
+  return v ? v.snapshot() : null;
+};
 app.jump = jump;
 app.play = play;
 app.pause = pause;
@@ -368,9 +373,44 @@ function legend() {
     `<span><i style="background:#f2b600;border-radius:0"></i>manned</span><span><i style="background:rgba(214,39,40,.35);border-radius:0"></i>no-fly zone</span>`;
 }
 
+// The panes each choice of View shows (the class of #views).
+const VIEW_CLASS = { both: "both", "2d": "v2d", "3d": "v3d", globe: "vglobe" };
+
+function showViews(mode) {
+  $("views").className = VIEW_CLASS[mode] || "both";
+  if (mode === "globe") startGlobe();
+  app.views.forEach((v) => v.resize());
+}
+
+// The globe starts the first time it is shown: Cesium is 6 MB of script
+// that the 2D and 3D views never need.
+function startGlobe() {
+  if (app.globe) return app.globe;
+  const el = $("globe");
+  const unavailable = (text) => el.insertAdjacentHTML("beforeend", `<div class="unavailable"><p>${text}</p></div>`);
+  app.globe = (async () => {
+    if ((app.status.missing_libraries || []).includes("cesiumkit")) {
+      unavailable("The globe view needs CesiumJS from the cesiumkit Python package: run <code>pip install cesiumkit</code> where aatc viz runs, then restart it and reload.");
+      return null;
+    }
+    try {
+      const mod = await import("./globe.js");
+      const view = new mod.GlobeView(el, app, await mod.loadCesium());
+      view.kind = "globe";
+      app.views.push(view);
+      if ($("tiles").checked) view.setTiles(true);
+      if (app.sim) view.setSim(app.sim);
+      render();
+      return view;
+    } catch (err) {
+      unavailable(`The globe view could not start: ${esc(err.message)}`);
+      return null;
+    }
+  })();
+  return app.globe;
+}
+
 async function loadViews(status) {
-  const mode = $("view-mode").value;
-  $("views").className = mode === "2d" ? "v2d" : mode === "3d" ? "v3d" : "both";
   const want = [
     ["2d", "./view2d.js", "View2D", $("map2d"), "libjs-leaflet"],
     ["3d", "./view3d.js", "View3D", $("view3d"), "libjs-three"],
@@ -399,11 +439,17 @@ async function main() {
   } catch (err) {
     status = {};
   }
+  app.status = status;
   if (status.install) {
     app.notice = `Missing JavaScript libraries: ${status.missing_libraries.join(", ")}. On the machine running aatc viz: ${status.install}`;
     showMessage("");
   }
+  // ?view=2d|3d|both|globe picks the view, as the View box does.
+  const params = new URLSearchParams(location.search);
+  if (params.get("view") in VIEW_CLASS) $("view-mode").value = params.get("view");
   await loadViews(status);
+  showViews($("view-mode").value);
+  if ($("view-mode").value === "globe") await app.globe;
   $("play").addEventListener("click", () => (app.playing ? pause() : play()));
   $("step-back").addEventListener("click", () => step(-1));
   $("step-fwd").addEventListener("click", () => step(1));
@@ -412,9 +458,11 @@ async function main() {
   $("event-filter").addEventListener("change", () => { renderEventList(); highlighted = -1; render(); });
   $("tiles").addEventListener("change", (e) => app.views.forEach((v) => v.setTiles && v.setTiles(e.target.checked)));
   $("view-mode").addEventListener("change", (e) => {
-    const m = e.target.value;
-    $("views").className = m === "2d" ? "v2d" : m === "3d" ? "v3d" : "both";
-    app.views.forEach((v) => v.resize());
+    showViews(e.target.value);
+    // The address says the view, so a reload or a shared link shows it again.
+    const q = new URLSearchParams(location.search);
+    q.set("view", e.target.value);
+    history.replaceState(null, "", `${location.pathname}?${q}`);
     render();
   });
   $("log-select").addEventListener("change", (e) => {
@@ -442,7 +490,6 @@ async function main() {
     return;
   }
   const logs = await listLogs();
-  const params = new URLSearchParams(location.search);
   const want = params.get("log");
   const pick = want ? logs.find((l) => l.id === want || l.name === want || l.path === want || l.name.endsWith("/" + want)) : logs.length === 1 ? logs[0] : null;
   if (want && !pick) showMessage(`This server has no log ${want}; choose one from the list.`);

@@ -7,23 +7,12 @@
 import * as THREE from "/lib/three/build/three.module.js";
 import { OrbitControls } from "/lib/three/examples/jsm/controls/OrbitControls.js";
 import { STATUS, STATUS_CODE, STATUS_COLOR, EVENT_COLOR, MAJOR_EVENTS } from "./model.js";
+import { isSoftwareGL } from "./webgl.js";
 
 // Trail points drawn per frame, over all drones: with a GPU, plenty; with a
-// software renderer (SwiftShader, llvmpipe: headless CI, remote desktops)
-// each frame costs the CPU, so fewer, and no multisampling.
+// software renderer (isSoftwareGL) fewer, and no multisampling.
 const TRAIL_POINT_BUDGET = { gpu: 100000, software: 15000 };
 const LABEL_LIMIT = 60;
-
-// Whether WebGL runs on the CPU; decided once, on a scratch canvas (a
-// canvas keeps the first context it is given).
-function isSoftwareGL() {
-  const gl = document.createElement("canvas").getContext("webgl");
-  if (!gl) return true;
-  const ext = gl.getExtension("WEBGL_debug_renderer_info");
-  const name = ext ? String(gl.getParameter(ext.UNMASKED_RENDERER_WEBGL)) : "";
-  gl.getExtension("WEBGL_lose_context")?.loseContext();
-  return /swiftshader|llvmpipe|software|softpipe/i.test(name);
-}
 
 function ringTexture() {
   const c = document.createElement("canvas");
