@@ -91,15 +91,17 @@ def test_globe_follows_a_drone_where_the_log_has_it(
     assert page.js("return window.aatcViz.simIndex") == k
     sc = suite_log["scenarios"][k]
 
-    # Every drone where the log has it, on the globe as on the map.
-    tick = 120
+    # Every drone where the log has it, on the globe as on the map, at a tick
+    # half way through the helicopter's crossing.
+    seen = [t for t, f in enumerate(sc["frames"]) if f["manned"][0] is not None]
+    assert seen, "the log has no tick with the helicopter in the scene"
+    tick = min(seen[len(seen) // 2], len(sc["frames"]) - 61)
     snap = page.js(f"window.aatcViz.jump({tick}); return window.aatcViz.globeSnapshot()")
     assert snap["t"] == sc["frames"][tick]["t"]
     for shown, row in zip(snap["drones"], sc["frames"][tick]["drones"], strict=True):
         assert _close(shown, row), (shown, row)
     heli = sc["frames"][tick]["manned"][0]
-    if heli is not None:
-        assert snap["manned"][0]["shown"] and _close(snap["manned"][0], heli)
+    assert heli is None or (snap["manned"][0]["shown"] and _close(snap["manned"][0], heli))
 
     # Double-click the drone on the globe: the tracking camera closes in on it.
     i = 1
@@ -138,6 +140,16 @@ def test_globe_follows_a_drone_where_the_log_has_it(
     page.js(f"window.aatcViz.jump({tick})")
     page.wait("window.aatcViz.views.find(v => v.kind === 'globe').viewer.scene.globe.tilesLoaded")
     page.screenshot("view-globe", docs=True)
+    # And the Earth itself, from 7,000 km up.
+    page.js(
+        "const v = window.aatcViz.views.find(v => v.kind === 'globe');"
+        "const o = window.aatcViz.sim.origin; v.viewer.camera.setView({"
+        " destination: Cesium.Cartesian3.fromDegrees(o[0], o[1] - 15, 7e6),"
+        " orientation: {heading: 0, pitch: Cesium.Math.toRadians(-75), roll: 0}});"
+        "v.viewer.scene.requestRender();"
+    )
+    page.wait("window.aatcViz.views.find(v => v.kind === 'globe').viewer.scene.globe.tilesLoaded")
+    page.screenshot("view-globe-earth", docs=True)
     assert page.js("return window.aatcViz.globeSnapshot().errors") == []
     assert not _severe(page)
 

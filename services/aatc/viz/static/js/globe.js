@@ -19,8 +19,11 @@ const TRAIL_POINT_BUDGET = { gpu: 60000, software: 12000 };
 const MODEL_LIMIT = 100;
 const LABEL_LIMIT = 60;
 const MANNED_COLOR = "#f2b600";
-// Where the tracking camera sits, in metres east, north, up of the entity.
-const VIEW_FROM = { drone: [-12, -28, 14], manned: [-60, -140, 60], event: [-20, -45, 25] };
+// Where the tracking camera sits, in metres east, north, up of the entity:
+// close, and looking down steeply enough (about 50 degrees) to keep the
+// horizon out of view, whose thousands of globe tiles would keep a software
+// renderer busy for minutes.
+const VIEW_FROM = { drone: [-8, -18, 26], manned: [-40, -90, 130], event: [-15, -30, 45] };
 
 let loading = null;
 
@@ -164,7 +167,7 @@ export class GlobeView {
       id: `drone:${i}`, name: uid,
       position: new C.ConstantPositionProperty(C.Cartesian3.fromDegrees(...sim.dronePos(i, 0))),
       orientation: new C.ConstantProperty(C.Quaternion.IDENTITY),
-      model: models ? { uri: this.droneUri, minimumPixelSize: 34, maximumScale: 20000, colorBlendMode: C.ColorBlendMode.MIX, colorBlendAmount: 0.7, silhouetteSize: 0 } : undefined,
+      model: models ? { uri: this.droneUri, minimumPixelSize: 34, maximumScale: 5000, colorBlendMode: C.ColorBlendMode.MIX, colorBlendAmount: 0.7, silhouetteSize: 0 } : undefined,
       point: models ? undefined : { pixelSize: N > 300 ? 6 : 9, outlineColor: C.Color.WHITE, outlineWidth: 1 },
       label: N <= LABEL_LIMIT ? label(uid) : undefined,
       viewFrom: from("drone"),
@@ -173,7 +176,7 @@ export class GlobeView {
       id: `manned:${j}`, name: uid, show: false,
       position: new C.ConstantPositionProperty(C.Cartesian3.fromDegrees(...sim.origin, 0)),
       orientation: new C.ConstantProperty(C.Quaternion.IDENTITY),
-      model: { uri: this.aircraftUri, minimumPixelSize: 56, maximumScale: 20000, color: amber, colorBlendMode: C.ColorBlendMode.MIX, colorBlendAmount: 0.85, silhouetteSize: 0 },
+      model: { uri: this.aircraftUri, minimumPixelSize: 56, maximumScale: 1500, color: amber, colorBlendMode: C.ColorBlendMode.MIX, colorBlendAmount: 0.85, silhouetteSize: 0 },
       label: label(uid),
       viewFrom: from("manned"),
     }));
@@ -190,6 +193,7 @@ export class GlobeView {
     this.trailLen = Math.max(2, Math.floor(TRAIL_POINT_BUDGET[this.software ? "software" : "gpu"] / Math.max(1, N)));
     this.ecef = new Float64Array(0);
     this.marked = null;
+    this.markedEnt = null;
     // Camera: from the south, above, looking down at the whole area.
     const corners = [[b.west, b.south, 0], [b.east, b.south, 0], [b.west, b.north, 0], [b.east, b.north, top]];
     const sphere = C.BoundingSphere.fromPoints(corners.map((p) => C.Cartesian3.fromDegrees(...p)));
@@ -335,25 +339,32 @@ export class GlobeView {
     this.markedEnt = want;
   }
 
-  // Follow: the camera tracks the followed entity, looking at it from an
-  // offset in its east-north-up frame.  It first closes in to the entity's
-  // viewFrom, then keeps whatever offset the user orbits or zooms to.  Done
-  // here, at each render, rather than by Cesium's trackedEntity, which
-  // moves the camera every animation frame and so renders continuously.
+  // Follow: the camera closes in on the followed entity (to its viewFrom,
+  // metres east, north, up of it, looking at it), then moves with it at
+  // each render, keeping whatever offset the user orbits or zooms to.  Not
+  // Cesium's trackedEntity, nor a look-at transform: both move the camera
+  // at every animation frame, so the globe would render continuously.
   _follow() {
     const C = this.C, cam = this.viewer.camera;
     const ent = this._entity(this.app.follow);
     if (!ent) {
-      if (this.trackedEnt) cam.lookAtTransform(C.Matrix4.IDENTITY);
       this.trackedEnt = null;
       return;
     }
     const at = ent.position.getValue(this.viewer.clock.currentTime);
     if (!at) return;
-    // With a look-at transform set, camera.position is the offset from the target.
-    const offset = ent === this.trackedEnt ? C.Cartesian3.clone(cam.position) : ent.viewFrom.getValue(this.viewer.clock.currentTime);
-    cam.lookAt(at, offset);
+    if (ent !== this.trackedEnt) {
+      cam.lookAt(at, ent.viewFrom.getValue(this.viewer.clock.currentTime));
+      cam.lookAtTransform(C.Matrix4.IDENTITY); // stays put, free again
+    } else {
+      const moved = C.Cartesian3.subtract(at, this.trackedAt, new C.Cartesian3());
+      cam.setView({
+        destination: C.Cartesian3.add(cam.positionWC, moved, new C.Cartesian3()),
+        orientation: { direction: C.Cartesian3.clone(cam.directionWC), up: C.Cartesian3.clone(cam.upWC) },
+      });
+    }
     this.trackedEnt = ent;
+    this.trackedAt = C.Cartesian3.clone(at);
   }
 
   _pick(pos, dbl) {
