@@ -171,6 +171,14 @@ def test_globe_draws_each_zone_over_its_altitude_band(
     assert len(drawn) == len(bands)
     for (lo, hi), (want_lo, want_hi) in zip(drawn, bands, strict=True):
         assert math.isclose(lo, want_lo, abs_tol=0.01) and math.isclose(hi, want_hi, abs_tol=0.01)
+    # OpenStreetMap is a layer over the offline imagery, on request only (offline
+    # here: its tiles just fail to load).
+    layers = "window.aatcViz.views.find(v => v.kind === 'globe').viewer.imageryLayers.length"
+    assert page.js(f"return {layers}") == 1
+    page.d.find_element("id", "tiles").click()
+    assert page.js(f"return {layers}") == 2
+    page.d.find_element("id", "tiles").click()
+    assert page.js(f"return {layers}") == 1
     # The view box moves the globe in and out; the address follows it.
     page.choose("view-mode", "2d")
     assert "view=2d" in page.d.current_url
