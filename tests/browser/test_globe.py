@@ -158,6 +158,7 @@ def test_globe_draws_each_zone_over_its_altitude_band(
     page: Page, suite_dir: Path, suite_log: dict
 ) -> None:
     k = _sim_index(suite_log, "London: 200 deliveries")
+    page.d.get_log("browser")  # drop what earlier tests left
     page.open(f"?view=globe&log={page.log_id(suite_dir / 'events.json')}&sim={k}")
     _globe(page)
     drawn = page.wait(
@@ -171,6 +172,12 @@ def test_globe_draws_each_zone_over_its_altitude_band(
     assert len(drawn) == len(bands)
     for (lo, hi), (want_lo, want_hi) in zip(drawn, bands, strict=True):
         assert math.isclose(lo, want_lo, abs_tol=0.01) and math.isclose(hi, want_hi, abs_tol=0.01)
+    # 200 drones are drawn as points (above the model limit): no error either.
+    page.wait(
+        "window.aatcViz.views.find(v => v.kind === 'globe').viewer.scene.frameState.frameNumber > 2"
+    )
+    assert page.js("return window.aatcViz.globeSnapshot().errors") == []
+    assert not _severe(page)
     # OpenStreetMap is a layer over the offline imagery, on request only (offline
     # here: its tiles just fail to load).
     layers = "window.aatcViz.views.find(v => v.kind === 'globe').viewer.imageryLayers.length"
