@@ -40,6 +40,7 @@ def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo):  # type
 #   with nothing beside them, so a miss means the code missed and not that a neighbour
 #   took the CPU.
 GROUPS: dict[str, str] = {
+    "tests/browser/test_globe.py": "browser",
     "tests/browser/test_playback.py": "browser",
     "tests/browser/test_viz_bench.py": "browser",
     "tests/cluster/test_cluster.py": "cluster",
@@ -77,6 +78,7 @@ SERIAL: tuple[str, ...] = (
 LONGEST_FIRST: tuple[str, ...] = (
     "tests/cluster/test_cluster.py",
     "tests/browser/test_playback.py",
+    "tests/browser/test_globe.py",
     "tests/integration/test_zenoh_service.py::test_the_suite_flies_safely_in_process_and_the_same_over_zenoh[london_real_airspace]",
     "tests/compose/test_compose.py",
     "tests/compose/test_compose_tools.py",
