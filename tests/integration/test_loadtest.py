@@ -1,8 +1,10 @@
 """Smoke test of the real-time load test: 500 drones for 20 s against a dev node.
 
 Bounded (about 40 s with registration); asserts that every report got its
-command and no two drones lost separation.  Speed is not asserted: the
-machine may be shared.
+command and no two drones lost separation; and 200 drones for 16 s with a live
+zone added 6 s in (as the operator, ``--zone-at``): every drone it concerned is
+steered round it or held, and none but those too near to be told flies in.
+Speed is not asserted: the machine may be shared.
 """
 
 from __future__ import annotations
@@ -37,6 +39,24 @@ def test_500_drones_for_20_s_miss_no_command(tmp_path: Path) -> None:
     per = result["per_second"]
     assert len(per) >= 19 and sum(r["sent"] for r in per) == s["telemetry_sent"]
     assert (out / "loadtest.png").stat().st_size > 10_000
+
+
+def test_a_live_zone_added_mid_flight_is_flown_round(tmp_path: Path) -> None:
+    out = tmp_path / "zone"
+    proc = subprocess.run(
+        [sys.executable, "-m", "loadtest", "-n", "200", "--duration", "16", "--seed", "3",
+         "--box-km", "4", "--zone-at", "6", "--zone-km", "1.2", "--out", str(out), "--quiet"],
+        cwd=ROOT, capture_output=True, text=True, timeout=240,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "live zone added" in proc.stdout
+    s = json.loads((out / "loadtest.json").read_text())["summary"]
+    zone = s["zone"]
+    assert zone["reply_error"] == "" and zone["reply_s"] > zone["sent_s"] >= 6.0
+    assert zone["affected"] > 0, zone
+    assert zone["commanded_round"] == zone["affected"], zone
+    assert zone["intrusions"] == 0, zone
+    assert s["missed"] == 0 and s["losses_of_separation"] == 0
 
 
 def test_aatc_loadtest_rejects_bad_options_clearly(tmp_path: Path) -> None:

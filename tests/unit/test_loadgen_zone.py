@@ -51,6 +51,16 @@ def test_intrusions_count_drones_that_were_outside_and_flew_in() -> None:
     probe.check(later, np.array([True, True, True]))  # counted once
     res = probe.result()
     assert res["intrusions"] == 1  # drone 2 was inside already: not an intrusion
+    assert res["intrusions_from_near"] == 0
+
+
+def test_an_intrusion_by_a_drone_too_near_to_be_answered_is_counted_apart() -> None:
+    probe = ZoneProbe(ZONE, near_m=20.0)
+    pos = np.array([[-110.0, 0.0, 60.0], [-500.0, 0.0, 60.0]])  # 10 m and 400 m out
+    probe.arm(0.0, pos, np.array([True, True]), np.array([[500.0, 0.0, 60.0]] * 2))
+    probe.check(np.array([[-95.0, 0.0, 60.0], [-95.0, 10.0, 60.0]]), np.array([True, True]))
+    res = probe.result()
+    assert (res["intrusions"], res["intrusions_from_near"]) == (1, 1)
 
 
 def test_a_drone_held_short_of_the_zone_counts_as_answered() -> None:

@@ -11,7 +11,10 @@ its drones fly in real time, and ``ZoneProbe`` judges what follows from the dron
   that holds the drone where it is (HOLD: a drone whose goal is in the zone has no way
   round it); the time from sending the zone to that command's arrival is the drone's
   answer time.
-* **Intrusions**: a drone outside the zone when it was sent that is later inside it.
+* **Intrusions**: a drone outside the zone when it was sent that is later inside it,
+  counted apart for drones that were within ``near_m`` of it then (20 m: two seconds at
+  full speed, about what the answer takes; one that close may be in before any command
+  can reach it) and for the others, which no answer excuses.
 
 Pure (numpy and shapely over local metres); the engine feeds it.
 """
@@ -32,8 +35,10 @@ _SAME_WP_M = 1.0
 class ZoneProbe:
     """One zone, in the load test's local frame; ``arm`` when it is sent."""
 
-    def __init__(self, polygon_m: shapely.Polygon) -> None:
+    def __init__(self, polygon_m: shapely.Polygon, near_m: float = 20.0) -> None:
         self.polygon = polygon_m
+        self.near_m = near_m
+        self._near = np.zeros(0, bool)
         shapely.prepare(self.polygon)
         self.sent_s: float | None = None
         self.reply_s: float | None = None
@@ -57,6 +62,8 @@ class ZoneProbe:
         n = len(pos_m)
         self.sent_s = t_s
         self._outside = ~shapely.contains_xy(self.polygon, pos_m[:, 0], pos_m[:, 1])
+        pts = shapely.points(pos_m[:, :2])
+        self._near = self._outside & (shapely.distance(self.polygon, pts) <= self.near_m)
         has_wp = np.isfinite(wp_m).all(axis=1)
         cand = np.flatnonzero(airborne & self._outside & has_wp)
         self._affected = np.zeros(n, bool)
@@ -121,5 +128,7 @@ class ZoneProbe:
             "answer_p50_ms": pct(50),
             "answer_p99_ms": pct(99),
             "answer_max_ms": round(float(got.max()) * 1000.0, 1) if len(got) else None,
-            "intrusions": int(self._intruded.sum()),
+            "intrusions": int((self._intruded & ~self._near).sum()),
+            "near_m": self.near_m,
+            "intrusions_from_near": int((self._intruded & self._near).sum()),
         }

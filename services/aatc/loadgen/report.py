@@ -72,7 +72,9 @@ def format_summary(result: dict[str, Any]) -> str:
                 f"round it within {zn['within_s']:g} s ({zn['commanded_round']} in all, "
                 f"{zn.get('of_them_held', 0)} of them held short of it; p50 "
                 f"{_v(zn['answer_p50_ms'], ' ms')}, p99 {_v(zn['answer_p99_ms'], ' ms')}, max "
-                f"{_v(zn['answer_max_ms'], ' ms')}); intrusions {zn['intrusions']}"
+                f"{_v(zn['answer_max_ms'], ' ms')}); intrusions {zn['intrusions']} (and "
+                f"{zn.get('intrusions_from_near', 0)} by drones within {zn.get('near_m', 0):g} m "
+                "of it when it was sent)"
                 + (f"; error: {zn['reply_error']}" if zn.get("reply_error") else ""),
             )
         )
