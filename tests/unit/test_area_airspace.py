@@ -16,7 +16,13 @@ from aatc.config import ConfigError
 from aatc.geo.geohash import cell_bounds
 from aatc.nodes.cluster import ClusterConfig
 from aatc.scenario.io import load_scenario
-from aatc.service.airspace import AirspaceError, DeploymentAirspace, area_airspace, zone_key
+from aatc.service.airspace import (
+    AirspaceError,
+    DeploymentAirspace,
+    area_airspace,
+    region_fence,
+    zone_key,
+)
 from aatc.service.area import Area
 from aatc.service.environment import GRID_MAX_SIDE_M, GRID_PADDING_M, Environment
 from aatc.service.types import Registration
@@ -148,12 +154,35 @@ def test_an_area_builds_its_environment_over_its_own_box_and_routes_round_its_zo
     assert [a.uid for a in area.take_route_asks()] == [far.uid]
 
 
+def test_the_fence_round_the_region_keeps_routes_inside_it(region: ClusterConfig) -> None:
+    """An area on the region's edge holds the fence there: a leg out of the region is
+    blocked, one inside it is not; an area off the edges holds none of it."""
+    asp = region.load_airspace()
+    assert asp is not None
+    fence = region_fence(region.table)
+    assert [z.name for z in fence] == [f"outside the served region ({side})"
+                                       for side in ("south", "north", "west", "east")]  # fmt: skip
+    corner = region.area_airspace("s1", asp)  # the south-west corner
+    assert sorted(z.name.split("(")[1][:-1] for z in corner.fence) == ["south", "west"]
+    scn = load_scenario(LONDON_OXFORD)
+    env = Environment.over_box(corner.scenario_for(scn), corner.frame, corner.bounds_m)
+    w, s, _e, _n = _cells_box(region, "s1")
+    inside = env.frame.to_local(np.array([w + 0.05, w + 0.15]), np.array([s + 0.01] * 2), 60.0)
+    out = env.frame.to_local(np.array([w + 0.05, w + 0.15]), np.array([s + 0.01, s - 0.004]), 60.0)
+    assert env.segments_clear(inside[:1], inside[1:]).all()
+    assert not env.segments_clear(out[:1], out[1:]).any()
+    assert region.area_airspace("n2", asp).fence and not [
+        z for z in region.area_airspace("n2", asp).fence if "south" in z.name
+    ]
+
+
 def test_a_scenario_zone_the_airspace_lacks_is_refused_by_name(region: ClusterConfig) -> None:
     asp = region.load_airspace()
     assert asp is not None
     share = region.area_airspace("s2", asp)
     scn = load_scenario(LONDON_OXFORD)
-    assert share.scenario_for(scn).no_fly_zones == share.zones  # its zones are the airspace's
+    # Its zones are the airspace's, and the fence round the region where the area meets it.
+    assert share.scenario_for(scn).no_fly_zones == (*share.zones, *share.fence)
     odd = _square(-0.9, 51.5, 0.01, "made up")
     doc = json.loads(LONDON_OXFORD.read_text())
     doc["noFlyZones"].append(odd)

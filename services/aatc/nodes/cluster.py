@@ -49,7 +49,13 @@ from aatc.geo.areas import AssignmentError, AssignmentTable
 from aatc.nodes.endpoints import names_of, parse_endpoints, router_name
 from aatc.progress import Progress
 from aatc.security.runtime import ClusterSecurity
-from aatc.service.airspace import AirspaceError, AreaAirspace, DeploymentAirspace, area_airspace
+from aatc.service.airspace import (
+    AirspaceError,
+    AreaAirspace,
+    DeploymentAirspace,
+    area_airspace,
+    region_fence,
+)
 from aatc.service.environment import GRID_MAX_SIDE_M, GRID_PADDING_M
 from aatc.wire import keys
 
@@ -299,6 +305,8 @@ class ClusterLauncher:
         cfg = self.config
         if cfg.store is None or cfg.airspace is None:
             return None
+        import shapely
+
         from aatc.planning.nfzset import NfzError, load_nfz_file
         from aatc.planning.patches import PatchParams
         from aatc.planning.precompute import precompute
@@ -308,6 +316,8 @@ class ClusterLauncher:
             zones = load_nfz_file(cfg.airspace)
         except NfzError as exc:
             raise ConfigError(f"{cfg.path}: {exc}") from None
+        # The fence round the region too: no replica route detours out of it.
+        zones += [shapely.Polygon(z.exterior) for z in region_fence(cfg.table)]
         return precompute(cfg.store, cfg.table.bbox, zones, PatchParams(), progress=progress)
 
     def _connect_args(self) -> list[str]:

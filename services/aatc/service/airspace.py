@@ -8,6 +8,10 @@ padding, where its routes may detour), and plans in a frame of its own, centred 
 area but in the region's UTM zone: every area's east and north are then the same
 directions, so a velocity or a heading means the same in all of them.
 
+Round the whole region the areas add a **fence** (``region_fence``): four zones just
+outside its cells, at every height, so that no route an area or a planner replica plans
+detours out of the served region, where no area would own the drone.
+
 The two members of a pair read the same file against the same assignment table, so they
 build the same state; a restarted member builds it again from the files.  A scenario
 posted to such a cluster brings its drones (and the manned traffic) but not its airspace:
@@ -18,6 +22,7 @@ Public names:
 
 * :class:`DeploymentAirspace`: the parsed airspace file, its zones and the box it covers;
 * :func:`area_airspace` -> :class:`AreaAirspace`: one area's share, frame and planning box;
+* :func:`region_fence`: the zones round the region that keep every route inside it;
 * :func:`zone_key`: a zone's identity (its rings and band), to match a scenario's zones;
 * :class:`AirspaceError`: what is wrong, naming the file, the zone or the area.
 
@@ -47,11 +52,16 @@ __all__ = [
     "AreaAirspace",
     "DeploymentAirspace",
     "area_airspace",
+    "region_fence",
     "zone_key",
 ]
 
 #: Decimal places of the lng/lat a zone's identity is taken at (about 1 cm).
 _KEY_DECIMALS = 7
+#: How far beyond the region's cells the fence round it reaches.
+FENCE_WIDTH_M = 5_000.0
+#: The name every fence zone's starts with (in logs and HOLD reasons).
+FENCE_NAME = "outside the served region"
 
 
 class AirspaceError(ValueError):
@@ -131,6 +141,8 @@ class AreaAirspace:
     zones: tuple[NoFlyZone, ...]
     #: How many zones the whole airspace has (for the logs: the share is a part of it).
     total_zones: int
+    #: The parts of the region's fence that meet the planning box (``region_fence``).
+    fence: tuple[NoFlyZone, ...] = ()
     #: Every zone's identity (``zone_key``), to check a posted scenario's zones against;
     #: the zones themselves are not kept beyond the share.
     known: frozenset[str] = field(default=frozenset(), repr=False, compare=False)
@@ -150,7 +162,7 @@ class AreaAirspace:
                 f"airspace {self.source}: {shown}; the cluster plans by its own airspace "
                 "(add a temporary zone with aatc airspace add)"
             )
-        return replace(scenario, no_fly_zones=self.zones)
+        return replace(scenario, no_fly_zones=(*self.zones, *self.fence))
 
 
 def area_airspace(
@@ -191,8 +203,33 @@ def area_airspace(
         for z in _near(airspace.zones, box, margin_m)
         if plan_box.intersects(nfz_to_local(frame, z))
     )
+    fence = tuple(z for z in region_fence(table) if plan_box.intersects(nfz_to_local(frame, z)))
     return AreaAirspace(
-        area, airspace.source, frame, box, bounds, zones, len(airspace.zones), airspace.keys
+        area, airspace.source, frame, box, bounds, zones, len(airspace.zones), fence,
+        airspace.keys,
+    )  # fmt: skip
+
+
+def region_fence(table: AssignmentTable, width_m: float = FENCE_WIDTH_M) -> tuple[NoFlyZone, ...]:
+    """Four zones (south, north, west, east) just outside the box of the region's cells,
+    ``width_m`` deep, at every height: what no route may cross.  (The cells of a region
+    fill a lng/lat box: every cell of the bbox's precision that meets it.)"""
+    b = np.array([cell_bounds(c) for c in table.cells])
+    w, s, e, n = b[:, 0].min(), b[:, 1].min(), b[:, 2].max(), b[:, 3].max()
+    dlat = width_m / 111_000.0
+    dlng = dlat / max(math.cos(math.radians(max(abs(s), abs(n)))), 0.05)
+    strips = {
+        "south": (w - dlng, s - dlat, e + dlng, s),
+        "north": (w - dlng, n, e + dlng, n + dlat),
+        "west": (w - dlng, s, w, n),
+        "east": (e, s, e + dlng, n),
+    }
+    return tuple(
+        NoFlyZone(
+            ((x0, y0), (x1, y0), (x1, y1), (x0, y1), (x0, y0)),
+            properties={"name": f"{FENCE_NAME} ({side})"},
+        )
+        for side, (x0, y0, x1, y1) in strips.items()
     )
 
 
