@@ -5,7 +5,8 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: run test test-fast lint format bench clean images compose-certs compose-up compose-fly compose-viz compose-down
+.PHONY: run test test-fast lint format bench clean images compose-certs compose-up compose-fly compose-viz compose-down \
+	compose-region-up compose-region-fly
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -81,3 +82,16 @@ compose-viz: $(STAMP)
 
 compose-down:
 	$(COMPOSE) --profile bench down -v --remove-orphans
+
+# The same containers as a region cluster (deploy/compose.region.yml laid over the main
+# file): long journeys, every route that leaves an area from the planner replicas, the
+# store made from the region's airspace on the first start.  `make compose-down` ends it.
+COMPOSE_REGION_FILES := docker-compose.yml:deploy/compose.region.yml
+
+compose-region-up: images compose-certs
+	COMPOSE_FILE=$(COMPOSE_REGION_FILES) AATC_CERTS_DIR=$(abspath $(COMPOSE_CERTS)) $(COMPOSE) up -d
+	COMPOSE_FILE=$(COMPOSE_REGION_FILES) COMPOSE="$(COMPOSE)" deploy/compose-wait.sh 300
+	COMPOSE_FILE=$(COMPOSE_REGION_FILES) $(COMPOSE) logs --no-color precompute | tail -2
+
+compose-region-fly: $(STAMP)
+	$(BIN)/aatc run scenarios/region/thames_valley.json $(COMPOSE_CONNECT) --out out/compose-region

@@ -223,3 +223,33 @@ def test_an_area_too_large_for_one_grid_is_refused(region: ClusterConfig) -> Non
         area_airspace(
             DeploymentAirspace.parse(_collection(), "x"), local.table, "a1", 1400.0, 30_000.0
         )
+
+
+def test_the_compose_region_fits_the_compose_file_s_areas_one_grid_each() -> None:
+    """``deploy/compose.region.yml`` mounts ``deploy/cluster.compose-region.json5`` into
+    the containers of ``docker-compose.yml``: its areas are the file's area pairs, each
+    planning box fits one grid, and the Thames Valley scenario's zones are the airspace's."""
+    import yaml
+
+    cfg = ClusterConfig.load(ROOT / "deploy" / "cluster.compose-region.json5")
+    compose = yaml.safe_load((ROOT / "docker-compose.yml").read_text())
+    override = yaml.safe_load((ROOT / "deploy" / "compose.region.yml").read_text())
+    pairs = {name[:-2] for name in compose["services"] if name.endswith(("-a", "-b"))}
+    assert set(cfg.table.areas) == pairs
+    # Every long-running service of the main file gets the region's config.
+    long_running = {
+        n for n, s in compose["services"].items()
+        if s.get("restart", "unless-stopped") != "no" and "profiles" not in s
+    }  # fmt: skip
+    assert long_running <= set(override["services"])
+    asp = cfg.load_airspace()
+    assert asp is not None
+    shares = {a: cfg.area_airspace(a, asp) for a in cfg.table.areas}
+    for share in shares.values():
+        x0, y0, x1, y1 = share.bounds_m
+        assert max(x1 - x0, y1 - y0) <= GRID_MAX_SIDE_M
+    assert {"WHITE WALTHAM", "WYCOMBE"} <= {z.name for z in shares["a1"].zones}
+    assert "DENHAM" in {z.name for z in shares["a2"].zones}
+    scn = load_scenario(ROOT / "scenarios" / "region" / "thames_valley.json")
+    for share in shares.values():
+        share.scenario_for(scn)  # raises on a zone the airspace does not hold

@@ -121,6 +121,9 @@ SECTIONS: dict[str, dict[str, Command | Group]] = {
             {
                 "up": Command("cluster", "add_up", "start every node of the cluster config"),
                 "down": Command("cluster", "add_down", "stop the nodes cluster up started"),
+                "store": Command(
+                    "cluster", "add_store", "precompute a region cluster's patch store"
+                ),
                 "status": Command(
                     "cluster", "add_status", "the nodes cluster up started, alive or not"
                 ),

@@ -27,6 +27,7 @@ __all__ = [
     "add_probe",
     "add_router",
     "add_status",
+    "add_store",
     "add_up",
 ]
 
@@ -54,6 +55,34 @@ def add_down(c: argparse.ArgumentParser) -> None:
 
 def add_status(c: argparse.ArgumentParser) -> None:
     _add_launcher_arguments(c, "status")
+
+
+def add_store(c: argparse.ArgumentParser) -> None:
+    c.add_argument(
+        "--config", help=f"cluster config (json5; default {LOCAL_CLUSTER} of a checkout)"
+    )
+    c.add_argument("--workers", type=int, default=1, help="precompute processes (default 1)")
+    c.add_argument("--quiet", action="store_true", help="no progress bar")
+    c.set_defaults(func=_cmd_store)
+
+
+def _cmd_store(args: argparse.Namespace) -> int:
+    """The planners' store of a region cluster, made from its airspace (what ``cluster up``
+    does first; compose's one-shot ``precompute`` service runs it)."""
+    from aatc.nodes.cluster import ClusterConfig, prepare_store
+
+    if args.workers < 1:
+        raise UserError(f"--workers must be at least 1, not {args.workers}")
+    config = str(checkout_path(args.config, LOCAL_CLUSTER, "--config"))
+    with map_errors():
+        cfg = ClusterConfig.load(config)
+        pre = prepare_store(cfg, None if args.quiet else sys.stderr, workers=args.workers)
+    print(
+        f"aatc cluster: patch store {cfg.store}: {pre.computed} patches computed, "
+        f"{pre.skipped} already stored ({pre.seconds:.1f} s)",
+        flush=True,
+    )
+    return 0
 
 
 def add_router(r: argparse.ArgumentParser) -> None:

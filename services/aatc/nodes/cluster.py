@@ -68,6 +68,7 @@ __all__ = [
     "ClusterLauncher",
     "fetch_table",
     "member_extra",
+    "prepare_store",
 ]
 
 DEFAULT_CONFIG = "deploy/cluster.local.json5"
@@ -255,6 +256,40 @@ class Proc:
     pid: int = 0
 
 
+def prepare_store(
+    cfg: ClusterConfig, progress: TextIO | None = sys.stderr, workers: int = 1
+) -> PrecomputeResult:
+    """Precompute the planners' store (``cfg.store``) from the region's airspace plus the
+    fence round the region, over the region: the first run computes every patch
+    (progress on ``progress``), a later one only what changed (the store keeps finished
+    patches).  ``aatc cluster up`` and compose's one-shot ``precompute`` service
+    (``aatc cluster store``) both call it."""
+    if cfg.store is None or cfg.airspace is None:
+        missing = " and ".join(
+            k for k, v in (("airspace", cfg.airspace), ("store", cfg.store)) if v is None
+        )
+        raise ConfigError(
+            f"{cfg.path}: names no {missing}: a store is made from the region's airspace "
+            "(or by aatc precompute --nfz FILE --bbox ... --store DIR)"
+        )
+    import shapely
+
+    from aatc.planning.nfzset import NfzError, load_nfz_file
+    from aatc.planning.patches import PatchParams
+    from aatc.planning.precompute import precompute
+
+    cfg.load_airspace()  # a bad file, or one that misses the region: its own error
+    try:
+        zones = load_nfz_file(cfg.airspace)
+    except NfzError as exc:
+        raise ConfigError(f"{cfg.path}: {exc}") from None
+    # The fence round the region too: no replica route detours out of it.
+    zones += [shapely.Polygon(z.exterior) for z in region_fence(cfg.table)]
+    return precompute(
+        cfg.store, cfg.table.bbox, zones, PatchParams(), workers=workers, progress=progress
+    )
+
+
 class ClusterLauncher:
     """Start, stop and inspect a local cluster: each node its own process."""
 
@@ -299,26 +334,12 @@ class ClusterLauncher:
         return procs
 
     def prepare_store(self, progress: TextIO | None = sys.stderr) -> PrecomputeResult | None:
-        """Precompute the planners' store from the region's airspace over the region, if
-        the config names both: the first start computes every patch (progress on
-        ``progress``), a later one only what changed (the store keeps finished patches)."""
+        """The planners' store from the region's airspace (``prepare_store``), if the
+        config names both an airspace and a store; None otherwise."""
         cfg = self.config
         if cfg.store is None or cfg.airspace is None:
             return None
-        import shapely
-
-        from aatc.planning.nfzset import NfzError, load_nfz_file
-        from aatc.planning.patches import PatchParams
-        from aatc.planning.precompute import precompute
-
-        cfg.load_airspace()  # a bad file, or one that misses the region: its own error
-        try:
-            zones = load_nfz_file(cfg.airspace)
-        except NfzError as exc:
-            raise ConfigError(f"{cfg.path}: {exc}") from None
-        # The fence round the region too: no replica route detours out of it.
-        zones += [shapely.Polygon(z.exterior) for z in region_fence(cfg.table)]
-        return precompute(cfg.store, cfg.table.bbox, zones, PatchParams(), progress=progress)
+        return prepare_store(cfg, progress)
 
     def _connect_args(self) -> list[str]:
         out = []
