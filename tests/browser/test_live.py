@@ -12,6 +12,8 @@ from __future__ import annotations
 import contextlib
 import json
 import math
+import subprocess
+import sys
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -67,7 +69,7 @@ def _me(page: Page) -> str:
 
 
 def test_two_browsers_watch_one_hijack_steer_release_and_nobody_is_hurt(
-    driver: Any, second_driver: Any, live_server: LiveServer
+    driver: Any, second_driver: Any, live_server: LiveServer, tmp_path: Path
 ) -> None:
     from selenium.webdriver.common.action_chains import ActionChains
     from selenium.webdriver.common.keys import Keys
@@ -207,5 +209,40 @@ def test_two_browsers_watch_one_hijack_steer_release_and_nobody_is_hurt(
         assert shown == "hijacked"
         cmd = p.js(f"return window.aatcViz.sim.lastCommand({i}, {f})")
         assert cmd["kind"] == "velocity" and cmd["frame"] == f
+    finally:
+        viz.close()
+
+    # The saved session replays: `aatc run` flies it (over its own dev node, as the live
+    # run was), d1 takes the hijack's path again, as moves, and the replay opens in the
+    # visualiser (the picture in docs/visualiser.md).
+    replay_dir = tmp_path / "replay"
+    run = subprocess.run(
+        [sys.executable, "-m", "aatc.cli", "run", saved, "--out", str(replay_dir), "--quiet"],
+        cwd=ROOT, capture_output=True, text=True, timeout=300, check=False,
+    )  # fmt: skip
+    assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
+    replay = json.loads((replay_dir / "events.json").read_text())["scenarios"][0]
+    live = json.loads(log_path.read_text())["scenarios"][0]
+    end = next(e for e in events if e["type"] == "hijack_end" and e["uid"] == UID)
+    live_at = {fr["t"]: fr["drones"][i] for fr in live["frames"]}
+    origin = live["frames"][0]["drones"][i]
+    gaps = [
+        math.dist(_local(fr["drones"][i], origin), _local(live_at[fr["t"]], origin))
+        for fr in replay["frames"]
+        if start["t"] <= fr["t"] <= end["t"] and fr["t"] in live_at
+    ]
+    assert len(gaps) >= 5 and max(gaps) < 1.0, gaps
+    moved = [e["type"] for e in replay["events"] if e["uid"] == UID]
+    assert "move_start" in moved and "hijack_start" not in moved, moved
+    viz = VizServer([replay_dir], "127.0.0.1", 0)
+    viz.start()
+    try:
+        p = Page(a.d, viz).open()
+        p.wait("window.aatcViz.sims.length === 1 && window.aatcViz.sim.T > 10")
+        p.js("window.aatcViz.pause(); window.aatcViz.jump(window.aatcViz.sim.T - 1)")
+        p.js(f"window.aatcViz.select({{kind: 'drone', index: {i}}})")
+        p.screenshot("live-session-replayed", docs=True)
+        errors = [e["message"] for e in a.d.get_log("browser") if e["level"] == "SEVERE"]
+        assert not errors, errors
     finally:
         viz.close()
