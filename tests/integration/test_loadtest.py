@@ -35,6 +35,10 @@ def test_500_drones_for_20_s_miss_no_command(tmp_path: Path) -> None:
     assert s["unmatched_commands"] == 0 and not s["client_drops"]
     assert s["losses_of_separation"] == 0
     assert {"loadgen", "devnode"} <= set(s["processes"])
+    # The service's cost is the dev node's CPU alone, per report sent.
+    cost = s["cluster_cpu_us_per_drone_s"]
+    assert cost is not None and cost > 0
+    assert "service CPU per drone-second" in proc.stdout
     assert s["memory"]["drones_tracked"] == 500
     per = result["per_second"]
     assert len(per) >= 19 and sum(r["sent"] for r in per) == s["telemetry_sent"]
@@ -76,6 +80,18 @@ def test_aatc_loadtest_rejects_bad_options_clearly(tmp_path: Path) -> None:
         cwd=tmp_path, capture_output=True, text=True, timeout=60,
     )  # fmt: skip
     assert proc.returncode == 2 and "--ramp-step-s" in proc.stderr, proc.stderr
+    # A cluster to watch is found by its state file, named in the error when it is absent.
+    proc = subprocess.run(
+        [sys.executable, "-m", "aatc.cli", "loadtest", "--watch-cluster", "nowhere"],
+        cwd=tmp_path, capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert proc.returncode == 2 and "--connect" in proc.stderr, proc.stderr
+    proc = subprocess.run(
+        [sys.executable, "-m", "aatc.cli", "loadtest", "--connect", "tcp/127.0.0.1:9",
+         "--watch-cluster", "nowhere"],
+        cwd=tmp_path, capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert proc.returncode == 2 and "nowhere/cluster.json" in proc.stderr, proc.stderr
 
 
 def test_the_message_path_benchmark_runs_every_message_through() -> None:

@@ -77,6 +77,12 @@ def _add_arguments(p: argparse.ArgumentParser) -> None:
         help="another process to measure in /proc (e.g. a router of the cluster)",
     )
     p.add_argument(
+        "--watch-cluster",
+        metavar="LOGS",
+        help="watch every process of the cluster started with `aatc cluster up --logs LOGS` "
+        "(its CPU is summed into the summary's cluster_cpu_us_per_drone_s)",
+    )
+    p.add_argument(
         "--rt-batch-s",
         type=float,
         default=None,
@@ -147,6 +153,15 @@ def _cmd(args: argparse.Namespace) -> int:
         if not name or not pid.isdigit():
             raise UserError(f"--watch {item!r}: expected NAME=PID")
         watch[name] = int(pid)
+    if args.watch_cluster:
+        from aatc.loadgen.cpu import ClusterStateError, cluster_processes
+
+        if not args.connect:
+            raise UserError("--watch-cluster needs --connect (the cluster's routers)")
+        try:
+            watch.update(cluster_processes(args.watch_cluster))
+        except ClusterStateError as exc:
+            raise UserError(f"--watch-cluster: {exc}") from None
     with map_errors():
         if args.missions:
             source = ScenarioMissions(args.missions)

@@ -32,6 +32,7 @@ from aatc.client.fleet import Fleet
 from aatc.config import free_port
 from aatc.constants import TICK_S
 from aatc.geo import LocalFrame
+from aatc.loadgen.cpu import service_cpu_us_per_drone_s
 from aatc.loadgen.flood import Flooder
 from aatc.loadgen.geofence import ZoneProbe
 from aatc.loadgen.ledger import Ledger, percentiles_ms
@@ -42,7 +43,7 @@ from aatc.loadgen.sim import DroneSim, SeparationMonitor
 from aatc.nodes.service import RT_BATCH_S
 from aatc.service.types import CommandKind
 
-__all__ = ["LoadConfig", "LoadError", "run_load"]
+__all__ = ["LoadConfig", "LoadError", "ramp_sustained", "run_load"]
 
 #: A registered drone takes off only when no airborne drone is this close (m).
 TAKEOFF_CLEAR_M = 30.0
@@ -776,9 +777,23 @@ def _result(
         "service_drops": final.get("service_drops"),
         "service_drones": final.get("service_drones"),
         "processes": procs,
+        # Every watched service process's CPU (the dev node, or the whole cluster with
+        # --watch-cluster) per report sent: the one figure that compares deployments.
+        "cluster_cpu_us_per_drone_s": service_cpu_us_per_drone_s(per_second),
         **extra,
     }
+    if cfg.ramp:
+        for step in summary.get("ramp_steps") or []:
+            step["cpu_us_per_drone_s"] = service_cpu_us_per_drone_s(
+                per_second, step["from_s"], step["to_s"]
+            )
+        summary["ramp_sustained"] = ramp_sustained(summary.get("ramp_steps") or [])
     return {"config": _config_doc(cfg), "summary": summary, "per_second": per_second}
+
+
+def ramp_sustained(steps: list[dict[str, Any]]) -> int:
+    """The most drones a ramp's passing steps held (0: not even the first step)."""
+    return max((int(st["drones"]) for st in steps if st["ok"]), default=0)
 
 
 def _config_doc(cfg: LoadConfig) -> dict[str, Any]:

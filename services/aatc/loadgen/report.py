@@ -6,6 +6,8 @@ import json
 from pathlib import Path
 from typing import Any
 
+from aatc.loadgen.cpu import GENERATOR_PROCS
+
 __all__ = ["format_summary", "write_json", "write_plot"]
 
 
@@ -86,6 +88,16 @@ def format_summary(result: dict[str, Any]) -> str:
                 f"(of one core); RSS max {p['rss_mb_max']:.0f} MB",
             )
         )
+    if s.get("cluster_cpu_us_per_drone_s") is not None:
+        names = [n for n in s["processes"] if n not in GENERATOR_PROCS]
+        rows.append(
+            (
+                "service CPU per drone-second",
+                f"{s['cluster_cpu_us_per_drone_s']:.1f} us (median over the seconds; "
+                f"{len(names)} process{'es' if len(names) != 1 else ''}: "
+                f"{', '.join(names[:4])}{', ...' if len(names) > 4 else ''})",
+            )
+        )
     mem = s.get("memory")
     if mem:
         rows.append(
@@ -99,11 +111,14 @@ def format_summary(result: dict[str, Any]) -> str:
         v = s["ramp_verdict"]
         ok = [st for st in s["ramp_steps"] if st["ok"]]
         best = max(ok, key=lambda st: st["drones"], default=None)
+        cost = best.get("cpu_us_per_drone_s") if best is not None else None
         rows.append(
             (
                 "ramp",
                 (
-                    f"sustained {best['drones']:,} drones ({best['flying']:,} flying); "
+                    f"sustained {best['drones']:,} drones ({best['flying']:,} flying"
+                    + (f"; service {cost:.0f} us CPU per drone-second" if cost else "")
+                    + "); "
                     if best is not None
                     else "sustained no step; "
                 )
