@@ -237,3 +237,25 @@ def test_a_zone_in_lnglat_is_checked_without_an_area_and_gives_its_bounds() -> N
         with pytest.raises(ZoneError, match="zone 'bad'") as same:
             _area().add_zone("bad", **kwargs)
         assert words in str(same.value)
+
+
+@pytest.mark.parametrize("planner", [None, "theta"])
+def test_a_zone_added_grows_the_grid_and_a_removed_one_rebuilds_it(planner) -> None:
+    """An add updates the grid round the zone (the same raster as one built with it); a
+    change or a removal builds it anew: either way the area plans as if built so."""
+    area = _area(planner)
+    area.add_zone("z1", RING)
+    assert area.env.grid.grown_rc is not None  # grown round z1, not rebuilt
+    second = [(x, y + 400) for x, y in BOX]
+    area.add_zone("z2", [(wp(x, y)["lng"], wp(x, y)["lat"]) for x, y in second])
+    grown = area.env.grid
+    assert grown.grown_rc is not None and len(grown.nfz_polygons) == 2
+    rebuilt = area._base_env.with_zones(
+        [z.polygon_m for z in area.zones.values()], [z.band for z in area.zones.values()]
+    ).grid
+    assert np.array_equal(grown.blocked, rebuilt.blocked)
+    assert np.array_equal(grown.danger, rebuilt.danger)
+    area.add_zone("z1", [(lng, lat) for lng, lat in RING[::-1]])  # z1 changed: built anew
+    assert area.env.grid.grown_rc is None
+    area.remove_zone("z2")
+    assert area.env.grid.grown_rc is None and len(area.env.grid.nfz_polygons) == 1

@@ -258,3 +258,62 @@ def test_grid_errors() -> None:
     assert issubclass(GridError, ValueError)
     # The reference 40 km area at the reference cell size fits, with the padding allowance.
     assert CELL_SIZE_M == 10.0
+
+
+def _blobs(rng: np.random.Generator, n: int, side_m: float) -> list[shapely.Polygon]:
+    return [
+        shapely.Point(rng.uniform(0.1, 0.9) * side_m, rng.uniform(0.1, 0.9) * side_m).buffer(
+            rng.uniform(60.0, 400.0), quad_segs=3
+        )
+        for _ in range(n)
+    ]
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_zones_added_to_a_grid_give_the_grid_built_with_them(seed: int) -> None:
+    """A live zone updates the grid round itself only: the same blocked cells, danger band
+    and (within the exact window) distances as a grid built over every zone at once."""
+    from aatc.planning.grid import EXACT_DISTANCE_CELLS, add_zones
+
+    rng = np.random.default_rng(seed)
+    side = 6000.0  # 600 x 600 cells: wider than the exact window, so a window is used
+    base, live = _blobs(rng, 4, side), _blobs(rng, 2, side)
+    bands = [(None, None)] * 4 + [(0.0, 120.0), (None, None)]
+    whole = build_grid(base + live, (0, 0, side, side), CS, 30.0, bands_m=bands)
+    grown = add_zones(
+        build_grid(base, (0, 0, side, side), CS, 30.0, bands_m=bands[:4]), live, bands[4:]
+    )
+    assert np.array_equal(grown.blocked, whole.blocked)
+    assert np.array_equal(grown.danger, whole.danger)
+    assert grown.nfz_bands_m == whole.nfz_bands_m and len(grown.nfz_polygons) == 6
+    near = whole.distance_m <= EXACT_DISTANCE_CELLS * CS
+    assert np.allclose(grown.distance_m[near], whole.distance_m[near])
+    assert (grown.distance_m[~near] > EXACT_DISTANCE_CELLS * CS).all()
+    # Onto a grid with no zone at all, and a zone that changes nothing on the raster.
+    empty = build_grid([], (0, 0, side, side), CS, 30.0)
+    one = add_zones(empty, live[:1])
+    assert np.array_equal(one.blocked, build_grid(live[:1], (0, 0, side, side), CS, 30.0).blocked)
+    outside = add_zones(whole, [shapely.box(-900, -900, -500, -500)])
+    assert np.array_equal(outside.blocked, whole.blocked) and len(outside.nfz_polygons) == 7
+
+
+@pytest.mark.parametrize("algorithm", ["exact", "lazy-theta"])
+def test_a_planner_over_the_grown_grid_plans_as_a_new_one(algorithm: str) -> None:
+    from aatc.planning import RoutePlanner
+    from aatc.planning.grid import add_zones
+
+    rng = np.random.default_rng(7)
+    side = 6000.0
+    base, live = _blobs(rng, 4, side), _blobs(rng, 2, side)
+    before = RoutePlanner(build_grid(base, (0, 0, side, side), CS, 30.0), algorithm)
+    grown = add_zones(before.grid, live)
+    after = before.with_grid(grown)
+    fresh = RoutePlanner(build_grid(base + live, (0, 0, side, side), CS, 30.0), algorithm)
+    if algorithm != "exact":  # the any-angle searches' clearance, updated round the zones
+        assert np.array_equal(after._clearance, fresh._clearance)
+    for _ in range(5):
+        a, b = rng.uniform(200, side - 200, 2), rng.uniform(200, side - 200, 2)
+        ra, rf = after.plan(a, b), fresh.plan(a, b)
+        assert ra.status == rf.status
+        if len(rf.path_xy):
+            assert np.allclose(ra.path_xy, rf.path_xy)

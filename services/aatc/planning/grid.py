@@ -12,7 +12,9 @@ lower-left corner) and ``s`` the cell size: row index grows northwards.
   sqrt(2) * cell_size_m`` of a blocked cell centre; searches never route
   through it.
 * ``distance_m``: Euclidean distance from each cell centre to the nearest
-  blocked cell centre (0 in blocked cells, ``inf`` everywhere if there is no NFZ).
+  blocked cell centre (0 in blocked cells, ``inf`` everywhere if there is no NFZ);
+  on a grid that ``add_zones`` grew, exact up to ``EXACT_DISTANCE_CELLS`` cells and
+  beyond that only "farther than that".
 
 The extra cell diagonal makes the margin a guarantee for the continuous
 route, not only for cell centres: every point of a traversable cell is within
@@ -38,7 +40,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property
 
 import numpy as np
@@ -49,12 +51,24 @@ from scipy import ndimage
 from aatc.constants import CELL_SIZE_M, MAX_AREA_SIDE_M
 from aatc.planning.search import _bool_c, _walk_segments
 
-__all__ = ["MAX_CELLS", "PADDING_ALLOWANCE_M", "Grid", "GridError", "build_grid"]
+__all__ = [
+    "EXACT_DISTANCE_CELLS",
+    "MAX_CELLS",
+    "PADDING_ALLOWANCE_M",
+    "Grid",
+    "GridError",
+    "add_zones",
+    "build_grid",
+]
 
 #: Bounds may exceed the fixed 40 km area by this much per side (padding around a patch).
 PADDING_ALLOWANCE_M = 2_000.0
 #: Largest grid accepted: bounds memory (a search keeps ~14 bytes per cell plus its heap).
 MAX_CELLS = 20_000_000
+#: ``add_zones`` redoes the distance field this many cells round a new zone: there (and
+#: wherever the distance is at most this) it is exact; farther, only "farther than this".
+#: The line-of-sight clearance map is capped at 255 cells, so its update fits one too.
+EXACT_DISTANCE_CELLS = 256
 
 
 class GridError(ValueError):
@@ -85,6 +99,10 @@ class Grid:
     #: floor to sky.  The raster holds every zone (any altitude); ``RoutePlanner`` builds the
     #: grid of the zones that apply to a leg's altitudes (``aatc.geo.bands``).
     nfz_bands_m: tuple[tuple[float | None, float | None], ...] = ()
+    #: Set by ``add_zones``: the cells ``(row0, row1, col0, col1)`` (half-open) outside
+    #: which this grid's blocked and danger cells are those of the grid it was grown from
+    #: (so a planner updates its own arrays there alone: ``RoutePlanner.with_grid``).
+    grown_rc: tuple[int, int, int, int] | None = None
 
     def __post_init__(self) -> None:
         shape = self.blocked.shape
@@ -399,28 +417,12 @@ def build_grid(
             "use a larger cell size"
         )
 
-    blocked = np.zeros((rows, cols), dtype=np.bool_)
-    all_edges = []
     if bands_m is not None and len(bands_m) != len(polygons):
         raise GridError(f"{len(bands_m)} altitude bands for {len(polygons)} no-fly zones")
     pairs = list(_iter_polygons(polygons))
     zones = [p for p, _ in pairs]
     bands = tuple(bands_m[i] for _, i in pairs) if bands_m is not None else ()
-    for poly in zones:
-        e = _polygon_edges(poly)
-        if len(e) == 0:
-            continue
-        e = e.copy()
-        e[:, [0, 2]] = (e[:, [0, 2]] - xmin) / cell_size_m
-        e[:, [1, 3]] = (e[:, [1, 3]] - ymin) / cell_size_m
-        _fill_even_odd(blocked, e)
-        all_edges.append(e)
-    if all_edges:
-        e = np.concatenate(all_edges)
-        # Kernel order is (y0, x0, y1, x1): rows first.
-        seg = np.ascontiguousarray(e[:, [1, 0, 3, 2]])
-        seg = seg[np.isfinite(seg).all(axis=1)]
-        _walk_segments(blocked, True, True, seg, np.empty(len(seg), dtype=np.bool_))
+    blocked = _rasterise(zones, (rows, cols), (xmin, ymin), cell_size_m)
 
     if blocked.any():
         # Distance from each free cell centre to the nearest blocked cell centre, in metres.
@@ -438,3 +440,101 @@ def build_grid(
         nfz_polygons=tuple(zones),
         nfz_bands_m=bands,
     )
+
+
+def add_zones(
+    grid: Grid,
+    polygons: Sequence[shapely.Polygon],
+    bands_m: Sequence[tuple[float | None, float | None]] | None = None,
+) -> Grid:
+    """``grid`` with ``polygons`` (local metres) added, recomputed only round them.
+
+    A live zone is small beside an area's grid (a few km in 30-40 km): rasterising it
+    alone and redoing the distance transform in a window of ``EXACT_DISTANCE_CELLS``
+    round it costs a fraction of ``build_grid`` over every zone, which each member of
+    every area the zone concerns would otherwise redo at once.  ``blocked`` and
+    ``danger`` come out as ``build_grid`` makes them; so does ``distance_m`` wherever it
+    is at most ``EXACT_DISTANCE_CELLS`` cells, and beyond that it says only "farther than
+    that" (the danger band and every caller look far nearer).  ``bands_m``: one band per
+    polygon (None: floor to sky), as for ``build_grid``.
+    """
+    if bands_m is not None and len(bands_m) != len(polygons):
+        raise GridError(f"{len(bands_m)} altitude bands for {len(polygons)} no-fly zones")
+    pairs = list(_iter_polygons(polygons))
+    new_zones = tuple(p for p, _ in pairs)
+    if grid.nfz_bands_m or bands_m is not None:
+        old_bands = grid.nfz_bands_m or ((None, None),) * len(grid.nfz_polygons)
+        new_bands = tuple(bands_m[i] if bands_m is not None else (None, None) for _, i in pairs)
+        bands = (*old_bands, *new_bands)
+    else:
+        bands = ()
+    zones = (*grid.nfz_polygons, *new_zones)
+    rows, cols = grid.shape
+    # The zones' cells all lie in their bounds (a cell more each side for rounding): look
+    # for what changed there, not over the whole grid.
+    x0, y0 = grid.origin_xy_m
+    cs = grid.cell_size_m
+    lo_x, lo_y, hi_x, hi_y = (
+        shapely.total_bounds(np.array(new_zones, dtype=object)) if new_zones else (0, 0, -1, -1)
+    )
+    br0, br1 = max(0, math.floor((lo_y - y0) / cs) - 1), min(rows, math.ceil((hi_y - y0) / cs) + 1)
+    bc0, bc1 = max(0, math.floor((lo_x - x0) / cs) - 1), min(cols, math.ceil((hi_x - x0) / cs) + 1)
+    if br0 >= br1 or bc0 >= bc1:  # wholly outside the raster
+        return replace(grid, nfz_polygons=zones, nfz_bands_m=bands, grown_rc=(0, 0, 0, 0))
+    box = (slice(br0, br1), slice(bc0, bc1))
+    raster = _rasterise(new_zones, grid.shape, grid.origin_xy_m, cs)
+    added = raster[box] & ~grid.blocked[box]
+    rows_new, cols_new = np.nonzero(added)
+    if not len(rows_new):  # nothing new on the raster (blocked already)
+        return replace(grid, nfz_polygons=zones, nfz_bands_m=bands, grown_rc=(0, 0, 0, 0))
+    pad = EXACT_DISTANCE_CELLS
+    r0 = max(0, br0 + int(rows_new.min()) - pad)
+    r1 = min(rows, br0 + int(rows_new.max()) + pad + 1)
+    c0 = max(0, bc0 + int(cols_new.min()) - pad)
+    c1 = min(cols, bc0 + int(cols_new.max()) + pad + 1)
+    win = (slice(r0, r1), slice(c0, c1))
+    blocked = grid.blocked.copy()
+    blocked[box] |= added
+    distance = grid.distance_m.copy()
+    # Every new blocked cell is in the window, so there the nearer of the old field and
+    # the window's own transform (old and new blocked cells in it) is the nearest of all.
+    np.minimum(
+        distance[win], _edt(np.ascontiguousarray(blocked[win]), grid.cell_size_m),
+        out=distance[win],
+    )  # fmt: skip
+    danger = grid.danger.copy()
+    reach_m = grid.margin_m + math.sqrt(2.0) * grid.cell_size_m
+    danger[win] = ~blocked[win] & (distance[win] <= reach_m)
+    return replace(
+        grid, blocked=blocked, danger=danger, distance_m=distance, nfz_polygons=zones,
+        nfz_bands_m=bands, grown_rc=(r0, r1, c0, c1),
+    )  # fmt: skip
+
+
+def _rasterise(
+    zones: Sequence[shapely.Polygon],
+    shape: tuple[int, int],
+    origin_xy_m: tuple[float, float],
+    cell_size_m: float,
+) -> np.ndarray:
+    """The blocked cells of ``zones`` (single polygons) on a grid of ``shape``: centres
+    inside a zone (even-odd per polygon), and every cell a zone's edge passes through."""
+    blocked = np.zeros(shape, dtype=np.bool_)
+    xmin, ymin = origin_xy_m
+    all_edges = []
+    for poly in zones:
+        e = _polygon_edges(poly)
+        if len(e) == 0:
+            continue
+        e = e.copy()
+        e[:, [0, 2]] = (e[:, [0, 2]] - xmin) / cell_size_m
+        e[:, [1, 3]] = (e[:, [1, 3]] - ymin) / cell_size_m
+        _fill_even_odd(blocked, e)
+        all_edges.append(e)
+    if all_edges:
+        e = np.concatenate(all_edges)
+        # Kernel order is (y0, x0, y1, x1): rows first.
+        seg = np.ascontiguousarray(e[:, [1, 0, 3, 2]])
+        seg = seg[np.isfinite(seg).all(axis=1)]
+        _walk_segments(blocked, True, True, seg, np.empty(len(seg), dtype=np.bool_))
+    return blocked

@@ -45,6 +45,7 @@ from aatc.planning.search import (
     SearchWorkspace,
     clearance_map,
     drop_collinear,
+    update_clearance,
 )
 from aatc.scenario.model import PLANNER_ALGORITHMS, ScenarioSettings
 
@@ -65,7 +66,9 @@ class RoutePlanner:
     #: Planners kept for distinct sets of applicable zones (least recently used dropped).
     MAX_ZONE_SETS = 8
 
-    def __init__(self, grid: Grid, algorithm: str = DEFAULT_ALGORITHM) -> None:
+    def __init__(
+        self, grid: Grid, algorithm: str = DEFAULT_ALGORITHM, clearance: np.ndarray | None = None
+    ) -> None:
         if algorithm not in PLANNER_ALGORITHMS or not (
             algorithm in SEARCHES or algorithm == "exact"
         ):
@@ -86,7 +89,11 @@ class RoutePlanner:
         self._trav = grid.traversable
         # The any-angle searches' line-of-sight accelerator: one pass over the grid, so once
         # per planner rather than once per search.
-        self._clearance = clearance_map(self._trav) if algorithm != "astar" else None
+        # ``clearance``: the caller's, already computed for this grid (``with_grid``).
+        if algorithm == "astar":
+            self._clearance = None
+        else:
+            self._clearance = clearance if clearance is not None else clearance_map(self._trav)
         # Search arrays kept between plans (allocated on the first search): a short leg on a
         # 40 km grid then costs its own expansions, not a 200 MB allocation.  This makes a
         # RoutePlanner single-threaded, as the service core is.
@@ -96,6 +103,22 @@ class RoutePlanner:
         # Escape candidates: traversable cells within a few margins of the endpoint.  Anything
         # farther is not "just too close to an NFZ" but stuck in a pocket of the danger band.
         self._escape_radius_cells = math.ceil(4.0 * grid.margin_m / grid.cell_size_m) + 4
+
+    def with_grid(self, grid: Grid) -> RoutePlanner:
+        """A planner like this one over ``grid``, this one's grid with zones added
+        (``aatc.planning.grid.add_zones``): the line-of-sight clearance is updated round
+        the cells that changed instead of recomputed over the whole grid."""
+        old = self.grid.nfz_polygons
+        grown = (
+            grid.grown_rc is not None
+            and grid.shape == self.grid.shape
+            and len(grid.nfz_polygons) >= len(old)
+            and all(a is b for a, b in zip(old, grid.nfz_polygons, strict=False))
+        )
+        if self._exact is not None or self._clearance is None or not grown:
+            return RoutePlanner(grid, self.algorithm)
+        clear = update_clearance(self._clearance, self._trav, grid.traversable, grid.grown_rc)
+        return RoutePlanner(grid, self.algorithm, clearance=clear)
 
     # ---------------------------------------------------------------------------------------
 

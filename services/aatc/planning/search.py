@@ -45,6 +45,7 @@ __all__ = [
     "line_of_sight",
     "path_length",
     "theta_star",
+    "update_clearance",
 ]
 
 _ASTAR, _THETA, _LAZY = 0, 1, 2
@@ -553,6 +554,44 @@ def clearance_map(traversable: np.ndarray) -> np.ndarray:
     it once and passes it to ``theta_star`` / ``lazy_theta_star``.
     """
     return _clearance(_bool_c(traversable))
+
+
+def update_clearance(
+    clearance: np.ndarray,
+    old_traversable: np.ndarray,
+    traversable: np.ndarray,
+    within_rc: tuple[int, int, int, int] | None = None,
+) -> np.ndarray:
+    """The clearance map of ``traversable`` from ``clearance``, that of ``old_traversable``
+    (a grid that has since only lost traversable cells: a zone added), recomputed only
+    round the cells that changed; ``within_rc`` (row0, row1, col0, col1): where they may
+    have changed (default: anywhere).
+
+    A value is capped at 255 cells, so only cells within 255 of a change can change;
+    they are recomputed over a window 256 cells wider on each side, whose edges (taken
+    for the grid's) are then too far to matter.  Exact: equal to ``clearance_map``.
+    """
+    trav, old = _bool_c(traversable), _bool_c(old_traversable)
+    if trav.shape != old.shape:
+        return clearance_map(trav)
+    rows, cols = trav.shape
+    w0, w1, v0, v1 = within_rc if within_rc is not None else (0, rows, 0, cols)
+    t, o = trav[w0:w1, v0:v1], old[w0:w1, v0:v1]
+    if (t & ~o).any():  # not only lost cells: redo it all
+        return clearance_map(trav)
+    changed = np.nonzero(o & ~t)
+    if not len(changed[0]):
+        return clearance
+    cap = 255
+    r0, r1 = w0 + int(changed[0].min()) - cap, w0 + int(changed[0].max()) + cap + 1
+    c0, c1 = v0 + int(changed[1].min()) - cap, v0 + int(changed[1].max()) + cap + 1
+    wr0, wr1 = max(0, r0 - cap - 1), min(rows, r1 + cap + 1)
+    wc0, wc1 = max(0, c0 - cap - 1), min(cols, c1 + cap + 1)
+    win = _clearance(np.ascontiguousarray(trav[wr0:wr1, wc0:wc1]))
+    r0, r1, c0, c1 = max(0, r0), min(rows, r1), max(0, c0), min(cols, c1)
+    out = clearance.copy()
+    out[r0:r1, c0:c1] = win[r0 - wr0 : r1 - wr0, c0 - wc0 : c1 - wc0]
+    return out
 
 
 class SearchWorkspace:

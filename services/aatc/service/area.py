@@ -33,7 +33,7 @@ from scipy.spatial import cKDTree
 from aatc.constants import LINK_LOSS_HOLD_S, MAX_ACCEL_MPS2, MAX_SPEED_MPS, TICK_S
 from aatc.drone import dead_reckon, nearest_on_segments, track_velocity
 from aatc.geo.bands import VERTICAL_MARGIN_M
-from aatc.planning import PlanStatus
+from aatc.planning import PlanStatus, RoutePlanner
 from aatc.planning.result import LegPlanner
 from aatc.reactive.apf import (
     DroneObstacles,
@@ -1175,10 +1175,22 @@ class Area:
         on = tuple(k for k, z in zones.items() if z.active_at(now_s))
         new = [zones[k] for k in on if k not in self._zones_on or zones[k] is changed]
         if on != self._zones_on or new:
-            env = self._base_env.with_zones(
-                [zones[k].polygon_m for k in on], [zones[k].band for k in on]
+            polys, bands = [zones[k].polygon_m for k in on], [zones[k].band for k in on]
+            n_old = len(self._zones_on)
+            # Zones only added after those in force, none of them changed: the grid and
+            # the planner's clearance are updated round the new ones (a few per cent of
+            # a rebuild, which every member of every area the zone reaches would do at once).
+            grows = (
+                on[:n_old] == self._zones_on
+                and all(zones[k] is self._zones[k] for k in self._zones_on)
+                and isinstance(self.planner, RoutePlanner)
             )
-            planner = env.planner()
+            if grows:
+                env = self._base_env.with_zones(polys, bands, over=self.env, already=n_old)
+                planner = self.planner.with_grid(env.grid)
+            else:
+                env = self._base_env.with_zones(polys, bands)
+                planner = env.planner()
             self.env, self.planner = env, planner
         self._zones, self._zones_on = zones, on
         for z in new if mark else ():

@@ -23,7 +23,7 @@ import shapely
 from aatc.constants import MAX_AREA_SIDE_M
 from aatc.geo.frame import LocalFrame
 from aatc.planning import Grid, RoutePlanner, build_grid
-from aatc.planning.grid import PADDING_ALLOWANCE_M, GridError
+from aatc.planning.grid import PADDING_ALLOWANCE_M, GridError, add_zones
 from aatc.reactive.apf import MannedObstacles, NFZObstacles
 from aatc.scenario.local import LocalScenario
 from aatc.scenario.model import Scenario, ScenarioSettings
@@ -108,15 +108,25 @@ class Environment:
         self,
         polygons_m: Sequence[shapely.Polygon],
         bands_m: Sequence[tuple[float | None, float | None]],
+        *,
+        over: Environment | None = None,
+        already: int = 0,
     ) -> Environment:
         """This environment (its scenario's zones) plus ``polygons_m`` (local metres) with
         their altitude bands: a new NFZ index and, if it has one, a new grid over the same
-        bounds.  ``self`` is unchanged (live geofences: ``Area.add_zone``)."""
+        bounds.  ``self`` is unchanged (live geofences: ``Area.add_zone``).
+
+        ``over``: this environment with the first ``already`` of ``polygons_m`` in it (the
+        live zones in force until now, in the same order); its grid is then updated round
+        the others alone (``aatc.planning.grid.add_zones``) instead of built anew."""
         polys = [*self.local.nfz_polygons, *polygons_m]
         bands = [*self.local.nfz_bands_m, *bands_m]
         nfz = NFZObstacles.build(polys, bands)
         if self.grid is None:
             return replace(self, nfz=nfz)
+        if over is not None and over.grid is not None and 0 <= already <= len(polygons_m):
+            g = add_zones(over.grid, list(polygons_m[already:]), list(bands_m[already:]))
+            return replace(self, grid=g, nfz=nfz)
         bounds = self.bounds_m or self.grid.extent_xy_m
         g = build_grid(
             polys,
