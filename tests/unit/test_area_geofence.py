@@ -10,7 +10,7 @@ from builders import drone, scenario, wp
 from aatc.service.area import Area, DroneStatus
 from aatc.service.environment import Environment
 from aatc.service.geofence import ZoneError, check_lnglat_zone
-from aatc.service.types import Registration, TelemetryBatch
+from aatc.service.types import CommandKind, Registration, TelemetryBatch
 
 BOX = [(400, -100), (600, -100), (600, 100), (400, 100), (400, -100)]
 #: The same box in lng/lat (the builders' metres are not the area's local frame).
@@ -106,7 +106,14 @@ def test_a_zone_over_a_drone_s_goal_holds_it_clear_of_the_zone() -> None:
                  [(900, -100), (1100, -100), (1100, 100), (900, 100), (900, -100)]]  # fmt: skip
     area.add_zone("z-goal", over_goal)
     area.drain_events()
-    _fly(area, 2.0, a=(5, 0), b=(5, 300))
+    # The first tick after the zone holds it, with one command each: a drone both
+    # steered and held in one tick keeps the first command it gets, and flies on.
+    for uid, pos in (("a", (5, 0)), ("b", (5, 300))):
+        area.ingest(TelemetryBatch.single(uid, 2.0, _lla(*pos), (5.0, 0.0, 0.0)))
+    first = area.tick(2.0, uids=["a", "b"])
+    assert sorted(first.uids) == ["a", "b"]
+    assert int(first.kind[first.uids.index("a")]) == CommandKind.HOLD
+    assert int(first.kind[first.uids.index("b")]) == CommandKind.VELOCITY
     _fly(area, 3.0, a=(5, 0), b=(10, 300))
     assert area.status_of("a") == DroneStatus.NO_ROUTE
     events = [e for e in area.drain_events() if e["uid"] == "a"]

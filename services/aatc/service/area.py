@@ -465,7 +465,11 @@ class Area:
         land = self._advance_waypoints(rows)
         self._replan_strays(rows[~land], now_s)
         self._ensure_flat()
+        # A replan that found no way (a live zone over the goal) holds the drone from
+        # this tick on: it is among the holding drones below, and must not be steered
+        # too (two commands of one tick, and the drone would keep the first).
         steer = rows[~land]
+        steer = steer[self._status[steer] == DroneStatus.ACTIVE]
 
         vel_cmd = np.zeros((len(steer), 3))
         if len(steer):
