@@ -23,6 +23,7 @@ import numpy as np
 import pytest
 import shapely
 from cluster.harness import InProcessCluster
+from zone_flight import ZoneFrame, fly_one_east
 
 from aatc.client import connect
 from aatc.client.core import ServiceError
@@ -44,13 +45,8 @@ FRAME = LocalFrame.around(-0.105, 0.5 * (_S + _N))
 MARGIN_M = 30.0  # the scenario's default nfzMarginM
 
 
-def _lla(x: float, y: float, alt: float = 60.0) -> tuple[float, float, float]:
-    lng, lat, a = FRAME.to_lnglatalt(np.array([x, y, alt]))
-    return (float(lng), float(lat), float(a))
-
-
-def _ring(*xy: tuple[float, float]) -> list[tuple[float, float]]:
-    return [_lla(x, y)[:2] for x, y in xy]
+ZF = ZoneFrame(FRAME)
+_lla, _ring, _local = ZF.lla, ZF.ring, ZF.local
 
 
 #: Across the drone's route; its east side 285 m from the border: in east's halo.
@@ -61,20 +57,6 @@ BOW_TIE = _ring((700, -100), (900, 100), (900, -100), (700, 100), (700, -100))
 FAR_EAST = _ring((2500, -100), (2700, -100), (2700, 100), (2500, 100), (2500, -100))
 #: Beyond the region's west edge and its halo.
 OUTSIDE = _ring((-4000, 0), (-3900, 0), (-3900, 100), (-4000, 0))
-
-
-def _scenario() -> dict:
-    wps = [{"lng": p[0], "lat": p[1], "alt": p[2]} for p in (_lla(0, 0), _lla(1000, 0))]
-    return {
-        "name": "cluster live zones",
-        "timeLimit": 600,
-        "drones": [{"uid": "a", "startTime": 1, "waypoints": wps}],
-    }
-
-
-def _local(route: list[list[float]]) -> np.ndarray:
-    lla = np.asarray(route, float)
-    return FRAME.to_local(lla[:, 0], lla[:, 1], lla[:, 2])
 
 
 def _zones(cluster: InProcessCluster) -> dict[str, tuple[str, ...]]:
@@ -104,18 +86,7 @@ def test_a_zone_reaches_both_members_of_every_area_it_touches_and_is_flown_aroun
     cluster: InProcessCluster, capsys: pytest.CaptureFixture[str]
 ) -> None:
     with connect(cluster.endpoints) as client:
-        sess = client.load_environment(_scenario()).session
-        drone = client.drone("a")
-        reg = drone.register([_lla(0, 0), _lla(1000, 0)], t=0.0)
-        assert reg.accepted and reg.status == "ok", reg.message
-        assert reg.route_length_m == pytest.approx(1000.0, abs=1.0)
-
-        def tick(t: float, x: float) -> list[dict]:
-            seq = drone.send_telemetry(_lla(x, 0), (5.0, 0.0, 0.0), t)
-            client.lockstep_ingest(sess, t, [("a", seq)])
-            rep = client.lockstep_tick(sess, t)
-            assert drone.wait_command(t, 5.0) is not None
-            return rep.events
+        sess, tick = fly_one_east(client, ZF, "cluster live zones")
 
         tick(1.0, 0.0)
         # Refused by name at the frontend, before any area sees it; nothing changes.

@@ -10,9 +10,9 @@ line.
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
 import shapely
+from zone_flight import ZoneFrame, fly_one_east
 
 from aatc.client import connect
 from aatc.client.core import ServiceError
@@ -24,13 +24,8 @@ FRAME = LocalFrame.around(-0.1276, 51.5072)
 MARGIN_M = 30.0  # the scenario's default nfzMarginM
 
 
-def _lla(x: float, y: float, alt: float = 60.0) -> tuple[float, float, float]:
-    lng, lat, a = FRAME.to_lnglatalt(np.array([x, y, alt]))
-    return (float(lng), float(lat), float(a))
-
-
-def _ring(*xy: tuple[float, float]) -> list[tuple[float, float]]:
-    return [_lla(x, y)[:2] for x, y in xy]
+ZF = ZoneFrame(FRAME)
+_lla, _ring, _local = ZF.lla, ZF.ring, ZF.local
 
 
 BOX_M = [(400, -100), (600, -100), (600, 100), (400, 100), (400, -100)]
@@ -40,18 +35,7 @@ BOW_TIE = _ring((400, -100), (600, 100), (600, -100), (400, 100), (400, -100))
 
 
 def _scenario() -> dict:
-    pts = [_lla(0, 0), _lla(1000, 0)]
-    wps = [{"lng": p[0], "lat": p[1], "alt": p[2]} for p in pts]
-    return {
-        "name": "live zones",
-        "timeLimit": 600,
-        "drones": [{"uid": "a", "startTime": 1, "waypoints": wps}],
-    }
-
-
-def _local(route: list[list[float]]) -> np.ndarray:
-    lla = np.asarray(route, float)
-    return FRAME.to_local(lla[:, 0], lla[:, 1], lla[:, 2])
+    return ZF.scenario("live zones")
 
 
 @pytest.fixture(scope="module")
@@ -62,18 +46,7 @@ def devnode():
 
 def test_a_zone_added_over_zenoh_is_flown_around_and_removed(devnode: DevNode) -> None:
     with connect(devnode.endpoints) as client:
-        sess = client.load_environment(_scenario()).session
-        drone = client.drone("a")
-        reg = drone.register([_lla(0, 0), _lla(1000, 0)], t=0.0)
-        assert reg.accepted and reg.status == "ok", reg.message
-        assert reg.route_length_m == pytest.approx(1000.0, abs=1.0)
-
-        def tick(t: float, x: float) -> list[dict]:
-            seq = drone.send_telemetry(_lla(x, 0), (5.0, 0.0, 0.0), t)
-            client.lockstep_ingest(sess, t, [("a", seq)])
-            rep = client.lockstep_tick(sess, t)
-            assert drone.wait_command(t, 5.0) is not None
-            return rep.events
+        sess, tick = fly_one_east(client, ZF, "live zones")
 
         tick(1.0, 0.0)
         # A bad polygon: the named error, and nothing changes.
