@@ -64,6 +64,7 @@ SERIAL: tuple[str, ...] = (
     "tests/integration/test_live_ws.py",
     "tests/integration/test_loadtest.py",
     "tests/cluster/test_cluster.py::test_the_real_time_clock_answers_each_report",
+    "tests/integration/test_cluster_realtime.py",
     # The failover drills judge each drone's commands against the one-tick deadline;
     # beside the other workers (a local cluster's 14 processes next to ten containers)
     # ticks before the fault ran late in a clean-clone run: they run alone.

@@ -157,6 +157,9 @@ class _Liveliness:
     def declare_subscriber(self, key: str, *_: Any, **__: Any) -> _Entity:
         return _Entity(self.session, key)
 
+    def get(self, *_: Any, **__: Any) -> _Replies:
+        return _Replies()
+
 
 class FakeSession:
     """The Zenoh calls the nodes make; puts are kept (the latest ``keep`` of them)."""

@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import msgpack
 import numpy as np
 from fuzzkit import FakeQuery, FakeSession, check_answered
 
@@ -113,6 +114,18 @@ def ask(node: Any, kind: str, key: str, payload: bytes | None) -> FakeQuery:
     return q
 
 
+def tel_key(uid: str, payload: bytes) -> str:
+    """The telemetry key a drone reporting ``payload`` puts on: the cell of its position
+    when it has one (so decoding goes past the key's checks), else a cell of London."""
+    try:
+        lng, lat = (float(x) for x in msgpack.unpackb(payload)["pos"][:2])
+        if abs(lng) <= 180.0 and abs(lat) <= 90.0:  # NaN too fails: the fallback below
+            return keys.drone_telemetry_at(uid, lng, lat)
+    except Exception:
+        pass
+    return keys.drone_telemetry(uid, "gcpvj0")
+
+
 def tel(node: Any, key: str, payload: bytes) -> None:
     """A telemetry put as the node's subscriber gets it: admitted from the key, then handled."""
     uid = node._admit_telemetry(key)
@@ -139,7 +152,11 @@ def assert_service_serves(node: ServiceNode, session: FakeSession) -> None:
         assert q.replies, [ErrorReply.decode(e) for e in q.errors]
         assert RegisterReply.decode(q.replies[0]).accepted
         p = tuple(float(x) for x in START)
-        tel(node, keys.drone_telemetry(uid), Telemetry(uid, 1, t, p, (0.0, 0.0, 0.0)).encode())
+        tel(
+            node,
+            keys.drone_telemetry_at(uid, p[0], p[1]),
+            Telemetry(uid, 1, t, p, (0.0, 0.0, 0.0)).encode(),
+        )
         q = ask(node, "ingest", keys.LOCKSTEP_INGEST,
                 LockstepIngest(st.session, t, ((uid, 1),)).encode())  # fmt: skip
         assert q.replies, [ErrorReply.decode(e) for e in q.errors]
@@ -151,7 +168,11 @@ def assert_service_serves(node: ServiceNode, session: FakeSession) -> None:
         assert q.replies, [ErrorReply.decode(e) for e in q.errors]
         p = tuple(float(x) for x in START)
         t = node._now()
-        tel(node, keys.drone_telemetry(uid), Telemetry(uid, 1, t, p, (0.0, 0.0, 0.0)).encode())
+        tel(
+            node,
+            keys.drone_telemetry_at(uid, p[0], p[1]),
+            Telemetry(uid, 1, t, p, (0.0, 0.0, 0.0)).encode(),
+        )
         node._realtime_tick()
     cmds = commands_for(session, uid)
     assert cmds and cmds[-1].uid == uid, f"no command for {uid}"
@@ -198,7 +219,8 @@ def assert_frontend_serves(fe: Frontend, session: FakeSession) -> None:
     uid = probe_uid()
     t = max(fe._last_t, 0.0) + 1.0
     p = tuple(float(x) for x in START)
-    tel(fe, keys.drone_telemetry(uid), Telemetry(uid, 1, min(t, 1e9), p, (0.0, 0.0, 0.0)).encode())
+    key = keys.drone_telemetry_at(uid, p[0], p[1])
+    tel(fe, key, Telemetry(uid, 1, min(t, 1e9), p, (0.0, 0.0, 0.0)).encode())
     assert uid in fe._latest, fe.drops
     # The term must not be below any term a fuzzed batch established.
     term = max(fe._max_term.get(AREA, 0), 1)

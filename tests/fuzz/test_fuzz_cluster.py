@@ -3,7 +3,7 @@
 The frontend: its drone-facing endpoints (telemetry, register, env, lockstep
 ingest and tick, status, the operator's live zones) and what it receives from
 members and frontends (command batches, session announcements).  The area member: env, register,
-ingest, rows, tick, takeover, snapshot, airspace and hand-over.  Same checks as the
+ingest, halo rows, tick, takeover, snapshot, airspace and hand-over.  Same checks as the
 service node's fuzzers: every query answered once and never ``internal``, no
 exception out of a handler, a valid drone still served, state bounded.
 """
@@ -44,6 +44,7 @@ from nodes import (
     member,
     rows,
     tel,
+    tel_key,
     valid_batch,
     valid_env,
     valid_register,
@@ -93,14 +94,14 @@ def _fe_query(kind: str, key: str | None = None):
 def test_fuzz_frontend_telemetry_lockstep() -> None:
     def body(fe, payload: bytes, i: int) -> None:
         uid = uid_of(payload, "d1") if i % 10 != 9 else f"made-up-{i}"
-        tel(fe, keys.drone_telemetry(uid), payload)
+        tel(fe, tel_key(uid, payload), payload)
 
     _fe_run("telemetry", "lockstep", valid_telemetry(), body)
 
 
 def test_fuzz_frontend_telemetry_realtime() -> None:
     def body(fe, payload: bytes, i: int) -> None:
-        tel(fe, keys.drone_telemetry(uid_of(payload, "d1")), payload)
+        tel(fe, tel_key(uid_of(payload, "d1"), payload), payload)
         if i % 50 == 0:
             fe._flush_realtime()
 
@@ -123,7 +124,7 @@ def test_fuzz_frontend_lockstep_ingest() -> None:
 
     def body(fe, payload: bytes, i: int) -> None:
         if i % 20 == 0:  # some drones whose reports the ingest can forward
-            tel(fe, keys.drone_telemetry("d1"), valid_telemetry()[0])
+            tel(fe, tel_key("d1", valid_telemetry()[0]), valid_telemetry()[0])
         _fe_query("ingest", keys.LOCKSTEP_INGEST)(fe, payload, i)
 
     _fe_run("lockstep ingest", "lockstep", valid, body)
@@ -252,12 +253,12 @@ def test_fuzz_member_ingest() -> None:
     _m_run("ingest", [rows(("d1",), 1.0), rows(("d1", "d2"), 2.0, 5)], _m_query("ingest"))
 
 
-def test_fuzz_member_rows() -> None:
+def test_fuzz_member_halo_rows() -> None:
     def body(m, payload: bytes, i: int) -> None:
-        m._handle(("rows", payload))
+        m._handle(("halo", payload))
 
-    # Rows are the real-time clock's batches.
-    _m_run("rows", [rows(("d1",), 1.0), rows(("d1", "d2"), 2.0, 5)], body, "realtime")
+    # A neighbour's border drones, in real time.
+    _m_run("halo", [rows(("d1",), 1.0), rows(("d1", "d2"), 2.0, 5)], body, "realtime")
 
 
 def test_fuzz_member_tick() -> None:
@@ -360,7 +361,7 @@ def test_a_demoted_member_that_got_no_snapshot_asks_again_until_it_has_one() -> 
     assert m._next_catch_up >= before + STALE_RETRY_S, "not asked again at once"
     session.answer = new._snapshot().encode()
     m._next_catch_up = 0.0  # as if STALE_RETRY_S had gone by
-    m._handle(("rows", rows(("d1",), 1.0)))
+    m._handle(("halo", rows(("d1",), 1.0)))
     assert not m._stale and {"d1", "d2"} <= set(m._area_core.export_state()["uids"])
 
 

@@ -17,6 +17,7 @@ from nodes import (
     assert_service_serves,
     service_node,
     tel,
+    tel_key,
     valid_env,
     valid_register,
     valid_telemetry,
@@ -27,14 +28,23 @@ from aatc.wire.messages import ErrorReply, LockstepIngest, LockstepTick, Registe
 
 #: Keys a peer could use that do not name the payload's drone (or any).
 ODD_KEYS = ("aatc/drone/%ZZ/{k}", "aatc/drone/someone-else/{k}", "aatc/drone/%C3%28/{k}")
+#: The same for telemetry, whose key carries the cell.
+ODD_TELEMETRY_KEYS = (
+    "aatc/t/%ZZ/g/c/p/v/j/0",
+    "aatc/t/someone-else/g/c/p/v/j/0",
+    "aatc/t/%C3%28/g/c/p/v/j/0",
+    "aatc/t/d1/g/c/p/v/j",
+    "aatc/t/d1/a/a/a/a/a/a",
+)
 
 
 def _key(kind: str, payload: bytes, i: int) -> str:
     """Mostly the key of the payload's own uid (so decoding goes deep), now and then an odd one."""
     if i % 10 == 9:
-        return ODD_KEYS[(i // 10) % len(ODD_KEYS)].format(k=kind)
+        odd = ODD_KEYS if kind == "register" else ODD_TELEMETRY_KEYS
+        return odd[(i // 10) % len(odd)].format(k=kind)
     uid = uid_of(payload, "d1")
-    return keys.drone_register(uid) if kind == "register" else keys.drone_telemetry(uid)
+    return keys.drone_register(uid) if kind == "register" else tel_key(uid, payload)
 
 
 def _run(endpoint: str, clock: str, valid: list[bytes], body) -> None:

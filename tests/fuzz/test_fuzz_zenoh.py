@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 import zenoh
 from fuzzkit import derive
-from nodes import ROOT
+from nodes import ROOT, tel_key
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "integration"))
 from zenoh_proc import Serve
@@ -60,7 +60,8 @@ def _attack(session: zenoh.Session, wps: np.ndarray, stop: threading.Event, out:
             r = rng.random()
             if r < 0.45:
                 uid = rng.choice(["evil", "ghost", f"rnd{rng.randint(0, 10**6)}"])
-                session.put(keys.drone_telemetry(uid), derive(rng, tel, tel))
+                payload = derive(rng, tel, tel)
+                session.put(tel_key(uid, payload), payload)
             elif r < 0.6:
                 payload = derive(rng, reg, reg)
                 uid = rng.choice(["evil2", "x", f"rnd{rng.randint(0, 10**6)}"])

@@ -15,6 +15,11 @@ from aatc.wire.messages import ErrorReply, RegisterRequest, StatusReply, Telemet
 P = tuple(float(x) for x in START)
 
 
+def _key(uid: str, pos: tuple[float, ...] = P) -> str:
+    """The telemetry key of ``uid`` reporting from ``pos``."""
+    return keys.drone_telemetry_at(uid, pos[0], pos[1])
+
+
 def test_token_bucket_allows_the_burst_then_the_rate() -> None:
     b = TokenBucket(5.0, 10.0, 0.0)
     assert sum(b.take(0.0) for _ in range(50)) == 10
@@ -70,10 +75,10 @@ def test_service_node_rate_limits_and_counts_by_reason(clock: str) -> None:
     node, _ = service_node(clock, guard=DroneGuard())
     q = ask(node, "register", keys.drone_register("d1"), RegisterRequest("d1", WPS["d1"]).encode())
     assert q.replies
-    key = keys.drone_telemetry("d1")
+    key = _key("d1")
     for seq in range(1, 101):
         tel(node, key, Telemetry("d1", seq, node._now(), P, (0.0, 0.0, 0.0)).encode())
-    tel(node, keys.drone_telemetry("nobody"), b"junk")
+    tel(node, _key("nobody"), b"junk")
     st = node._status()
     assert st.served["telemetry"] == 10 and st.drops["rate_limited"] == 90
     assert st.drops["unknown_uid"] == 1
@@ -82,7 +87,7 @@ def test_service_node_rate_limits_and_counts_by_reason(clock: str) -> None:
 def test_service_node_rejects_reports_off_the_drones_clock() -> None:
     node, _ = service_node("realtime", guard=DroneGuard())
     ask(node, "register", keys.drone_register("d1"), RegisterRequest("d1", WPS["d1"]).encode())
-    key = keys.drone_telemetry("d1")
+    key = _key("d1")
     tel(node, key, Telemetry("d1", 1, 500.0, P, (0.0, 0.0, 0.0)).encode())
     tel(node, key, Telemetry("d1", 2, 490.0, P, (0.0, 0.0, 0.0)).encode())  # 10 s old
     tel(node, key, Telemetry("d1", 3, 520.0, P, (0.0, 0.0, 0.0)).encode())  # 20 s ahead
@@ -95,7 +100,11 @@ def test_service_node_forgets_silent_drones_and_frees_their_state() -> None:
     node, session = service_node("realtime", guard=DroneGuard())
     for uid in ("d1", "d2"):
         ask(node, "register", keys.drone_register(uid), RegisterRequest(uid, WPS[uid]).encode())
-    tel(node, keys.drone_telemetry("d1"), Telemetry("d1", 1, 0.0, P, (0.0,) * 3).encode())
+    tel(
+        node,
+        _key("d1"),
+        Telemetry("d1", 1, 0.0, P, (0.0,) * 3).encode(),
+    )
     node._realtime_tick()
     assert node.state_sizes()["tracked"] == node.state_sizes()["area_rows"] == 2
     # No sooner than the core declares a drone lost (it could come back until then).
@@ -104,7 +113,11 @@ def test_service_node_forgets_silent_drones_and_frees_their_state() -> None:
     node._t0 -= expiry + 1.0  # the service clock jumps on: d1 fell silent
     node._next_expiry_s = 0.0
     p2 = tuple(float(x) for x in WPS["d2"][0])
-    tel(node, keys.drone_telemetry("d2"), Telemetry("d2", 1, 0.0, p2, (0.0,) * 3).encode())
+    tel(
+        node,
+        _key("d2", p2),
+        Telemetry("d2", 1, 0.0, p2, (0.0,) * 3).encode(),
+    )
     node._realtime_tick()
     sizes = node.state_sizes()
     # d1 is forgotten with all its state, its row in the core too (it was lost by then);
@@ -113,13 +126,21 @@ def test_service_node_forgets_silent_drones_and_frees_their_state() -> None:
     assert sizes["area_rows"] == 1
     assert node.served["expired"] == 1 and "d1" not in node._gate
     # Forgotten: its reports are now an unknown drone's, until it registers again.
-    tel(node, keys.drone_telemetry("d1"), Telemetry("d1", 2, 40.0, P, (0.0,) * 3).encode())
+    tel(
+        node,
+        _key("d1"),
+        Telemetry("d1", 2, 40.0, P, (0.0,) * 3).encode(),
+    )
     assert node._status().drops["unknown_uid"] == 1
     q = ask(node, "register", keys.drone_register("d1"), RegisterRequest("d1", WPS["d1"]).encode())
     assert q.replies, [ErrorReply.decode(e) for e in q.errors]
     # Its commands go on from above the last one it had.
     before = max(c.seq for c in commands_for(session, "d1"))
-    tel(node, keys.drone_telemetry("d1"), Telemetry("d1", 1, 50.0, P, (0.0,) * 3).encode())
+    tel(
+        node,
+        _key("d1"),
+        Telemetry("d1", 1, 50.0, P, (0.0,) * 3).encode(),
+    )
     node._realtime_tick()
     assert commands_for(session, "d1")[-1].seq > before
 
@@ -140,7 +161,7 @@ def test_frontend_limits_and_expires_drones() -> None:
     fe, _ = frontend("realtime")
     fe._gate.guard = DroneGuard()
     now = fe._service_time()
-    key = keys.drone_telemetry("d1")
+    key = _key("d1")
     for seq in range(1, 31):
         tel(fe, key, Telemetry("d1", seq, now, P, (0.0,) * 3).encode())
     q = FakeQuery(keys.STATUS, b"")
@@ -160,7 +181,11 @@ def test_real_time_frontends_share_the_drones_and_lockstep_ones_keep_all() -> No
     def report_all(seq: int) -> None:
         now = fe._service_time()
         for uid in uids:
-            tel(fe, keys.drone_telemetry(uid), Telemetry(uid, seq, now, P, (0.0,) * 3).encode())
+            tel(
+                fe,
+                _key(uid),
+                Telemetry(uid, seq, now, P, (0.0,) * 3).encode(),
+            )
 
     with fe._view_lock:
         fe._frontends, fe._serves = {"fe-1", "fe-2"}, {}
@@ -192,7 +217,11 @@ def test_real_time_frontends_share_the_drones_and_lockstep_ones_keep_all() -> No
     with fe._view_lock:
         fe._frontends, fe._serves = {"fe-1", "fe-2"}, {}
     for uid in uids:
-        tel(fe, keys.drone_telemetry(uid), Telemetry(uid, 1, 1.0, P, (0.0,) * 3).encode())
+        tel(
+            fe,
+            _key(uid),
+            Telemetry(uid, 1, 1.0, P, (0.0,) * 3).encode(),
+        )
     assert set(fe._latest) == set(uids)
 
 

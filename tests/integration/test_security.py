@@ -180,11 +180,11 @@ def test_an_embedded_config_works_anywhere(net: Net, tmp_path: Path) -> None:
 
 
 def test_a_revoked_drone_gets_in_but_may_do_nothing(net: Net) -> None:
-    key = keys.drone_telemetry("d3")
+    key = keys.drone_telemetry("d3", "gcpvj0")
     _denied_put(
         net, "fe-1", keys.DRONE_TELEMETRY_ALL,
         attack=lambda: net["d3"].put(key, b"revoked d3"),
-        control=lambda: net["d1"].put(keys.drone_telemetry("d1"), b"d1 still flies"),
+        control=lambda: net["d1"].put(keys.drone_telemetry("d1", "gcpvj0"), b"d1 still flies"),
         control_payload=b"d1 still flies", attack_payload=b"revoked d3",
     )  # fmt: skip
     asked, qbl = _served(net, "fe-1", keys.DRONE_REGISTER_ALL)
@@ -201,11 +201,12 @@ def test_a_revoked_drone_gets_in_but_may_do_nothing(net: Net) -> None:
 
 
 def test_a_drone_cannot_publish_another_drones_telemetry(net: Net) -> None:
-    key = keys.drone_telemetry("d1")
+    # d1's rule covers its own reports from any cell (its key carries its position's).
+    key, elsewhere = keys.drone_telemetry("d1", "gcpvj0"), keys.drone_telemetry("d1", "u10hb7")
     _denied_put(
         net, "fe-1", keys.DRONE_TELEMETRY_ALL,
         attack=lambda: net["d2"].put(key, b"forged by d2"),
-        control=lambda: net["d1"].put(key, b"d1 itself"),
+        control=lambda: net["d1"].put(elsewhere, b"d1 itself"),
         control_payload=b"d1 itself", attack_payload=b"forged by d2",
     )  # fmt: skip
 
@@ -240,7 +241,7 @@ def test_a_drone_cannot_publish_commands(net: Net) -> None:
 
 
 def test_a_drone_cannot_put_on_internal_keys(net: Net) -> None:
-    for key in (keys.area_key("a1", "rows"), keys.area_key("a1", "cmd"), keys.FE_SESSION,
+    for key in (keys.area_key("a1", "halo"), keys.area_key("a1", "cmd"), keys.FE_SESSION,
                 keys.CLOCK_TICK, keys.ENV, keys.ASSIGN_TABLE):  # fmt: skip
         _denied_put(
             net, "router-1", key,
@@ -248,12 +249,21 @@ def test_a_drone_cannot_put_on_internal_keys(net: Net) -> None:
             control=lambda k=key: net["router-1"].put(k, b"ok"),
             control_payload=b"ok", attack_payload=b"evil",
         )  # fmt: skip
-    # And the one allowed to publish an area's rows does reach the pair's member.
+    # And the ones allowed to publish an area's halo rows (the neighbours' actives) do reach
+    # the pair's member; a frontend no longer relays rows in real time.
     _denied_put(
-        net, "a1-a", keys.area_key("a1", "rows"),
-        attack=lambda: net["d2"].put(keys.area_key("a1", "rows"), b"evil"),
-        control=lambda: net["fe-1"].put(keys.area_key("a1", "rows"), b"rows"),
+        net, "a1-a", keys.area_key("a1", "halo"),
+        attack=lambda: net["fe-1"].put(keys.area_key("a1", "halo"), b"evil"),
+        control=lambda: net["a1-a"].put(keys.area_key("a1", "halo"), b"rows"),
         control_payload=b"rows", attack_payload=b"evil",
+    )  # fmt: skip
+    # A member takes its cells' telemetry from the routers: a drone's report reaches it.
+    cell = keys.drone_telemetry("d1", "gcpvj0")
+    _denied_put(
+        net, "a1-a", keys.telemetry_in_cell("gcpvj"),
+        attack=lambda: net["d2"].put(cell, b"forged by d2"),
+        control=lambda: net["d1"].put(cell, b"d1 itself"),
+        control_payload=b"d1 itself", attack_payload=b"forged by d2",
     )  # fmt: skip
 
 

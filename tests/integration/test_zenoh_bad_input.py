@@ -71,7 +71,8 @@ class Attacker:
             msg = Telemetry.decode(payload)
         except Exception:
             return  # our own garbage
-        if msg.uid != "ghost" and keys.uid_from_key(key) == msg.uid:
+        # Not our own misrouted one (its key's cell is not its position's).
+        if msg.uid != "ghost" and key == keys.drone_telemetry_at(msg.uid, *msg.pos[:2]):
             self.genuine[msg.uid] = payload
 
     def close(self) -> None:
@@ -91,9 +92,11 @@ class Attacker:
 
     def barrage(self, t: float, session_no: int, flying: list[str]) -> None:
         uid = flying[0]
-        key = keys.drone_telemetry(uid)
+        key = keys.drone_telemetry_at(uid, 0.0, 51.5)
         good = {"v": SCHEMA_VERSION, "uid": uid, "seq": 10**9, "t": t,
                 "pos": [0.0, 51.5, 50.0], "vel": [0.0, 0.0, 0.0]}  # fmt: skip
+        # A report on the key of a cell its position is not in (routed to the wrong area).
+        self.put(keys.drone_telemetry_at(uid, 0.05, 51.5), _p(good), "cell_mismatch")
         # Publications: each one dropped and counted by reason.
         self.put(key, b"\xc1\xc1 not msgpack", "malformed")
         self.put(key, b"", "malformed")
@@ -108,16 +111,17 @@ class Attacker:
         self.put(key, _p({**good, "pad": "x" * 2000}), "too_large")
         self.put(key, _p({**good, "uid": "someone-else"}), "uid_mismatch")
         ghost = {**good, "uid": "ghost"}
-        self.put(keys.drone_telemetry("ghost"), _p(ghost), "unknown_uid")
+        self.put(keys.drone_telemetry_at("ghost", 0.0, 51.5), _p(ghost), "unknown_uid")
         if uid in self.genuine:
             last = self.genuine[uid]
             msg = Telemetry.decode(last)
             # Normally the drone's latest report; if ours lags, an older one.
             newest = self.last_sent(uid) == msg.seq
-            self.put(key, last, "replayed_seq" if newest else "out_of_order_seq")
+            at = keys.drone_telemetry_at(uid, msg.pos[0], msg.pos[1])
+            self.put(at, last, "replayed_seq" if newest else "out_of_order_seq")
             older = replace(msg, seq=msg.seq - 1, t=msg.t + 0.5)
             if older.seq >= 1:
-                self.put(key, older.encode(), "out_of_order_seq")
+                self.put(at, older.encode(), "out_of_order_seq")
 
         # Queries: each one answered with an error naming the problem.
         spec = next(d for d in self.scenario.drones if d.uid == uid)
@@ -204,8 +208,8 @@ def test_bad_input_is_answered_or_counted_and_changes_nothing() -> None:
     assert status.drones == clean_status.drones
     # Every bad publication was counted under its reason; every kind occurred.
     assert Counter(status.drops) == attacker.expected_drops
-    for code in ("malformed", "version", "invalid", "too_large", "uid_mismatch", "unknown_uid",
-                 "replayed_seq", "out_of_order_seq"):  # fmt: skip
+    for code in ("malformed", "version", "invalid", "too_large", "uid_mismatch", "cell_mismatch",
+                 "unknown_uid", "replayed_seq", "out_of_order_seq"):  # fmt: skip
         assert attacker.expected_drops[code] > 0, code
     # Every bad query got an error reply, counted by the service too.
     for code, n in attacker.error_codes.items():

@@ -14,7 +14,7 @@ def _gate(new: bool = False, **guard: float) -> TelemetryGate:
 
 def _uid(uid: str) -> str | None:
     """The uid as a node reads it from the drone's telemetry key."""
-    return keys.uid_from_key(keys.drone_telemetry(uid))
+    return keys.uid_from_key(keys.drone_telemetry(uid, "gcpvj0"))
 
 
 def test_admit_passes_a_tracked_drone_and_counts_the_others() -> None:

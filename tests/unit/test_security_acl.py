@@ -86,12 +86,14 @@ def test_the_acl_denies_by_default_and_every_id_is_unique() -> None:
 
 
 D1 = "aatc-drone.d1"
+#: A telemetry key's cell (central London): a drone's rule allows its reports from any cell.
+CELL = "gcpvj0"
 
 
 @pytest.mark.parametrize(
     ("message", "flow", "key", "ok"),
     [
-        ("put", "ingress", keys.drone_telemetry("d1"), True),
+        ("put", "ingress", keys.drone_telemetry("d1", CELL), True),
         ("query", "ingress", keys.drone_register("d1"), True),
         ("reply", "egress", keys.drone_register("d1"), True),
         ("declare_subscriber", "ingress", keys.drone_command("d1"), True),
@@ -99,7 +101,7 @@ D1 = "aatc-drone.d1"
         # the services' wildcard declarations, so its publisher sends at all
         ("declare_subscriber", "egress", keys.DRONE_TELEMETRY_ALL, True),
         # ... and nothing else
-        ("put", "ingress", keys.drone_telemetry("d2"), False),
+        ("put", "ingress", keys.drone_telemetry("d2", CELL), False),
         ("put", "ingress", keys.drone_command("d1"), False),
         ("declare_subscriber", "ingress", keys.drone_command("d2"), False),
         ("declare_subscriber", "ingress", keys.DRONE_COMMAND_ALL, False),
@@ -109,7 +111,7 @@ D1 = "aatc-drone.d1"
         ("query", "ingress", keys.ASSIGN_TABLE, False),
         ("query", "ingress", keys.PLANNER_ROUTE, False),
         ("query", "ingress", keys.area_key("a1", "env"), False),
-        ("put", "ingress", keys.area_key("a1", "rows"), False),
+        ("put", "ingress", keys.area_key("a1", "halo"), False),
         ("declare_queryable", "ingress", keys.DRONE_REGISTER_ALL, False),
         ("liveliness_token", "ingress", keys.alive_fe("x"), False),
         ("liveliness_query", "ingress", keys.ALIVE_FE_ALL, False),
@@ -123,10 +125,17 @@ def test_a_drone_may_use_only_its_own_keys(message: str, flow: str, key: str, ok
 def test_roles_get_what_the_protocol_gives_them() -> None:
     acl = build_acl(_dep())
     fe, be, op = "aatc-frontend.fe-1", "aatc-backend.a1-a", "aatc-operator.operator"
-    # Only frontends publish drone commands; backends publish area batches.
+    # Frontends (lockstep, degraded mode) and area members (real time) command drones;
+    # members publish area batches and take their cells' telemetry from the routers.
     assert _allowed(acl, fe, "put", "ingress", keys.drone_command("d1"))
-    assert not _allowed(acl, be, "put", "ingress", keys.drone_command("d1"))
+    assert _allowed(acl, be, "put", "ingress", keys.drone_command("d1"))
     assert not _allowed(acl, op, "put", "ingress", keys.drone_command("d1"))
+    cells = keys.telemetry_in_cell("gcpvj")
+    assert _allowed(acl, be, "declare_subscriber", "ingress", cells)
+    assert _allowed(acl, be, "put", "egress", keys.drone_telemetry("d1", "gcpvj0"))
+    assert _allowed(acl, be, "put", "ingress", keys.area_key("a2", "halo"))
+    assert not _allowed(acl, D1, "put", "ingress", keys.area_key("a2", "halo"))
+    assert not _allowed(acl, be, "put", "ingress", keys.drone_telemetry("d1", "gcpvj0"))
     assert _allowed(acl, be, "put", "ingress", keys.area_key("a1", "cmd"))
     assert not _allowed(acl, fe, "put", "ingress", keys.area_key("a1", "cmd"))
     # Only operators load the environment; frontends pass it on to the pairs.
@@ -180,11 +189,11 @@ def test_roles_get_what_the_protocol_gives_them() -> None:
 def test_a_fleet_flies_only_its_prefix() -> None:
     acl = build_acl(_dep())
     lg = "aatc-fleet.loadgen"
-    assert _allowed(acl, lg, "put", "ingress", keys.drone_telemetry("lg000123"))
-    assert not _allowed(acl, lg, "put", "ingress", keys.drone_telemetry("d1"))
+    assert _allowed(acl, lg, "put", "ingress", keys.drone_telemetry("lg000123", CELL))
+    assert not _allowed(acl, lg, "put", "ingress", keys.drone_telemetry("d1", CELL))
     _, _, cmd = drone_keys(Identity.fleet("loadgen", "lg"))
     assert _allowed(acl, lg, "declare_subscriber", "ingress", cmd)
-    assert _allowed(acl, "aatc-fleet.any", "put", "ingress", keys.drone_telemetry("d1"))
+    assert _allowed(acl, "aatc-fleet.any", "put", "ingress", keys.drone_telemetry("d1", CELL))
     with pytest.raises(IdentityError, match="key-safe"):
         Identity.fleet("bad", "a/b")
 

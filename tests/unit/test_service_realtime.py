@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from aatc.nodes.service import ServiceNode
+from aatc.wire import keys
 
 
 def _node() -> ServiceNode:
@@ -77,13 +78,15 @@ def _pulled(clock: str, waiting: list, monkeypatch) -> tuple[ServiceNode, list]:
     node._clock, node.served, node.errors, node._area = clock, Counter(), Counter(), None
     node._telemetry = _Ring(waiting)
     handled: list[tuple] = []
-    monkeypatch.setattr(node, "_on_telemetry", lambda k, p, _t: handled.append((k, p)))
+    monkeypatch.setattr(
+        node, "_take_reports", lambda items, _t: handled.extend((u, p) for u, _c, p in items)
+    )
     assert node._pull_telemetry() == len(waiting)
     return node, handled
 
 
 def test_of_a_drones_waiting_reports_real_time_decodes_only_the_newest(monkeypatch) -> None:
-    a, b = "aatc/drone/a/telemetry", "aatc/drone/b/telemetry"
+    a, b = keys.drone_telemetry("a", "gcpvj0"), keys.drone_telemetry("b", "gcpvj1")
     waiting = [_Sample(a, b"a1"), _Sample(b, b"b1"), _Sample(a, b"a2"), _Sample(a, b"a3")]
     node, handled = _pulled("realtime", waiting, monkeypatch)
     # Handled by the uid their key names, parsed once.

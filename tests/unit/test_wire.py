@@ -8,6 +8,7 @@ import math
 import msgpack
 import numpy as np
 import pytest
+import zenoh
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -53,13 +54,14 @@ def _tel(**over: object) -> bytes:
 
 
 def test_keys_are_under_one_prefix_and_name_the_drone() -> None:
-    assert keys.drone_telemetry("d1") == "aatc/drone/d1/telemetry"
+    assert keys.drone_telemetry("d1", "gcpvj0") == "aatc/t/d1/g/c/p/v/j/0"
     assert keys.drone_command("d1") == "aatc/drone/d1/command"
     assert keys.drone_register("d1") == "aatc/drone/d1/register"
     svc = (keys.ENV, keys.LOCKSTEP_INGEST, keys.LOCKSTEP_TICK, keys.STATUS, keys.CLOCK_TICK)
     for k in (*svc, keys.AIRSPACE):
         assert k.startswith(keys.PREFIX + "/svc/")
-    assert keys.uid_from_key("aatc/drone/d1/telemetry") == "d1"
+    assert keys.uid_from_key("aatc/t/d1/g/c/p/v/j/0") == "d1"
+    assert keys.parse_telemetry_key("aatc/t/d1/g/c/p/v/j/0") == ("d1", "gcpvj0")
     assert keys.uid_from_key("aatc/svc/env") is None
     with pytest.raises(ValueError):
         keys.uid_chunk("")
@@ -70,7 +72,36 @@ def test_keys_are_under_one_prefix_and_name_the_drone() -> None:
 def test_any_uid_makes_a_legal_key_chunk_and_comes_back(uid: str) -> None:
     chunk = keys.uid_chunk(uid)
     assert chunk and not set(chunk) & set("/*$?#")
-    assert keys.uid_from_key(keys.drone_telemetry(uid)) == uid
+    assert keys.uid_from_key(keys.drone_telemetry(uid, "u10hb7")) == uid
+
+
+def test_a_telemetry_key_carries_the_cell_of_its_position_and_odd_ones_name_nobody() -> None:
+    # Big Ben: the cell chars are one chunk each, after the uid.
+    key = keys.drone_telemetry_at("d 1", -0.1246, 51.5007)
+    assert key == "aatc/t/d%201/g/c/p/u/v/p"
+    assert keys.parse_telemetry_key(key) == ("d 1", "gcpuvp")
+    # Subscriptions: a cell of any precision up to the key's covers every drone in it.
+    assert keys.telemetry_in_cell("gcpuv") == "aatc/t/*/g/c/p/u/v/*"
+    assert keys.telemetry_in_cell("gcpuvp") == "aatc/t/*/g/c/p/u/v/p"
+    z = zenoh.KeyExpr
+    assert z(keys.telemetry_in_cell("gcpu")).includes(z(key))
+    assert not z(keys.telemetry_in_cell("gcpv")).includes(z(key))
+    assert z(keys.DRONE_TELEMETRY_ALL).includes(z(key))
+    assert z(keys.drone_telemetry_of("d%201")).includes(z(key))
+    assert not z(keys.drone_telemetry_of("d1")).includes(z(key))
+    for odd in (
+        "aatc/t/d1/g/c/p/u/v",
+        "aatc/t/d1/g/c/p/u/v/a",
+        "aatc/t/d1/gc/p/u/v/p/q",
+        "aatc/t//g/c/p/u/v/p",
+        "aatc/t/%C3%28/g/c/p/u/v/p",
+        "aatc/drone/d1/telemetry",
+    ):
+        assert keys.parse_telemetry_key(odd) is None, odd
+    with pytest.raises(ValueError):
+        keys.drone_telemetry("d1", "gcpu")
+    with pytest.raises(ValueError):
+        keys.telemetry_in_cell("gcpuvpq")
 
 
 # --- round trips ------------------------------------------------------------------

@@ -35,6 +35,7 @@ import numpy as np
 import zenoh
 
 from aatc.config import ConfigError, zenoh_config, zenoh_reason
+from aatc.geo import geohash
 from aatc.wire import keys
 from aatc.wire.messages import (
     AirspaceReply,
@@ -282,9 +283,10 @@ class Drone:
         self._callbacks: list[Callable[[Command], None]] = []
         self._streams: list[queue.Queue[Command]] = []
         session = client.session
-        self._pub = session.declare_publisher(
-            keys.drone_telemetry(uid), congestion_control=zenoh.CongestionControl.BLOCK
-        )
+        #: The telemetry publisher and the cell its key carries (``keys.drone_telemetry``):
+        #: declared again when the drone moves into another cell.
+        self._pub: zenoh.Publisher | None = None
+        self._pub_cell = ""
         # Subscribed before registering, so the first command cannot be missed.
         self._sub = session.declare_subscriber(keys.drone_command(uid), client._on_sample)
 
@@ -337,6 +339,15 @@ class Drone:
             (float(vel[0]), float(vel[1]), float(vel[2])),
             status,
         )
+        cell = str(geohash.encode([msg.pos[0]], [msg.pos[1]], keys.TELEMETRY_CELL_PRECISION)[0])
+        if self._pub is None or cell != self._pub_cell:
+            if self._pub is not None:
+                self._pub.undeclare()
+            self._pub = self.client.session.declare_publisher(
+                keys.drone_telemetry(self.uid, cell),
+                congestion_control=zenoh.CongestionControl.BLOCK,
+            )
+            self._pub_cell = cell
         self._pub.put(msg.encode())
         return self._seq
 
@@ -406,4 +417,5 @@ class Drone:
 
     def close(self) -> None:
         self._sub.undeclare()
-        self._pub.undeclare()
+        if self._pub is not None:
+            self._pub.undeclare()

@@ -4,7 +4,7 @@ A ``Drone`` handle declares a Zenoh publisher and a subscriber of its own;
 declaring one costs about 1-3 ms on a 2-core machine, so a process carrying
 10,000 drones would spend half a minute just starting.  A ``Fleet`` keeps the
 **per-drone wire protocol** exactly (each drone registers on its own key,
-puts its telemetry on ``aatc/drone/<uid>/telemetry`` and gets its commands on
+puts its telemetry on ``aatc/t/<uid>/<cell>`` (``aatc.wire.keys``) and gets its commands on
 ``aatc/drone/<uid>/command``) and shares the bookkeeping instead:
 
 * telemetry is put on each drone's key without a declared publisher (BLOCK
@@ -34,6 +34,7 @@ import numpy as np
 import zenoh
 
 from aatc.client.core import REGISTER_TIMEOUT_S, Client, ServiceError
+from aatc.geo import geohash
 from aatc.wire import keys
 from aatc.wire.messages import (
     Command,
@@ -82,7 +83,9 @@ class Fleet:
         self.prefix = prefix
         self.uids: list[str] = []
         self.index: dict[str, int] = {}
-        self._tel_keys: list[zenoh.KeyExpr] = []
+        #: Each drone's telemetry key and the cell it was made for (None: none yet).
+        self._tel_keys: list[zenoh.KeyExpr | None] = []
+        self._tel_cells: list[str] = []
         self._cmd_keys: list[str] = []
         self._seq = np.zeros(0, np.int64)
         self._last_order: list[tuple[int, float, int, int] | None] = []
@@ -111,7 +114,8 @@ class Fleet:
                 raise ValueError(f"fleet uid {uid!r} is already in the fleet")
             self.index[uid] = len(self.uids)
             self.uids.append(uid)
-            self._tel_keys.append(zenoh.KeyExpr(keys.drone_telemetry(uid)))
+            self._tel_keys.append(None)
+            self._tel_cells.append("")
             self._cmd_keys.append(keys.drone_command(uid))
             self._last_order.append(None)
         # Numbering starts at the current time in ms, like ``Drone``: a restarted
@@ -161,15 +165,25 @@ class Fleet:
         index = np.asarray(index, np.int64)
         self._seq[index] += 1
         seqs = self._seq[index]
-        pos = np.asarray(pos_lla, np.float64).tolist()
+        pos_arr = np.asarray(pos_lla, np.float64)
+        # The key carries the report's cell (``keys.drone_telemetry``): one vectorised
+        # encode, and a new key only for the drones that moved into another cell.
+        cells = geohash.encode(pos_arr[:, 0], pos_arr[:, 1], keys.TELEMETRY_CELL_PRECISION)
+        pos = pos_arr.tolist()
         vel = np.asarray(vel_enu_mps, np.float64).tolist()
         put = self.client.session.put
         block = zenoh.CongestionControl.BLOCK
         t = float(t)
-        uids, tel_keys = self.uids, self._tel_keys
-        for j, (i, seq) in enumerate(zip(index.tolist(), seqs.tolist(), strict=True)):
+        uids, tel_keys, tel_cells = self.uids, self._tel_keys, self._tel_cells
+        for j, (i, seq, cell) in enumerate(
+            zip(index.tolist(), seqs.tolist(), cells.tolist(), strict=True)
+        ):
+            key = tel_keys[i]
+            if key is None or tel_cells[i] != cell:
+                key = tel_keys[i] = zenoh.KeyExpr(keys.drone_telemetry(uids[i], cell))
+                tel_cells[i] = cell
             put(
-                tel_keys[i],
+                key,
                 telemetry_bytes(uids[i], seq, t, pos[j], vel[j], status),
                 congestion_control=block,
             )

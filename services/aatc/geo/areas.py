@@ -170,6 +170,15 @@ class AssignmentTable:
         cells = _cells_in_bbox((w, s, e, n), self.precision)
         return tuple(sorted({self.cells[c] for c in cells if c in self.cells}))
 
+    def outside_ring(self) -> tuple[str, ...]:
+        """The cells just outside the region (one cell deep): where a drone that flew out
+        of it reports from first.  Nobody owns them; the frontends watch them in real time
+        to tell such a drone to hold, saying why."""
+        cw, ch = cell_size_deg(self.precision)
+        w, s, e, n = self.bbox
+        grown = (max(w - cw, -180.0), max(s - ch, -90.0), min(e + cw, 180.0), min(n + ch, 90.0))
+        return tuple(c for c in _cells_in_bbox(grown, self.precision) if c not in self.cells)
+
     def cell_of(self, lng: float, lat: float) -> str:
         return str(encode(np.array([lng]), np.array([lat]), self.precision)[0])
 

@@ -50,7 +50,8 @@ def flood(
             pos = tuple(float(x) for x in waypoints[0])
             # DROP: a congested link sheds the flood instead of stalling the flooder.
             pub = client.session.declare_publisher(
-                keys.drone_telemetry(uid), congestion_control=zenoh.CongestionControl.DROP
+                keys.drone_telemetry_at(uid, pos[0], pos[1]),
+                congestion_control=zenoh.CongestionControl.DROP,
             )
             out.put(("ready", None))
             t0 = time.monotonic()

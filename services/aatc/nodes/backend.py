@@ -2,9 +2,18 @@
 
 ``aatc backend --config deploy/cluster.local.json5 --area NAME --role active|backup``
 
-Both members of a pair receive every input (the frontends query both) and
-keep the same ``Area`` model; only the **active** one publishes the tick's
-commands.  Roles live in the members' liveliness tokens
+Both members of a pair receive every input and keep the same ``Area``
+model; only the **active** one commands.  In real time both subscribe to the
+area's cells (``keys.telemetry_in_cell``, one ring per prefix of
+``cell_cover``), so the routers deliver every report from inside the area to
+both and to nobody else; every ``RT_BATCH_S`` a member admits the waiting
+reports from their keys, decodes and checks them (``aatc.nodes.reports``:
+uid and cell against the key), ingests them, and the active commands their
+drones on their own command keys and puts the rows of its drones near a
+border to the neighbours whose halo they are in (``aatc/area/<B>/halo``).  In
+lockstep the frontends query both members with the bench's rows and ticks,
+and the active publishes each tick's command batch for them to fan out.
+Roles live in the members' liveliness tokens
 ``aatc/alive/area/<area>/<node>/<role>/<term>``:
 
 * a backup that finds no active token (the active died: a SIGKILLed
@@ -17,13 +26,16 @@ commands.  Roles live in the members' liveliness tokens
 
 Every command carries the term, and the frontends drop batches of a term
 lower than the highest they know for the area, so a resumed old active
-cannot override the new one.
+cannot override the new one; in real time an active whose batches stopped
+for ``FROZEN_GAP_S`` asks the routers for the pair's tokens before it
+commands again.
 
-Like the service node, Zenoh callbacks only queue; one worker thread owns
-the ``Area``.  Halo rows (drones of neighbouring areas near the border) are
-ingested as obstacles; after each tick the active sends hand-over records
-(route and progress) of its drones to the areas whose halo they are in, so
-the neighbour can take a drone over the tick it crosses.
+Like the service node, Zenoh callbacks only queue (telemetry waits in rings
+Zenoh fills without Python); one worker thread owns the ``Area``.  Halo rows
+(drones of neighbouring areas near the border) are ingested as obstacles;
+after each tick the active sends hand-over records (route and progress) of
+its drones to the areas whose halo they are in, so the neighbour can take a
+drone over the tick it crosses.
 
 In a region scenario (``settings.region``) a registration whose waypoints leave the
 planning box is asked of the planner replicas (``aatc.nodes.routes``, on the fetcher's
@@ -47,7 +59,9 @@ import zenoh
 from aatc.constants import TICK_S
 from aatc.geo.areas import AssignmentTable
 from aatc.nodes.airspace import take_zone
+from aatc.nodes.gate import TelemetryGate
 from aatc.nodes.live_manned import take_live_manned
+from aatc.nodes.reports import decode_reports
 from aatc.nodes.routes import (
     ATTEMPT_TIMEOUT_S,
     ROUTE_ATTEMPTS,
@@ -74,6 +88,7 @@ from aatc.wire.cluster import (
     MemberReply,
     SnapshotReply,
 )
+from aatc.wire.guard import DroneGuard, DropLog
 from aatc.wire.live_manned import LIVE_MANNED
 from aatc.wire.messages import (
     AirspaceReply,
@@ -86,7 +101,9 @@ from aatc.wire.messages import (
     RegisterRequest,
     TickReply,
     WireError,
+    command_bytes,
 )
+from aatc.wire.ring import declare_ring, take_waiting
 from aatc.wire.seq import SeqFilter
 
 __all__ = ["AreaMember", "command_seq"]
@@ -108,6 +125,26 @@ STALE_RETRY_S = 4.0
 MAX_EPOCH_AHEAD_MS = 10 * 60 * 1000
 #: The queries a member serves on ``aatc/area/<area>/<kind>`` (``keys.AREA_KINDS``).
 MEMBER_QUERIES = ("env", "register", "ingest", "tick", "takeover", "snapshot", "airspace")
+#: Real time: how often a member takes the telemetry of its cells and commands its drones.
+RT_BATCH_S = 0.1
+#: Real time: how often the active sends hand-over records of its border drones.
+HANDOVER_EVERY_S = 0.5
+#: Real-time telemetry waiting for the worker, per cell ring (the oldest go first).
+RING_CAPACITY = 50_000
+#: A worker whose batches stopped for this long may have been frozen and replaced: it
+#: asks the routers for the pair's tokens before it commands anyone again.
+FROZEN_GAP_S = 0.4
+
+
+def cell_cover(table: AssignmentTable, area: str) -> list[str]:
+    """The fewest geohash prefixes whose cells are exactly ``area``'s cells of ``table``:
+    what its members subscribe to (``keys.telemetry_in_cell``), one ring each."""
+    cover = {c for c, a in table.cells.items() if a == area}
+    for length in range(table.precision, 1, -1):
+        level = Counter(c[:-1] for c in cover if len(c) == length)
+        full = {parent for parent, n in level.items() if n == 32}
+        cover = {c for c in cover if len(c) != length or c[:-1] not in full} | full
+    return sorted(cover)
 
 
 def command_seq(t: float) -> int:
@@ -129,19 +166,26 @@ class AreaMember:
         route_timeout_s: float = ATTEMPT_TIMEOUT_S,
         route_attempts: int = ROUTE_ATTEMPTS,
         airspace: AreaAirspace | None = None,
+        guard: DroneGuard | None = None,
     ) -> None:
         """``start_worker`` False: no worker thread; the caller drives ``_handle`` itself
         (the in-process fuzzers do).  ``route_timeout_s``, ``route_attempts``: asking the
         planner replicas for a long route (``aatc.nodes.routes``).  ``airspace``: this
         area's share of a region's airspace (``aatc.service.airspace``): the area then
         plans by it, in its own frame over its own box, whatever zones a posted scenario
-        has, and every route that leaves the box is asked of the planner replicas."""
+        has, and every route that leaves the box is asked of the planner replicas.
+        ``guard``: the admission rules for the telemetry of this area's cells (real time)."""
         if area not in table.areas:
             raise ValueError(
                 f"area {area!r} is not in the assignment table (areas: {', '.join(table.areas)})"
             )
         if role not in keys.ROLES:
             raise ValueError(f"role must be active or backup, got {role!r}")
+        if table.precision > keys.TELEMETRY_CELL_PRECISION:
+            raise ValueError(
+                f"the assignment table's precision {table.precision} is finer than the "
+                f"telemetry keys' cells ({keys.TELEMETRY_CELL_PRECISION})"
+            )
         self.session = session
         self.table = table
         self.area = area
@@ -178,6 +222,19 @@ class AreaMember:
         self._route_timeout_s = route_timeout_s
         self._route_attempts = route_attempts
         self.airspace = airspace
+        #: Real time: the reports of this area's cells come straight from the routers
+        #: (``keys.telemetry_in_cell``), admitted from their keys by this gate.
+        self._gate = TelemetryGate(
+            guard if guard is not None else DroneGuard(), f"area {area} member {node_id}", new=True
+        )
+        self._cells = cell_cover(table, area)
+        self._rings: list[Any] = []
+        self._next_rt = 0.0
+        self._last_rt = time.monotonic()
+        self._next_expiry = 0.0
+        self._cmd_keys: dict[str, zenoh.KeyExpr] = {}
+        self._halo_pubs: dict[str, zenoh.Publisher] = {}
+        self._drop_log = DropLog()
 
         put = self._inbox.put
         self._live_sub = session.liveliness().declare_subscriber(
@@ -195,7 +252,7 @@ class AreaMember:
                 keys.area_key(area, "handover"), lambda s: put(("handover", s.payload.to_bytes()))
             ),
             session.declare_subscriber(
-                keys.area_key(area, "rows"), lambda s: put(("rows", s.payload.to_bytes()))
+                keys.area_key(area, "halo"), lambda s: put(("halo", s.payload.to_bytes()))
             ),
             # Live manned traffic (aatc adsb-feed), every member: both keep the same picture.
             session.declare_subscriber(LIVE_MANNED, lambda s: put(("live", s.payload.to_bytes()))),
@@ -216,8 +273,9 @@ class AreaMember:
         self._inbox.put(None)
         if self._thread.is_alive():
             self._thread.join(5.0)
-        for ent in self._entities:
+        for ent in [*self._entities, *self._rings]:
             ent.undeclare()
+        self._rings = []
         self._token.undeclare()
         self._live_sub.undeclare()
         if self._routes is not None:
@@ -361,14 +419,21 @@ class AreaMember:
 
     def _run(self) -> None:
         while not self._stop.is_set():
+            wait = 0.5
+            if self._rings:
+                wait = min(wait, max(self._next_rt - time.monotonic(), 0.0))
             try:
-                item = self._inbox.get(timeout=0.5)
+                item = self._inbox.get(timeout=wait)
             except queue.Empty:
-                continue
-            if item is None:
+                item = None
+            if item is None and self._stop.is_set():
                 return
             try:
-                self._handle(item)
+                if item is not None:
+                    self._handle(item)
+                if self._rings and time.monotonic() >= self._next_rt:
+                    self._next_rt = max(self._next_rt + RT_BATCH_S, time.monotonic())
+                    self._realtime_batch()
             except Exception:
                 log.exception("area %s: internal error (still serving)", self.area)
 
@@ -381,8 +446,8 @@ class AreaMember:
         if item[0] == "handover":
             self._on_handover(item[1])
             return
-        if item[0] == "rows":
-            self._on_rows(item[1])
+        if item[0] == "halo":
+            self._on_halo(item[1])
             return
         if item[0] == "live":
             self._on_live_manned(item[1])
@@ -491,6 +556,9 @@ class AreaMember:
             self._area_core.live_epoch_s = epoch / 1000.0
         self._env_req = req
         self._clock = req.clock
+        self._subscribe_cells(req.clock == "realtime")
+        self._gate.clear()
+        self._cmd_keys.clear()
         self._next_handover = 0.0
         self._env_name = scenario.name
         self._epoch = epoch
@@ -563,49 +631,191 @@ class AreaMember:
         area = self._need(msg.epoch)
         return self._ingest_rows(area, msg).encode()
 
-    def _on_rows(self, payload: bytes) -> None:
-        """Real time: take a frontend's batch and command its drones at once."""
-        try:
-            msg = AreaRows.decode(payload)
-            area = self._need(msg.epoch)
-            if self._clock != "realtime":
-                raise WireError("wrong_clock", f"area {self.area}: rows put outside real time")
-        except WireError as exc:
-            self.drops[exc.code] += 1
-            log.warning("area %s: real-time rows dropped: %s", self.area, exc.message)
+    # --- real time: telemetry straight from the routers ----------------------------------
+
+    def _subscribe_cells(self, on: bool) -> None:
+        """Real time: one ring per prefix of this area's cells (``cell_cover``); the
+        routers deliver each report to the members of the area its key's cell is in, and
+        to nobody else.  Lockstep: none (the frontends relay the bench's ticks)."""
+        if on and not self._rings:
+            self._rings = [
+                declare_ring(self.session, keys.telemetry_in_cell(c), RING_CAPACITY)
+                for c in self._cells
+            ]
+            self._next_rt = time.monotonic()
+            self._last_rt = time.monotonic()
+        elif not on and self._rings:
+            for ring in self._rings:
+                ring.undeclare()
+            self._rings = []
+
+    def _service_time(self) -> float:
+        """Real time: seconds since the cluster session began (wall clock, shared)."""
+        return time.time() - self._epoch / 1000.0
+
+    def _take_cells(self, now_s: float) -> AreaRows | None:
+        """The reports waiting in the cells' rings, admitted from their keys (rate limits
+        before decoding), the newest of each drone decoded and checked against its key
+        (``aatc.nodes.reports``): one batch of owned rows stamped ``now_s``."""
+        admit = self._gate.admit
+        newest: dict[str, tuple[str, str, bytes]] = {}
+        taken = 0
+        for ring in self._rings:
+            for smp in take_waiting(ring, RING_CAPACITY):
+                taken += 1
+                parsed = keys.parse_telemetry_key(str(smp.key_expr))
+                uid = admit(None if parsed is None else parsed[0], now_s, limit=True)
+                if uid is not None and parsed is not None:
+                    newest[uid] = (uid, parsed[1], smp.payload.to_bytes())
+        self.served["superseded"] += taken - len(newest)
+        if not newest:
+            return None
+        msgs, bad = decode_reports(list(newest.values()))
+        for exc in bad:
+            self._drop(exc)
+        kept = []
+        for m in msgs:
+            why = self._gate.accept(m.uid, m.t, now_s, check_time=True)
+            if why is None:
+                kept.append(m)
+            else:
+                self._drop(WireError(*why))
+        if not kept:
+            return None
+        self.served["telemetry"] += len(kept)
+        pos = np.array([m.pos for m in kept], float)
+        halo = self.table.halo_areas(pos[:, 0], pos[:, 1])
+        n = len(kept)
+        return AreaRows(
+            self._epoch, now_s, tuple(m.uid for m in kept),
+            np.array([m.seq for m in kept], np.int64), np.full(n, now_s), pos,
+            np.array([m.vel for m in kept], float), np.ones(n, bool),
+            tuple(tuple(sorted(h)) for h in halo),
+        )  # fmt: skip
+
+    def _drop(self, exc: WireError) -> None:
+        self.drops[exc.code] += 1
+        n = self._drop_log.note(exc.code, time.monotonic())
+        if n is not None:
+            log.warning("area %s: telemetry dropped (%s, %d since the last line): %s",
+                        self.area, exc.code, n, exc.message)  # fmt: skip
+
+    def _realtime_batch(self) -> None:
+        """Real time, every ``RT_BATCH_S``: take this area's reports, command their drones
+        (active), send the border drones' rows to the neighbours whose halo they are in."""
+        area = self._area_core
+        gap = time.monotonic() - self._last_rt
+        self._last_rt = time.monotonic()
+        if area is None or self._clock != "realtime" or not self._epoch:
+            return
+        now = self._service_time()
+        if now >= self._next_expiry:
+            self._next_expiry = now + 1.0
+            for uid in self._gate.expire(now):
+                self._cmd_keys.pop(uid, None)
+        msg = self._take_cells(now)
+        if self.role == "active" and gap > FROZEN_GAP_S:
+            # Frozen (or starved) for longer than the pair's lease: a backup may have taken
+            # over meanwhile.  Ask the routers for the tokens now rather than command
+            # with a term that may be stale until the liveliness news arrives.
+            self._refresh_members()
+            self._check_roles()
+        if msg is None:
+            if self.role != "active" and now >= self._last_tick + BACKUP_TICK_S:
+                self._backup_tick(area, now)
             return
         rep = self._ingest_rows(area, msg)
         self.served["rt_batches"] += 1
         if self.role != "active":
-            # A backup only keeps its model: it ingests every batch, and advances
-            # waypoints and rogue state with one whole tick a second instead of
-            # computing commands nobody will receive (half of a pair's CPU).
-            if msg.t >= self._last_tick + BACKUP_TICK_S:
-                self._last_tick = msg.t
-                area.tick(msg.t)
-                area.drain_events()
-                self._ask_routes(area)
+            if now >= self._last_tick + BACKUP_TICK_S:
+                self._backup_tick(area, now)
             return
+        self._send_halo_rows(msg)
         refused = {u for u, _ in rep.rejected}
-        due = [
-            u
-            for u, own in zip(msg.uids, msg.owned.tolist(), strict=True)
-            if own and u not in refused
-        ]
-        now = max(msg.t, self._last_tick)
+        due = [u for u in msg.uids if u not in refused]
+        now = max(now, self._last_tick)
         self._last_tick = now
         cmds = area.tick(now, uids=due)
         self._events.extend(area.drain_events())
         self._ask_routes(area)
         if len(cmds):
-            self._publish(cmds)
+            self._publish_direct(cmds)
         # Records every half second are enough at 5 m/s against a 400 m halo.
         if time.monotonic() >= self._next_handover:
-            self._next_handover = time.monotonic() + 0.5
+            self._next_handover = time.monotonic() + HANDOVER_EVERY_S
             self._send_handovers(area)
         for ev in self._events:  # nobody collects events in real time: log them
             log.info("area %s event: %s", self.area, ev)
         self._events.clear()
+
+    def _backup_tick(self, area: Area, now: float) -> None:
+        """A backup only keeps its model: it ingests every batch, and advances waypoints
+        and rogue state with one whole tick a second instead of computing commands
+        nobody will receive (half of a pair's CPU)."""
+        self._last_tick = now
+        area.tick(now)
+        area.drain_events()
+        self._ask_routes(area)
+
+    def _send_halo_rows(self, msg: AreaRows) -> None:
+        """The rows of this batch's drones within a neighbour's halo, to that neighbour's
+        pair (``aatc/area/<B>/halo``): one message per neighbour, as arrays."""
+        per: dict[str, list[int]] = {}
+        for i, halo in enumerate(msg.halo):
+            for other in halo:
+                per.setdefault(other, []).append(i)
+        for other, rows in per.items():
+            idx = np.array(rows)
+            out = AreaRows(
+                msg.epoch, msg.t, tuple(msg.uids[i] for i in rows), msg.seq[idx],
+                msg.time_s[idx], msg.pos[idx], msg.vel[idx], np.zeros(len(rows), bool),
+                tuple(() for _ in rows),
+            )  # fmt: skip
+            pub = self._halo_pubs.get(other)
+            if pub is None:
+                pub = self._halo_pubs[other] = self.session.declare_publisher(
+                    keys.area_key(other, "halo"), congestion_control=zenoh.CongestionControl.BLOCK
+                )
+            pub.put(out.encode())
+            self.served["halo_rows_out"] += len(rows)
+
+    def _on_halo(self, payload: bytes) -> None:
+        """Real time: a neighbour's border drones, ingested as this area's halo."""
+        try:
+            msg = AreaRows.decode(payload)
+            area = self._need(msg.epoch)
+            if self._clock != "realtime":
+                raise WireError("wrong_clock", f"area {self.area}: halo rows outside real time")
+        except WireError as exc:
+            self.drops[exc.code] += 1
+            log.warning("area %s: halo rows dropped: %s", self.area, exc.message)
+            return
+        if msg.owned.any():
+            self.drops["owned_halo_rows"] += 1
+            msg = AreaRows(msg.epoch, msg.t, msg.uids, msg.seq, msg.time_s, msg.pos, msg.vel,
+                           np.zeros(len(msg.uids), bool), msg.halo)  # fmt: skip
+        self._ingest_rows(area, msg)
+        self.served["halo_rows_in"] += len(msg.uids)
+
+    def _refresh_members(self) -> None:
+        """The pair's tokens as the routers hold them now (a liveliness query)."""
+        try:
+            replies = self.session.liveliness().get(keys.alive_area_all(self.area), timeout=1.0)
+            seen: dict[str, tuple[str, str, int]] = {}
+            for reply in replies:
+                if reply.ok is None:
+                    continue
+                key = str(reply.ok.key_expr)
+                parsed = keys.parse_alive_area(key)
+                if parsed is not None and parsed[1] != self.node_id:
+                    seen[key] = (parsed[1], parsed[2], parsed[3])
+        except Exception:
+            log.exception("area %s: asking for the pair's tokens failed", self.area)
+            return
+        with self._members_lock:
+            self._members = seen
+            for _node, _role, term in seen.values():
+                self._highest_term = max(self._highest_term, term)
 
     def _ingest_rows(self, area: Area, msg: AreaRows) -> IngestReply:
         """Ingest a frontend's rows (owned and halo); the owned rows' outcome."""
@@ -709,6 +919,7 @@ class AreaMember:
         return TickReply(msg.t, tuple((u, seq) for u in cmds.uids)).encode(), True
 
     def _publish(self, cmds: CommandBatch) -> None:
+        """A tick's commands as one batch for the frontends to fan out (lockstep)."""
         n = len(cmds.uids)
         msg = CommandBatchMsg(
             self.area, self.node_id, self.term, self._epoch, float(cmds.tick_s), tuple(cmds.uids),
@@ -717,6 +928,30 @@ class AreaMember:
         )  # fmt: skip
         self._cmd_pub.put(msg.encode())
         self.served["commands"] += n
+
+    def _publish_direct(self, cmds: CommandBatch) -> None:
+        """Real time: each command straight to its drone's key, numbered by its tick like
+        every member's (``command_seq``), with this member's term."""
+        seq = command_seq(cmds.tick_s)
+        tick = float(cmds.tick_s)
+        vel = cmds.vel_enu_mps.tolist()
+        wp = cmds.next_waypoint.tolist()
+        has_wp = np.isfinite(cmds.next_waypoint).all(axis=1).tolist()
+        kind = cmds.kind.tolist()
+        wi = cmds.waypoint_index.tolist()
+        reason = cmds.reason
+        node, term, epoch = self.node_id, self.term, self._epoch
+        put, block = self.session.put, zenoh.CongestionControl.BLOCK
+        for i, uid in enumerate(cmds.uids):  # one message per drone, by nature of the link
+            key = self._cmd_keys.get(uid)
+            if key is None:
+                key = self._cmd_keys[uid] = zenoh.KeyExpr(keys.drone_command(uid))
+            payload = command_bytes(
+                uid, seq, tick, kind[i], vel[i], wp[i] if has_wp[i] else None, wi[i],
+                reason[i], node, term, epoch,
+            )  # fmt: skip
+            put(key, payload, congestion_control=block)
+        self.served["commands"] += len(cmds.uids)
 
     def _send_handovers(self, area: Area) -> None:
         """Route records of this area's drones to the areas whose halo they are in."""

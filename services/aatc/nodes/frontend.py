@@ -3,12 +3,14 @@
 ``aatc frontend --config deploy/cluster.local.json5 [--node fe-1]``
 
 Drones and the bench speak the same protocol to the cluster as to a dev node
-(``docs/protocol.md``); the frontends serve it.  Each drone is served by one
-live frontend, chosen by rendezvous hashing.  In lockstep every frontend
-keeps every drone's latest report, so any frontend can answer the bench's
-ingest.  In real time a frontend decodes only the reports of the drones it
-serves, so frontends share the load (horizontal scaling); when one dies, the
-others take its drones over from their next report, within a second:
+(``docs/protocol.md``); the frontends serve what is not per report.  In real
+time the routers deliver each report straight to the members of the area its
+key's cell is in, and the active commands its drones itself: a frontend
+subscribes only to the cells no live area serves (an area with no live member,
+the ring just outside the region) and tells those drones to HOLD, saying why
+(degraded mode), each drone by one live frontend (rendezvous hashing).  In
+lockstep every frontend keeps every drone's latest report, so any frontend can
+answer the bench's ingest, and fans out the actives' command batches:
 
 * ``aatc/drone/<uid>/register``: the area owning the start position plans
   the route (both members of its pair are asked; the active's answer wins);
@@ -50,8 +52,9 @@ import numpy as np
 import zenoh
 
 from aatc.geo.areas import NO_AREA, AssignmentTable
-from aatc.nodes.backend import command_seq
+from aatc.nodes.backend import cell_cover, command_seq
 from aatc.nodes.gate import TelemetryGate
+from aatc.nodes.reports import decode_reports
 from aatc.nodes.service import INGEST_DEADLINE_S, MAX_BACKLOG
 from aatc.service.geofence import ZoneError, check_lnglat_zone
 from aatc.service.types import CommandKind
@@ -126,7 +129,6 @@ class Frontend:
         #: Real time: reports of the drones this frontend forwards, since the last flush.
         self._rt_pending: dict[str, tuple[Telemetry, float]] = {}
         self._next_flush = 0.0
-        self._rows_pubs: dict[str, zenoh.Publisher] = {}
         self._view_lock = threading.Lock()
         self._frontends: set[str] = {node_id}
         #: uid -> whether this frontend serves it, for the current set of frontends.
@@ -155,8 +157,13 @@ class Frontend:
             live.declare_subscriber(keys.ALIVE_FE_ALL, self._on_fe_alive, history=True),
             live.declare_subscriber(keys.alive_area_all(), self._on_area_alive, history=True),
         ]
+        #: Telemetry subscribers by key (``_sync_telemetry``): every report in lockstep;
+        #: in real time only the cells no live area serves (the routers deliver the rest
+        #: straight to the area members).
+        self._tel_subs: dict[str, Any] = {}
+        self._outside = table.outside_ring()
+        self._sync_telemetry()
         self._entities = [
-            session.declare_subscriber(keys.DRONE_TELEMETRY_ALL, self._on_telemetry_sample),
             session.declare_subscriber(
                 keys.AREA_CMD_ALL, lambda s: self._fanout.put(s.payload.to_bytes())
             ),
@@ -191,8 +198,9 @@ class Frontend:
         for th in self._threads:
             if th.is_alive():
                 th.join(5.0)
-        for ent in [*self._entities, *self._subs]:
+        for ent in [*self._entities, *self._subs, *self._tel_subs.values()]:
             ent.undeclare()
+        self._tel_subs = {}
         self._token.undeclare()
 
     # --- views (on Zenoh threads: update and return) ---------------------------------
@@ -223,6 +231,21 @@ class Frontend:
                     self._max_term[area] = max(self._max_term.get(area, 0), term)
             else:
                 members.pop(key, None)
+        self._inbox.put(("areas",))
+
+    def _sync_telemetry(self) -> None:
+        """Subscribe to the telemetry this frontend must see, and to no other (worker)."""
+        if self._clock != "realtime":
+            wanted = {keys.DRONE_TELEMETRY_ALL}
+        else:
+            live = self._live_areas()
+            dead = [a for a in self.table.areas if a not in live]
+            cells = [c for a in dead for c in cell_cover(self.table, a)]
+            wanted = {keys.telemetry_in_cell(c) for c in [*cells, *self._outside]}
+        for key in set(self._tel_subs) - wanted:
+            self._tel_subs.pop(key).undeclare()
+        for key in sorted(wanted - set(self._tel_subs)):
+            self._tel_subs[key] = self.session.declare_subscriber(key, self._on_telemetry_sample)
 
     def _live_areas(self) -> set[str]:
         with self._view_lock:
@@ -253,13 +276,13 @@ class Frontend:
 
     def _on_telemetry_sample(self, sample: zenoh.Sample) -> None:
         try:
-            uid = self._admit_telemetry(str(sample.key_expr))
-            if uid is None:
+            admitted = self._admit_telemetry(str(sample.key_expr))
+            if admitted is None:
                 return
             if self._inbox.qsize() >= MAX_BACKLOG:
                 self._gate.count("overload")
                 return
-            self._inbox.put(("tel", uid, sample.payload.to_bytes()))
+            self._inbox.put(("tel", admitted, sample.payload.to_bytes()))
         except Exception:  # never raise into Zenoh
             log.exception("frontend %s: telemetry callback failed", self.node_id)
 
@@ -267,15 +290,16 @@ class Frontend:
         """The clock of rate limits and expiry: the session's in real time, else the ticks."""
         return self._service_time() if self._clock == "realtime" else self._last_t
 
-    def _admit_telemetry(self, key: str) -> str | None:
-        """From the key alone: the drone's uid if its report is worth decoding here, else
-        None (a drop counted, or a drone another frontend serves in real time)."""
-        uid = keys.uid_from_key(key)
+    def _admit_telemetry(self, key: str) -> tuple[str, str] | None:
+        """From the key alone: the drone's (uid, cell) if its report is worth decoding
+        here, else None (a drop counted, or a drone another frontend serves in real time)."""
+        parsed = keys.parse_telemetry_key(key)
+        uid = None if parsed is None else parsed[0]
         realtime = self._clock == "realtime"
         if realtime and uid is not None and not self._fans_out(uid):
             self._elsewhere += 1  # a statistic: a lost update between threads is harmless
             return None
-        return self._gate.admit(uid, self._clock_s(), limit=realtime)
+        return parsed if self._gate.admit(uid, self._clock_s(), limit=realtime) else None
 
     def _drop(self, exc: WireError) -> None:
         self.drops[exc.code] += 1
@@ -357,6 +381,9 @@ class Frontend:
         if item[0] == "session":
             self._on_session(item[1])
             return
+        if item[0] == "areas":
+            self._sync_telemetry()
+            return
         _, kind, query = item
         if kind == "ingest":
             try:
@@ -391,18 +418,18 @@ class Frontend:
             log.exception("frontend %s: internal error on a %s query", self.node_id, kind)
             query.reply_err(ErrorReply("internal", f"internal error: {exc}").encode())
 
-    def _on_telemetry(self, key_uid: str, payload: bytes) -> None:
-        """A report admitted from its key (``key_uid``, the drone its key names)."""
+    def _on_telemetry(self, admitted: tuple[str, str], payload: bytes) -> None:
+        """A report admitted from its key (``admitted``: the uid and cell the key names)."""
         now = self._clock_s()
+        msgs, bad = decode_reports([(*admitted, payload)])
+        for exc in bad:
+            self._drop(exc)
+        if not msgs:
+            return
+        msg = msgs[0]
+        last = self._latest.get(msg.uid)
+        newer = last is None or msg.seq > last.seq
         try:
-            msg = Telemetry.decode(payload)
-            if key_uid != msg.uid:
-                raise WireError(
-                    "uid_mismatch",
-                    f"telemetry.uid {msg.uid!r} does not match the key's uid {key_uid!r}",
-                )
-            last = self._latest.get(msg.uid)
-            newer = last is None or msg.seq > last.seq
             # Tracks a new drone, checks the report's time; a replay does not keep it alive.
             why = self._gate.accept(
                 msg.uid, msg.t, now, check_time=self._clock == "realtime", seen=newer
@@ -427,7 +454,13 @@ class Frontend:
         return time.time() - self._epoch / 1000.0
 
     def _flush_realtime(self) -> None:
-        """Send the reports that came in since the last flush to their areas."""
+        """Real time: HOLD the drones reporting from cells no live area serves.
+
+        The routers deliver every other report straight to its area's members; this
+        frontend subscribes only to the cells of areas with no live member and to the
+        ring of cells round the region (``_sync_telemetry``), so what it holds here is
+        the cluster's degraded mode.  A report from an area that came back meanwhile is
+        the area's to answer."""
         if not self._rt_pending or not self._epoch:
             return
         rows = list(self._rt_pending.values())
@@ -435,32 +468,11 @@ class Frontend:
         now = self._service_time()
         msgs = [m for m, _ in rows]
         pos = np.array([m.pos for m in msgs], float)
-        per_area, owners, halos = self._route_rows(pos)
+        owners = self.table.owners(pos[:, 0], pos[:, 1]).tolist()
         live = self._live_areas()
-        for area, idx in per_area.items():
-            if area not in live:
-                continue
-            sel = [msgs[i] for i in idx]
-            batch = AreaRows(
-                self._epoch, now, tuple(m.uid for m in sel),
-                np.array([m.seq for m in sel], np.int64),
-                np.array([rows[i][1] for i in idx], float), pos[idx],
-                np.array([m.vel for m in sel], float), owners[idx] == area,
-                tuple(tuple(sorted(halos[i])) for i in idx),
-            )  # fmt: skip
-            pub = self._rows_pubs.get(area)
-            if pub is None:
-                pub = self._rows_pubs[area] = self.session.declare_publisher(
-                    keys.area_key(area, "rows"), congestion_control=zenoh.CongestionControl.BLOCK
-                )
-            pub.put(batch.encode())
-        held = [
-            (m, str(own))
-            for m, own in zip(msgs, owners.tolist(), strict=True)
-            if own == NO_AREA or own not in live
-        ]
-        for m, own in held:
-            self._publish_hold(m, own, now, command_seq(now), self._epoch)
+        for m, own in zip(msgs, owners, strict=True):
+            if own == NO_AREA or own not in live:
+                self._publish_hold(m, str(own), now, command_seq(now), self._epoch)
         self.served["rt_flushes"] += 1
 
     def _route_rows(
@@ -622,6 +634,7 @@ class Frontend:
         if epoch >= self._epoch:
             self._epoch, self._clock = epoch, clock
             self._rt_pending = {}
+            self._sync_telemetry()
 
     def _on_session(self, payload: bytes) -> None:
         try:

@@ -13,7 +13,8 @@ validates every message with ``aatc.wire.messages`` and answers:
   (``settings.region``) a route that leaves the planning box is asked of the planner
   replicas (``aatc.nodes.routes``, off the worker) while the drone holds with the reason
   ``route_pending``, and flown once it comes;
-* ``aatc/drone/<uid>/telemetry`` (put): kept as the drone's latest report
+* ``aatc/t/<uid>/<cell>`` (put, ``keys.drone_telemetry``): checked against its key's
+  uid and cell (``aatc.nodes.reports``) and kept as the drone's latest report
   until the next tick takes all of them as one batch;
 * lockstep clock: ``aatc/svc/lockstep/ingest`` waits until the telemetry the
   bench lists has arrived and ingests it as one batch; ``.../tick`` runs one
@@ -56,6 +57,7 @@ from aatc.constants import MAX_ACCEL_MPS2, MAX_SPEED_MPS, TICK_S
 from aatc.nodes.airspace import take_zone
 from aatc.nodes.gate import TelemetryGate
 from aatc.nodes.live_manned import take_live_manned
+from aatc.nodes.reports import KeyedPayload, decode_reports
 from aatc.nodes.routes import (
     ATTEMPT_TIMEOUT_S,
     ROUTE_ATTEMPTS,
@@ -227,15 +229,18 @@ class ServiceNode:
         if start_worker:
             self._thread.start()
 
-    def _admit_telemetry(self, key: str) -> str | None:
-        """From the key alone: the drone's uid if its report is worth decoding, else None
-        (the drop counted)."""
-        uid = keys.uid_from_key(key)
+    def _admit_telemetry(self, key: str) -> tuple[str, str] | None:
+        """From the key alone: the drone's (uid, cell) if its report is worth decoding,
+        else None (the drop counted)."""
+        parsed = keys.parse_telemetry_key(key)
         if self._area is None:  # the worker says why: no environment loaded
-            if uid is None:
+            if parsed is None:
                 self._drop(WireError("bad_key", f"telemetry on {key!r}: the key names no drone"))
-            return uid
-        return self._gate.admit(uid, self._clock_s(), limit=self._clock == "realtime")
+            return parsed
+        uid = self._gate.admit(
+            None if parsed is None else parsed[0], self._clock_s(), limit=self._clock == "realtime"
+        )
+        return parsed if uid is not None else None
 
     def _clock_s(self) -> float:
         """The service clock for rate limits: real time, else the last lockstep tick."""
@@ -333,17 +338,18 @@ class ServiceNode:
             return 0
         arrived = time.monotonic()
         admit = self._admit_telemetry
-        keyed = [(uid, smp) for smp in samples if (uid := admit(str(smp.key_expr))) is not None]
+        keyed = [(got, smp) for smp in samples if (got := admit(str(smp.key_expr))) is not None]
         if self._clock == "realtime":
-            newest = {uid: smp for uid, smp in keyed}
+            newest = {got[0]: (got, smp) for got, smp in keyed}
             self.served["superseded"] += len(keyed) - len(newest)
-            keyed = list(newest.items())
-        for uid, smp in keyed:
-            try:
-                self._on_telemetry(uid, smp.payload.to_bytes(), arrived)
-            except Exception:  # one bad report must not cost the others
-                self.errors["internal"] += 1
-                log.exception("service node %s: internal error (still serving)", self.node_id)
+            keyed = list(newest.values())
+        try:
+            self._take_reports(
+                [(uid, cell, smp.payload.to_bytes()) for (uid, cell), smp in keyed], arrived
+            )
+        except Exception:  # never let one bad moment stop the service
+            self.errors["internal"] += 1
+            log.exception("service node %s: internal error (still serving)", self.node_id)
         return len(samples)
 
     def _handle(self, item: tuple[Any, ...]) -> None:
@@ -582,15 +588,25 @@ class ServiceNode:
         self.drops[exc.code] += 1
         self._log_bad("telemetry dropped", exc, self.drops[exc.code])
 
-    def _on_telemetry(self, key_uid: str, payload: bytes, arrived: float) -> None:
-        """A report admitted from its key (``key_uid``, the drone its key names)."""
+    def _on_telemetry(self, admitted: tuple[str, str], payload: bytes, arrived: float) -> None:
+        """One report admitted from its key (``admitted``: the uid and cell it names)."""
+        self._take_reports([(*admitted, payload)], arrived)
+
+    def _take_reports(self, items: list[KeyedPayload], arrived: float) -> None:
+        """Reports admitted from their keys: decoded and checked against their keys in one
+        pass (``aatc.nodes.reports``), then each checked against its drone's state."""
+        msgs, bad = decode_reports(items)
+        for exc in bad:
+            self._drop(exc)
+        for msg in msgs:
+            try:
+                self._accept_report(msg, arrived)
+            except Exception:  # one bad report must not cost the others
+                self.errors["internal"] += 1
+                log.exception("service node %s: internal error (still serving)", self.node_id)
+
+    def _accept_report(self, msg: Telemetry, arrived: float) -> None:
         try:
-            msg = Telemetry.decode(payload)
-            if key_uid != msg.uid:
-                raise WireError(
-                    "uid_mismatch",
-                    f"telemetry.uid {msg.uid!r} does not match the key's uid {key_uid!r}",
-                )
             if self._area is None:
                 raise WireError("not_ready", f"telemetry from {msg.uid!r}: no environment loaded")
             if msg.uid not in self._gate:

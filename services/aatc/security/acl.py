@@ -4,7 +4,7 @@ Pure (no I/O).  ``default_permission`` is deny, so a message passes a router
 only if a rule allows it for the certificate common name (``identities``) of the
 link it arrives on (``ingress``) or leaves on (``egress``).  A rule allows a
 message when one of its key expressions *includes* the message's key (Zenoh's
-``nodes_including``): a subscriber on ``aatc/drone/*/telemetry`` needs a rule on
+``nodes_including``): a subscriber on ``aatc/t/**`` needs a rule on
 that expression or a wider one.
 
 What each role may do, derived from who puts, queries and serves what in
@@ -97,7 +97,7 @@ def _listen(suffix: str, key_exprs: Sequence[str]) -> list[Rule]:
 def _publish(suffix: str, key_exprs: Sequence[str]) -> list[Rule]:
     """Put, and learn the matching subscribers: a Zenoh publisher filters on the writer
     side, so one told of no subscriber (its router denied it their declarations) drops
-    its puts.  Knowing that a frontend subscribes to ``aatc/drone/*/telemetry`` tells a
+    its puts.  Knowing that an area member subscribes to ``aatc/t/*/g/c/p/v/j/*`` tells a
     drone nothing it may not know."""
     return [
         (f"{suffix}-put", [PUT], [IN], key_exprs),
@@ -119,14 +119,16 @@ ROLE_RULES: dict[str, list[Rule]] = {
     "router": [("all", ALL_MESSAGES, [IN, OUT], ["**"])],
     "frontend": [
         *_listen("in", [keys.DRONE_TELEMETRY_ALL, keys.AREA_CMD_ALL, keys.FE_SESSION]),
-        *_publish("out", [keys.DRONE_COMMAND_ALL, *_area_all("rows"), keys.FE_SESSION]),
+        *_publish("out", [keys.DRONE_COMMAND_ALL, keys.FE_SESSION]),
         *_serve("front", _FRONT_SERVES),
         *_ask("area", [*_area_all(*_FRONT_ASKS), keys.ASSIGN_TABLE, keys.PLANNER_AIRSPACE]),
         *_alive("alive", [keys.ALIVE_FE_ALL], [keys.ALIVE_FE_ALL, ALIVE_AREA_ALL]),
     ],
     "backend": [
-        *_publish("out", _area_all("cmd", "handover")),
-        *_listen("in", _area_all("handover", "rows")),
+        # Real time: each member takes its cells' telemetry from the routers and commands
+        # its drones itself; the active sends its border drones' rows to the neighbours.
+        *_publish("out", [*_area_all("cmd", "handover", "halo"), keys.DRONE_COMMAND_ALL]),
+        *_listen("in", [*_area_all("handover", "halo"), keys.DRONE_TELEMETRY_ALL]),
         *_listen("manned", [keys.MANNED_LIVE]),
         *_serve("member", _area_all(*_MEMBER_SERVES)),
         *_ask("catchup", [*_area_all("snapshot"), keys.ASSIGN_TABLE]),
@@ -154,17 +156,18 @@ def drone_keys(ident: Identity) -> tuple[str, str, str]:
     """(telemetry, register, command) key expressions a drone or fleet identity may use."""
     if ident.role == "drone":
         uid = ident.uid or ident.name
-        return keys.drone_telemetry(uid), keys.drone_register(uid), keys.drone_command(uid)
+        tel = keys.drone_telemetry_of(keys.uid_chunk(uid))
+        return tel, keys.drone_register(uid), keys.drone_command(uid)
     if ident.role == "fleet":
         if not ident.prefix:
             return keys.DRONE_TELEMETRY_ALL, keys.DRONE_REGISTER_ALL, keys.DRONE_COMMAND_ALL
         # ``$*`` completes the chunk: every uid that starts with the prefix (as fleet.py).
         chunk = keys.uid_chunk(ident.prefix)
-        return tuple(  # type: ignore[return-value]
+        reg, cmd = (
             k.replace(f"/{chunk}/", f"/{chunk}$*/", 1)
-            for k in (keys.drone_telemetry(ident.prefix), keys.drone_register(ident.prefix),
-                      keys.drone_command(ident.prefix))
-        )  # fmt: skip
+            for k in (keys.drone_register(ident.prefix), keys.drone_command(ident.prefix))
+        )
+        return keys.drone_telemetry_of(f"{chunk}$*"), reg, cmd
     raise ValueError(f"{ident.role} {ident.name}: not a drone or fleet identity")
 
 

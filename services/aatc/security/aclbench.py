@@ -65,7 +65,7 @@ def _measure(
             raise RuntimeError("a registration query went unanswered")
         rtts.append(time.perf_counter() - t0)
     pub = drone.declare_publisher(
-        keys.drone_telemetry("d-1"), congestion_control=zenoh.CongestionControl.BLOCK
+        keys.drone_telemetry_at("d-1", -0.1, 51.5), congestion_control=zenoh.CongestionControl.BLOCK
     )
     payload = bytes(200)
     t0 = time.perf_counter()

@@ -4,7 +4,9 @@ Nodes, the client library and tests build keys only through this module
 (``docs/protocol.md`` documents each one).  Layout::
 
     aatc/drone/<uid>/register      query     drone -> service: registration
-    aatc/drone/<uid>/telemetry     put       drone -> service: telemetry
+    aatc/t/<uid>/<c1>/.../<c6>     put       drone -> service: telemetry, keyed by the
+                                             geohash cell of its position (one chunk a
+                                             character, ``TELEMETRY_CELL_PRECISION``)
     aatc/drone/<uid>/command       put       service -> drone: command
     aatc/svc/env                   query     operator/bench -> service: load the environment
     aatc/svc/lockstep/ingest       query     bench -> service: take this tick's telemetry
@@ -21,7 +23,8 @@ Cluster mode (``docs/cluster.md``) adds, between its own nodes::
     aatc/area/<area>/env           query     frontend -> both members of the pair
     aatc/area/<area>/register      query     frontend -> both members: plan a drone's route
     aatc/area/<area>/ingest        query     frontend -> both members: a telemetry batch
-    aatc/area/<area>/rows          put       frontend -> both members: a batch (real-time clock)
+    aatc/area/<area>/halo          put       neighbour's active -> both members: the rows of
+                                             its drones within this area's halo (real time)
     aatc/area/<area>/tick          query     frontend -> every member (``aatc/area/*/tick``)
     aatc/area/<area>/takeover      query     frontend -> backup: the active is gone, command now
     aatc/area/<area>/snapshot      query     member -> active: the whole state, to catch up
@@ -31,6 +34,14 @@ Cluster mode (``docs/cluster.md``) adds, between its own nodes::
     aatc/alive/area/<area>/<node>/<role>/<term>   liveliness token of an area member
     aatc/alive/fe/<node>           liveliness token of a frontend
     aatc/fe/session                put       frontend -> frontends: a new session (epoch, clock)
+
+Telemetry carries its position's cell in its key so that Zenoh, not a Python
+process, routes each report to the nodes that serve that airspace: an area
+member subscribes to its own cells (``telemetry_in_cell``) and gets exactly
+the reports of the drones inside them.  The uid comes first so that a drone's
+access rule (``aatc/t/<uid>/**``) is one prefix.  Receivers check the report's
+position against the key's cell (``cell_of_key``), so a drone cannot have its
+report delivered to another area by lying in its key.
 
 A drone's uid may hold any characters (scenario uids are free-form), but a
 key chunk may not hold ``/ * $ ? #``: the uid is percent-encoded into its
@@ -59,6 +70,7 @@ __all__ = [
     "MANNED_LIVE",
     "PREFIX",
     "STATUS",
+    "TELEMETRY_CELL_PRECISION",
     "alive_area",
     "alive_area_all",
     "alive_fe",
@@ -67,7 +79,11 @@ __all__ = [
     "drone_command",
     "drone_register",
     "drone_telemetry",
+    "drone_telemetry_at",
+    "drone_telemetry_of",
     "parse_alive_area",
+    "parse_telemetry_key",
+    "telemetry_in_cell",
     "uid_chunk",
     "uid_from_key",
 ]
@@ -88,9 +104,16 @@ CLOCK_TICK = f"{_SVC}/clock/tick"
 MANNED_LIVE = f"{PREFIX}/manned/live"
 
 DRONE_REGISTER_ALL = f"{_DRONE}/*/register"
-DRONE_TELEMETRY_ALL = f"{_DRONE}/*/telemetry"
+_TELEMETRY = f"{PREFIX}/t"
+DRONE_TELEMETRY_ALL = f"{_TELEMETRY}/**"
+#: Characters of the geohash cell a telemetry key carries: cells of about 1.2 km x 0.6 km,
+#: fine enough to route by for any assignment table of precision <= 6.
+TELEMETRY_CELL_PRECISION = 6
 DRONE_COMMAND_ALL = f"{_DRONE}/*/command"
 ALIVE_SVC_ALL = f"{PREFIX}/alive/svc/*"
+
+#: The geohash alphabet (``aatc.geo.geohash.ALPHABET``, spelled here so keys needs no numpy).
+_GEOHASH = frozenset("0123456789bcdefghjkmnpqrstuvwxyz")
 
 #: Characters a uid keeps as they are in its key chunk; all others are %XX.
 _SAFE = "-_.~"
@@ -107,8 +130,52 @@ def drone_register(uid: str) -> str:
     return f"{_DRONE}/{uid_chunk(uid)}/register"
 
 
-def drone_telemetry(uid: str) -> str:
-    return f"{_DRONE}/{uid_chunk(uid)}/telemetry"
+def drone_telemetry(uid: str, cell: str) -> str:
+    """The telemetry key of ``uid`` at the geohash ``cell`` (``TELEMETRY_CELL_PRECISION``
+    characters: ``aatc.geo.geohash.encode`` of the report's lng/lat)."""
+    if len(cell) != TELEMETRY_CELL_PRECISION or not all(c in _GEOHASH for c in cell):
+        raise ValueError(
+            f"telemetry cell must be a geohash of {TELEMETRY_CELL_PRECISION} characters, "
+            f"got {cell!r}"
+        )
+    return f"{_TELEMETRY}/{uid_chunk(uid)}/{'/'.join(cell)}"
+
+
+def drone_telemetry_at(uid: str, lng: float, lat: float) -> str:
+    """The telemetry key of ``uid`` reporting from (``lng``, ``lat``)."""
+    from aatc.geo.geohash import encode  # keys stays importable without numpy's cost
+
+    return drone_telemetry(uid, str(encode([lng], [lat], TELEMETRY_CELL_PRECISION)[0]))
+
+
+def drone_telemetry_of(uid_expr: str) -> str:
+    """Every telemetry key of ``uid_expr`` (a uid chunk, or a chunk pattern such as
+    ``mp-$*``), wherever the drone is: what a drone's access rule allows."""
+    return f"{_TELEMETRY}/{uid_expr}/**"
+
+
+def telemetry_in_cell(cell: str) -> str:
+    """Every drone's telemetry from inside the geohash ``cell`` (a prefix of at most
+    ``TELEMETRY_CELL_PRECISION`` characters): what an area member subscribes to."""
+    if not 1 <= len(cell) <= TELEMETRY_CELL_PRECISION or not all(c in _GEOHASH for c in cell):
+        raise ValueError(f"not a geohash cell of 1..{TELEMETRY_CELL_PRECISION} chars: {cell!r}")
+    rest = TELEMETRY_CELL_PRECISION - len(cell)
+    return "/".join([_TELEMETRY, "*", *cell, *(["*"] * rest)])
+
+
+def parse_telemetry_key(key: str) -> tuple[str, str] | None:
+    """(uid, cell) of a telemetry key, or None if it is not one."""
+    parts = str(key).split("/")
+    if len(parts) != 3 + TELEMETRY_CELL_PRECISION or parts[0] != PREFIX or parts[1] != "t":
+        return None
+    cell = "".join(parts[3:])
+    if len(cell) != TELEMETRY_CELL_PRECISION or not all(c in _GEOHASH for c in cell):
+        return None
+    try:
+        uid = unquote(parts[2], errors="strict")
+    except UnicodeDecodeError:
+        return None
+    return (uid, cell) if uid else None
 
 
 def drone_command(uid: str) -> str:
@@ -120,8 +187,12 @@ def alive_svc(node: str) -> str:
 
 
 def uid_from_key(key: str) -> str | None:
-    """The uid in a drone key (``aatc/drone/<chunk>/...``), or None if it is not one."""
+    """The uid in a drone key (``aatc/drone/<chunk>/...`` or a telemetry key), or None
+    if it is not one."""
     parts = str(key).split("/")
+    if len(parts) > 1 and parts[1] == "t":
+        parsed = parse_telemetry_key(key)
+        return parsed[0] if parsed is not None else None
     if len(parts) != 4 or parts[0] != PREFIX or parts[1] != "drone" or not parts[2]:
         return None
     try:
@@ -136,7 +207,7 @@ ASSIGN_TABLE = f"{PREFIX}/assign/table"
 _AREA = f"{PREFIX}/area"
 #: What an area pair serves or receives: ``area_key(area, kind)``.
 AREA_KINDS = (
-    "env", "register", "ingest", "rows", "tick", "takeover", "snapshot", "cmd", "handover",
+    "env", "register", "ingest", "halo", "tick", "takeover", "snapshot", "cmd", "handover",
     "airspace",
 )  # fmt: skip
 AREA_TICK_ALL = f"{_AREA}/*/tick"

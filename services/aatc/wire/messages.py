@@ -465,7 +465,7 @@ def _events(f: _Fields, key: str = "ev") -> list[dict[str, Any]]:
 
 @dataclass(frozen=True)
 class Telemetry:
-    """Drone -> service (put on ``aatc/drone/<uid>/telemetry``)."""
+    """Drone -> service (put on ``aatc/t/<uid>/<cell>``: ``keys.drone_telemetry``)."""
 
     uid: str
     #: Strictly increasing per drone from its registration on; replays are dropped.
