@@ -186,8 +186,11 @@ class FakeSession:
     def put(self, key: Any, payload: bytes, **_: Any) -> None:
         self.puts.append((str(key), bytes(payload)))
 
-    def get(self, *_: Any, **__: Any) -> _Replies:
+    def get(self, *_: Any, handler: Any = None, **__: Any) -> _Replies:
+        """No one answers: a query with a callback handler is over at once (its drop)."""
         self.gets += 1
+        if handler is not None and getattr(handler, "drop", None) is not None:
+            handler.drop()
         return _Replies()
 
     def puts_on(self, key: str) -> list[bytes]:

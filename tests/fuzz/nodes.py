@@ -106,6 +106,13 @@ def service_node(clock: str = "lockstep", guard: DroneGuard | None = None) -> tu
 def ask(node: Any, kind: str, key: str, payload: bytes | None) -> FakeQuery:
     q = FakeQuery(key, payload)
     node._handle(("q", kind, q))
+    if isinstance(node, Frontend):
+        # A registration is answered once its members' answers are in (the worker's
+        # next items): hand them to it as its loop would.
+        while not node._inbox.empty():
+            item = node._inbox.get()
+            if item is not None:
+                node._handle(item)
     barrier = getattr(node, "_barrier", None)
     if barrier is not None and barrier[0] is q:
         # An ingest waits for its telemetry: end the wait now (a tick would, too).

@@ -88,6 +88,22 @@ def test_owners_and_halo_areas() -> None:
     assert t.halo_fits_cells()
 
 
+def test_owners_by_grid_are_the_owners_of_each_points_geohash_cell() -> None:
+    t = _table()
+    rng = np.random.default_rng(5)
+    w, s, e, n = BBOX
+    # Random points over the region and beyond it, and every cell's corners and edges.
+    lng = list(rng.uniform(w - 0.1, e + 0.1, 3000))
+    lat = list(rng.uniform(s - 0.1, n + 0.1, 3000))
+    for cell in t.cells:
+        cw, cs, ce, cn = cell_bounds(cell)
+        lng += [cw, ce, cw, ce, np.nextafter(ce, -1.0)]
+        lat += [cs, cn, cn, cs, np.nextafter(cn, -1.0)]
+    lng_a, lat_a = np.array(lng), np.array(lat)
+    want = [t.cells.get(c, NO_AREA) for c in encode(lng_a, lat_a, t.precision).tolist()]
+    assert t.owners(lng_a, lat_a).tolist() == want
+
+
 def test_a_zone_goes_to_the_areas_of_the_cells_within_the_halo_of_its_bounds() -> None:
     t = _table(halo_m=400.0)
     w, s, e, n = cell_bounds("gcpvj")  # a2, in the middle of the region

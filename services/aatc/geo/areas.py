@@ -18,11 +18,12 @@ import json
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any
 
 import numpy as np
 
-from aatc.geo.geohash import cell_bounds, cell_size_deg, encode, is_geohash
+from aatc.geo.geohash import cell_bounds, cell_indices, cell_size_deg, encode, is_geohash
 
 __all__ = ["NO_AREA", "AssignmentError", "AssignmentTable", "block_areas"]
 
@@ -117,9 +118,37 @@ class AssignmentTable:
         return tuple(sorted(set(self.cells.values())))
 
     def owners(self, lng: np.ndarray, lat: np.ndarray) -> np.ndarray:
-        """The owning area of each position (``NO_AREA`` outside the region)."""
-        cells = encode(lng, lat, self.precision)
-        return self._lookup(cells)
+        """The owning area of each position (``NO_AREA`` outside the region).
+
+        Array work only: the cell's column and row (``geohash.cell_indices``, the same
+        integers ``encode`` interleaves, so exactly its cells) index a dense grid of the
+        region's owners.  (Encoding strings and looking each distinct one up was a sixth
+        of an area member's time in real time, for the nine probes of ``halo_areas``.)"""
+        return self._owner_grid[3][self._owner_index(lng, lat)]
+
+    def _owner_index(self, lng: np.ndarray, lat: np.ndarray) -> np.ndarray:
+        """Each position's owner as an index into ``_owner_grid``'s names."""
+        x0, y0, grid, names = self._owner_grid
+        xi, yi = cell_indices(lng, lat, self.precision)
+        xi, yi = xi - x0, yi - y0
+        ny, nx = grid.shape
+        inside = (xi >= 0) & (xi < nx) & (yi >= 0) & (yi < ny)
+        idx = np.full(len(xi), len(names) - 1, np.int64)
+        idx[inside] = grid[yi[inside], xi[inside]]
+        return idx
+
+    @cached_property
+    def _owner_grid(self) -> tuple[int, int, np.ndarray, np.ndarray]:
+        """(first column, first row, the (rows, columns) grid of owner indices, the owner
+        names, ``NO_AREA`` last) of the region's cells."""
+        names = [*self.areas, NO_AREA]
+        index = {a: i for i, a in enumerate(names)}
+        centres = np.array([_centre(c) for c in self.cells])
+        xi, yi = cell_indices(centres[:, 0], centres[:, 1], self.precision)
+        x0, y0 = int(xi.min()), int(yi.min())
+        grid = np.full((int(yi.max()) - y0 + 1, int(xi.max()) - x0 + 1), index[NO_AREA], np.int64)
+        grid[yi - y0, xi - x0] = [index[a] for a in self.cells.values()]
+        return x0, y0, grid, np.array(names)
 
     def halo_areas(self, lng: np.ndarray, lat: np.ndarray) -> list[set[str]]:
         """For each position, the *other* areas within ``halo_m`` of it.
@@ -134,16 +163,26 @@ class AssignmentTable:
         n = len(lng)
         dlat = self.halo_m / _M_PER_DEG
         dlng = dlat / np.maximum(np.cos(np.radians(lat)), 1e-6)
-        owners = []
-        for fx in (-1.0, 0.0, 1.0):
-            for fy in (-1.0, 0.0, 1.0):
-                owners.append(self.owners(lng + fx * dlng, lat + fy * dlat))
-        probe = np.stack(owners, axis=1)  # (n, 9)
-        own = probe[:, 4]
+        names = self._owner_grid[3]
+        none = len(names) - 1
+        probe = np.stack(
+            [
+                self._owner_index(lng + fx * dlng, lat + fy * dlat)
+                for fx in (-1.0, 0.0, 1.0)
+                for fy in (-1.0, 0.0, 1.0)
+            ],
+            axis=1,
+        )  # (n, 9) owner indices; column 4 is the position itself
+        other = (probe != probe[:, 4:5]) & (probe != none)
         out: list[set[str]] = [set() for _ in range(n)]
-        # Most rows see only their own area: handle the rest only.
-        for i in np.nonzero((probe != own[:, None]).any(axis=1))[0]:
-            out[i] = {a for a in probe[i] if a != own[i] and a != NO_AREA}
+        # Most rows see only their own area: the others, as distinct (row, area) pairs.
+        rows, cols = np.nonzero(other)
+        if len(rows):
+            pairs = np.unique(rows * len(names) + probe[rows, cols])
+            for row, area in zip(
+                (pairs // len(names)).tolist(), names[pairs % len(names)].tolist(), strict=True
+            ):
+                out[row].add(area)
         return out
 
     def areas_near(self, bounds: Sequence[float], margin_m: float) -> tuple[str, ...]:
@@ -215,11 +254,6 @@ class AssignmentTable:
 
     # --- details ---------------------------------------------------------------------
 
-    def _lookup(self, cells: np.ndarray) -> np.ndarray:
-        uniq, inv = np.unique(cells, return_inverse=True)
-        names = np.array([self.cells.get(str(c), NO_AREA) for c in uniq], dtype=object)
-        return names[inv].astype(str) if len(cells) else np.zeros(0, str)
-
     def _hash(self) -> str:
         doc = {"p": self.precision, "b": self.bbox, "h": self.halo_m, "c": self.cells}
         return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:16]
@@ -250,6 +284,11 @@ def block_areas(bbox: Sequence[float], precision: int, max_block_m: float) -> di
     for c, i, j in zip(cells, br, bc, strict=True):
         out.setdefault(f"r{i + 1}c{j + 1}", []).append(c)
     return {k: sorted(v) for k, v in sorted(out.items())}
+
+
+def _centre(cell: str) -> tuple[float, float]:
+    w, s, e, n = cell_bounds(cell)
+    return (0.5 * (w + e), 0.5 * (s + n))
 
 
 def _cells_in_bbox(bbox: tuple[float, float, float, float], precision: int) -> list[str]:

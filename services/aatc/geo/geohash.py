@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["ALPHABET", "cell_bounds", "cell_size_deg", "encode", "is_geohash"]
+__all__ = ["ALPHABET", "cell_bounds", "cell_indices", "cell_size_deg", "encode", "is_geohash"]
 
 ALPHABET = "0123456789bcdefghjkmnpqrstuvwxyz"
 _INDEX = {c: i for i, c in enumerate(ALPHABET)}
@@ -34,8 +34,10 @@ def cell_size_deg(precision: int) -> tuple[float, float]:
     return 360.0 / 2**lng_bits, 180.0 / 2**lat_bits
 
 
-def encode(lng: np.ndarray, lat: np.ndarray, precision: int) -> np.ndarray:
-    """The geohash strings (numpy ``<U{precision}``) of the points (lng, lat)."""
+def cell_indices(lng: np.ndarray, lat: np.ndarray, precision: int) -> tuple[np.ndarray, np.ndarray]:
+    """The column and row (from -180 E, -90 N) of each point's cell of ``precision``: the
+    integers a geohash interleaves.  Cells of one precision form a regular lng/lat grid,
+    so neighbours and owners can be found by arithmetic on these, without strings."""
     if not 1 <= precision <= MAX_PRECISION:
         raise ValueError(f"geohash precision must be 1..{MAX_PRECISION}, got {precision}")
     lng = np.atleast_1d(np.asarray(lng, dtype=np.float64))
@@ -46,7 +48,16 @@ def encode(lng: np.ndarray, lat: np.ndarray, precision: int) -> np.ndarray:
     # Integer cell indices along each axis; the top edge belongs to the last cell.
     xi = np.clip(((lng + 180.0) / 360.0 * 2**lng_bits).astype(np.int64), 0, 2**lng_bits - 1)
     yi = np.clip(((lat + 90.0) / 180.0 * 2**lat_bits).astype(np.int64), 0, 2**lat_bits - 1)
-    code = np.zeros(len(lng), np.int64)
+    return xi, yi
+
+
+def encode(lng: np.ndarray, lat: np.ndarray, precision: int) -> np.ndarray:
+    """The geohash strings (numpy ``<U{precision}``) of the points (lng, lat)."""
+    xi, yi = cell_indices(lng, lat, precision)
+    bits = 5 * precision
+    lng_bits = (bits + 1) // 2
+    lat_bits = bits // 2
+    code = np.zeros(len(xi), np.int64)
     # Interleave from the most significant bit: even positions are longitude.
     xb, yb = lng_bits - 1, lat_bits - 1
     for b in range(bits):
@@ -56,15 +67,13 @@ def encode(lng: np.ndarray, lat: np.ndarray, precision: int) -> np.ndarray:
         else:
             code = (code << 1) | ((yi >> yb) & 1)
             yb -= 1
-    digits = np.empty((len(lng), precision), np.int64)
+    digits = np.empty((len(xi), precision), np.int64)
     for i in range(precision - 1, -1, -1):
         digits[:, i] = code & 31
         code >>= 5
     chars = _CHARS[digits]
     return (
-        chars.view(f"<U{precision}").reshape(len(lng))
-        if len(lng)
-        else np.zeros(0, f"<U{precision}")
+        chars.view(f"<U{precision}").reshape(len(xi)) if len(xi) else np.zeros(0, f"<U{precision}")
     )
 
 

@@ -46,6 +46,7 @@ import threading
 import time
 from collections import Counter
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -99,6 +100,21 @@ EXPIRY_CHECK_S = 1.0
 AIRSPACE_TIMEOUT_S = 30.0
 #: Largest epoch (wall-clock ms) a session announcement may carry: exact in a double.
 MAX_EPOCH_MS = 2**53
+#: How long a registration may wait for its area's members (a long route is planned).
+REGISTER_TIMEOUT_S = 120.0
+#: Registrations asked of the members at once; more are refused ``busy`` (retry).
+MAX_REGISTERING = 5_000
+
+
+@dataclass
+class _Registering:
+    """A drone's registration query while its area's members plan it."""
+
+    #: None once answered (later answers are ignored).
+    query: Any
+    area: str
+    replies: list[MemberReply] = field(default_factory=list)
+    error: ErrorReply | None = None
 
 
 class Frontend:
@@ -124,6 +140,9 @@ class Frontend:
         self._stop = threading.Event()
         self._latest: dict[str, Telemetry] = {}
         self._barrier: tuple[Any, LockstepIngest, float] | None = None
+        #: Registrations being planned by their areas' members (``_start_register``).
+        self._registering: dict[int, _Registering] = {}
+        self._next_register = 0
         self._epoch = 0
         self._clock = "lockstep"
         #: Real time: reports of the drones this frontend forwards, since the last flush.
@@ -384,10 +403,19 @@ class Frontend:
         if item[0] == "areas":
             self._sync_telemetry()
             return
+        if item[0] == "reg":
+            self._on_register_reply(item[1], item[2])
+            return
+        if item[0] == "reg_done":
+            self._end_register(item[1])
+            return
         _, kind, query = item
-        if kind == "ingest":
+        if kind in ("ingest", "register"):  # answered later, when their answers are in
             try:
-                self._on_ingest(query)
+                if kind == "ingest":
+                    self._on_ingest(query)
+                else:
+                    self._start_register(query)
             except Exception as exc:
                 with query:
                     self._reply_error(query, kind, exc)
@@ -395,9 +423,7 @@ class Frontend:
         with query:
             try:
                 payload = query.payload.to_bytes() if query.payload is not None else b""
-                if kind == "register":
-                    out = self._on_register(str(query.key_expr), payload)
-                elif kind == "env":
+                if kind == "env":
                     out = self._on_env(payload)
                 elif kind == "tick":
                     out = self._on_tick(payload)
@@ -650,7 +676,15 @@ class Frontend:
             return
         self._set_session(epoch, clock)
 
-    def _on_register(self, key: str, payload: bytes) -> bytes:
+    def _start_register(self, query: Any) -> None:
+        """Check a registration and ask the pair owning its start to plan it; the drone is
+        answered when the active member's answer comes (``_on_register_reply``).
+
+        The worker does not wait for it: a registration costs a member a route plan, and
+        waiting for each in turn held a frontend to a few dozen a second while thousands
+        of drones flew.  At most ``MAX_REGISTERING`` are asked at once."""
+        key = str(query.key_expr)
+        payload = query.payload.to_bytes() if query.payload is not None else b""
         why = self._gate.admit_register(
             keys.uid_from_key(key), self._clock_s(), limit=self._clock == "realtime"
         )
@@ -668,12 +702,60 @@ class Frontend:
                 f"drone {req.uid!r}: start position ({start[0]:.6f}, {start[1]:.6f}) is in cell "
                 f"{cell}, which no area of this cluster owns",
             )
-        replies = self._ask(keys.area_key(area, "register"), payload, 120.0, _has_active)
-        best = self._best(replies)
-        if best is None:
-            raise WireError("unavailable", f"no live backend for area {area}")
+        if len(self._registering) >= MAX_REGISTERING:
+            raise WireError(
+                "busy", f"{len(self._registering)} registrations are being planned: retry in 1 s"
+            )
+        token = self._next_register = self._next_register + 1
+        self._registering[token] = _Registering(query, area)
+        put = self._inbox.put
+        self.session.get(
+            keys.area_key(area, "register"), payload=payload, target=zenoh.QueryTarget.ALL,
+            consolidation=zenoh.ConsolidationMode.NONE, timeout=REGISTER_TIMEOUT_S,
+            handler=zenoh.handlers.Callback(
+                lambda reply: put(("reg", token, reply)), drop=lambda: put(("reg_done", token))
+            ),
+        )  # fmt: skip
+
+    def _on_register_reply(self, token: int, reply: Any) -> None:
+        """A member's answer to registration ``token``: the active's goes to the drone."""
+        reg = self._registering.get(token)
+        if reg is None or reg.query is None:
+            return  # answered already
+        try:
+            if reply.ok is not None:
+                got = MemberReply.decode(reply.ok.payload.to_bytes())
+                reg.replies.append(got)
+                if got.role == "active":
+                    self._answer_register(reg, got.body)
+            else:
+                reg.error = ErrorReply.decode(reply.err.payload.to_bytes())
+                log.info("frontend %s: a member refused a registration: %s: %s",
+                         self.node_id, reg.error.code, reg.error.message)  # fmt: skip
+        except WireError as exc:
+            log.warning("frontend %s: bad member reply: %s", self.node_id, exc)
+
+    def _end_register(self, token: int) -> None:
+        """Every member answered registration ``token``, or its time ran out."""
+        reg = self._registering.pop(token, None)
+        if reg is None or reg.query is None:
+            return
+        best = self._best(reg.replies)
+        if best is not None:
+            self._answer_register(reg, best.body)
+            return
+        err = reg.error or ErrorReply("unavailable", f"no live backend for area {reg.area}")
+        with reg.query:
+            self.drops[err.code] += 1
+            reg.query.reply_err(err.encode())
+        reg.query = None
+
+    def _answer_register(self, reg: _Registering, body: bytes) -> None:
+        assert reg.query is not None
+        with reg.query:
+            reg.query.reply(reg.query.key_expr, body)
+        reg.query = None
         self.served["registrations"] += 1
-        return best.body
 
     # --- live geofences ------------------------------------------------------------------------
 
