@@ -50,7 +50,7 @@ import logging
 import queue
 import threading
 import time
-from collections import Counter
+from collections import Counter, deque
 from typing import Any
 
 import numpy as np
@@ -134,6 +134,10 @@ RING_CAPACITY = 50_000
 #: A worker whose batches stopped for this long may have been frozen and replaced: it
 #: asks the routers for the pair's tokens before it commands anyone again.
 FROZEN_GAP_S = 0.4
+#: Real time: worker time a member may spend planning registrations per batch period.
+#: A burst of registrations (2,000 drones joining at once) would otherwise take every
+#: core from the real-time batches, and every flying drone's command would come late.
+REGISTER_BUDGET_S = 0.025
 
 
 def cell_cover(table: AssignmentTable, area: str) -> list[str]:
@@ -235,6 +239,9 @@ class AreaMember:
         self._cmd_keys: dict[str, zenoh.KeyExpr] = {}
         self._halo_pubs: dict[str, zenoh.Publisher] = {}
         self._drop_log = DropLog()
+        #: Real time: registrations waiting for the worker's planning budget, oldest first.
+        self._registrations: deque[tuple[Any, ...]] = deque()
+        self._register_spent_s = 0.0
 
         put = self._inbox.put
         self._live_sub = session.liveliness().declare_subscriber(
@@ -422,8 +429,9 @@ class AreaMember:
             wait = 0.5
             if self._rings:
                 wait = min(wait, max(self._next_rt - time.monotonic(), 0.0))
+            planning = self._registrations and self._register_spent_s < REGISTER_BUDGET_S
             try:
-                item = self._inbox.get(timeout=wait)
+                item = self._inbox.get(timeout=0.0 if planning else wait)
             except queue.Empty:
                 item = None
             if item is None and self._stop.is_set():
@@ -431,13 +439,26 @@ class AreaMember:
             try:
                 if item is not None:
                     self._handle(item)
+                elif planning:
+                    t0 = time.monotonic()
+                    self._handle(self._registrations.popleft(), waited=True)
+                    self._register_spent_s += time.monotonic() - t0
                 if self._rings and time.monotonic() >= self._next_rt:
                     self._next_rt = max(self._next_rt + RT_BATCH_S, time.monotonic())
+                    self._register_spent_s = 0.0
                     self._realtime_batch()
             except Exception:
                 log.exception("area %s: internal error (still serving)", self.area)
 
-    def _handle(self, item: tuple[Any, ...]) -> None:
+    def _handle(self, item: tuple[Any, ...], waited: bool = False) -> None:
+        """One inbox item.  In real time with a worker, a registration waits for the
+        planning budget (``REGISTER_BUDGET_S``); ``waited``: it has."""
+        if (
+            not waited and item[0] == "q" and item[1] == "register" and self._rings
+            and self._thread.is_alive()
+        ):  # fmt: skip
+            self._registrations.append(item)
+            return
         if self._stale and time.monotonic() >= self._next_catch_up:
             self._check_roles()  # a demoted member not caught up yet: ask again
         if item[0] == "members":
