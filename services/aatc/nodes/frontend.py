@@ -55,7 +55,7 @@ import zenoh
 from aatc.geo.areas import NO_AREA, AssignmentTable
 from aatc.nodes.backend import cell_cover, command_seq
 from aatc.nodes.gate import TelemetryGate
-from aatc.nodes.reports import decode_reports
+from aatc.nodes.reports import Report, decode_reports
 from aatc.nodes.service import INGEST_DEADLINE_S, MAX_BACKLOG
 from aatc.service.geofence import ZoneError, check_lnglat_zone
 from aatc.service.types import CommandKind
@@ -74,7 +74,6 @@ from aatc.wire.messages import (
     LockstepTick,
     RegisterRequest,
     StatusReply,
-    Telemetry,
     TickReply,
     WireError,
 )
@@ -138,7 +137,7 @@ class Frontend:
         self.served: Counter[str] = Counter()
         self._inbox: queue.SimpleQueue[tuple[Any, ...] | None] = queue.SimpleQueue()
         self._stop = threading.Event()
-        self._latest: dict[str, Telemetry] = {}
+        self._latest: dict[str, Report] = {}
         self._barrier: tuple[Any, LockstepIngest, float] | None = None
         #: Registrations being planned by their areas' members (``_start_register``).
         self._registering: dict[int, _Registering] = {}
@@ -146,7 +145,7 @@ class Frontend:
         self._epoch = 0
         self._clock = "lockstep"
         #: Real time: reports of the drones this frontend forwards, since the last flush.
-        self._rt_pending: dict[str, tuple[Telemetry, float]] = {}
+        self._rt_pending: dict[str, tuple[Report, float]] = {}
         self._next_flush = 0.0
         self._view_lock = threading.Lock()
         self._frontends: set[str] = {node_id}
@@ -1020,7 +1019,7 @@ class Frontend:
             out.append((m.uid, seq))
         return out
 
-    def _publish_hold(self, m: Telemetry, owner: str, t: float, seq: int, session: int) -> None:
+    def _publish_hold(self, m: Report, owner: str, t: float, seq: int, session: int) -> None:
         """HOLD, with the reason, for a drone no live area can command (degraded mode)."""
         if owner == NO_AREA:
             why = (

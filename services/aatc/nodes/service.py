@@ -57,7 +57,7 @@ from aatc.constants import MAX_ACCEL_MPS2, MAX_SPEED_MPS, TICK_S
 from aatc.nodes.airspace import take_zone
 from aatc.nodes.gate import TelemetryGate
 from aatc.nodes.live_manned import take_live_manned
-from aatc.nodes.reports import KeyedPayload, decode_reports
+from aatc.nodes.reports import KeyedPayload, Report, decode_reports
 from aatc.nodes.routes import (
     ATTEMPT_TIMEOUT_S,
     ROUTE_ATTEMPTS,
@@ -89,7 +89,6 @@ from aatc.wire.messages import (
     RegisterReply,
     RegisterRequest,
     StatusReply,
-    Telemetry,
     TickReply,
     WireError,
     command_bytes,
@@ -172,7 +171,7 @@ class ServiceNode:
         self._drop_log = DropLog()
         self._next_expiry_s = 0.0
         self._seq = SeqFilter()
-        self._pending: dict[str, tuple[Telemetry, float]] = {}
+        self._pending: dict[str, tuple[Report, float]] = {}
         self._barrier: tuple[Any, LockstepIngest, float] | None = None
         self._last_tick = -np.inf
         self._next_rt_tick = 0.0
@@ -605,7 +604,7 @@ class ServiceNode:
                 self.errors["internal"] += 1
                 log.exception("service node %s: internal error (still serving)", self.node_id)
 
-    def _accept_report(self, msg: Telemetry, arrived: float) -> None:
+    def _accept_report(self, msg: Report, arrived: float) -> None:
         try:
             if self._area is None:
                 raise WireError("not_ready", f"telemetry from {msg.uid!r}: no environment loaded")

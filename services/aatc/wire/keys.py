@@ -51,6 +51,7 @@ service checks against the key.
 
 from __future__ import annotations
 
+import re
 from urllib.parse import quote, unquote
 
 __all__ = [
@@ -115,6 +116,11 @@ ALIVE_SVC_ALL = f"{PREFIX}/alive/svc/*"
 #: The geohash alphabet (``aatc.geo.geohash.ALPHABET``, spelled here so keys needs no numpy).
 _GEOHASH = frozenset("0123456789bcdefghjkmnpqrstuvwxyz")
 
+#: A telemetry key: the uid's chunk, then one chunk per character of the cell.
+_TELEMETRY_KEY = re.compile(
+    rf"{PREFIX}/t/([^/]+)((?:/[0-9bcdefghjkmnpqrstuvwxyz]){{{TELEMETRY_CELL_PRECISION}}})"
+)
+
 #: Characters a uid keeps as they are in its key chunk; all others are %XX.
 _SAFE = "-_.~"
 
@@ -165,17 +171,16 @@ def telemetry_in_cell(cell: str) -> str:
 
 def parse_telemetry_key(key: str) -> tuple[str, str] | None:
     """(uid, cell) of a telemetry key, or None if it is not one."""
-    parts = str(key).split("/")
-    if len(parts) != 3 + TELEMETRY_CELL_PRECISION or parts[0] != PREFIX or parts[1] != "t":
+    m = _TELEMETRY_KEY.fullmatch(str(key))
+    if m is None:
         return None
-    cell = "".join(parts[3:])
-    if len(cell) != TELEMETRY_CELL_PRECISION or not all(c in _GEOHASH for c in cell):
-        return None
-    try:
-        uid = unquote(parts[2], errors="strict")
-    except UnicodeDecodeError:
-        return None
-    return (uid, cell) if uid else None
+    chunk = m.group(1)
+    if "%" in chunk:  # the common uid needs no decoding: a node parses every report's key
+        try:
+            chunk = unquote(chunk, errors="strict")
+        except UnicodeDecodeError:
+            return None
+    return chunk, m.group(2)[1::2]
 
 
 def drone_command(uid: str) -> str:
