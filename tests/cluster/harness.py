@@ -15,12 +15,25 @@ import json5
 import zenoh
 
 from aatc.config import free_port, zenoh_config
+from aatc.geo.geohash import cell_bounds
 from aatc.nodes.backend import AreaMember
 from aatc.nodes.cluster import AssignmentServer, ClusterConfig, fetch_table, member_extra
 from aatc.nodes.frontend import Frontend
 from aatc.nodes.router import open_router
 
 LOCAL_CONFIG = Path(__file__).resolve().parents[2] / "deploy" / "cluster.local.json5"
+#: Two neighbouring cells of central London, side by side (the border at lng
+#: -0.087890625), and a region of just them, one area each, with a 400 m halo.
+WEST, EAST = "gcpvj", "gcpvn"
+TWO_CELLS: dict[str, Any] = {
+    "precision": 5,
+    "bbox": [
+        cell_bounds(WEST)[0] + 1e-6, cell_bounds(WEST)[1] + 1e-6,
+        cell_bounds(EAST)[2] - 1e-6, cell_bounds(WEST)[3] - 1e-6,
+    ],
+    "halo_m": 400,
+    "areas": {"west": [WEST], "east": [EAST]},
+}  # fmt: skip
 
 
 def local_areas() -> dict[str, Any]:

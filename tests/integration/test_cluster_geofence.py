@@ -22,7 +22,7 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 import shapely
-from cluster.harness import InProcessCluster
+from cluster.harness import TWO_CELLS, WEST, InProcessCluster
 from zone_flight import ZoneFrame, fly_one_east
 
 from aatc.client import connect
@@ -32,14 +32,7 @@ from aatc.geo import LocalFrame
 from aatc.geo.geohash import cell_bounds
 from aatc.nodes.backend import AreaMember
 
-WEST, EAST = "gcpvj", "gcpvn"  # side by side; the border is at lng -0.087890625
 _W, _S, _E, _N = cell_bounds(WEST)
-DOC = {
-    "precision": 5,
-    "bbox": [_W + 1e-6, _S + 1e-6, cell_bounds(EAST)[2] - 1e-6, _N - 1e-6],
-    "halo_m": 400,
-    "areas": {"west": [WEST], "east": [EAST]},
-}
 #: About 1,185 m west of the border.
 FRAME = LocalFrame.around(-0.105, 0.5 * (_S + _N))
 MARGIN_M = 30.0  # the scenario's default nfzMarginM
@@ -77,7 +70,7 @@ def _wait(what: str, cond, timeout_s: float = 10.0) -> None:  # type: ignore[no-
 
 @pytest.fixture(scope="module")
 def cluster() -> Iterator[InProcessCluster]:
-    with InProcessCluster(frontends=1, doc=DOC) as c:
+    with InProcessCluster(frontends=1, doc=TWO_CELLS) as c:
         assert sorted(c.members) == ["east-a", "east-b", "west-a", "west-b"]
         yield c
 

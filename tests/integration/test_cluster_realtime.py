@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 import zenoh
-from cluster.harness import InProcessCluster
+from cluster.harness import TWO_CELLS, WEST, InProcessCluster
 
 from aatc.client import connect
 from aatc.geo import LocalFrame
@@ -27,14 +27,7 @@ from aatc.service.types import CommandKind
 from aatc.wire import keys
 from aatc.wire.messages import Telemetry
 
-WEST, EAST = "gcpvj", "gcpvn"  # side by side; the border is at lng -0.087890625
 _W, _S, _E, _N = cell_bounds(WEST)
-DOC = {
-    "precision": 5,
-    "bbox": [_W + 1e-6, _S + 1e-6, cell_bounds(EAST)[2] - 1e-6, _N - 1e-6],
-    "halo_m": 400,
-    "areas": {"west": [WEST], "east": [EAST]},
-}
 #: Local metres round a point on the border (x east).
 FRAME = LocalFrame.around(_E, 0.5 * (_S + _N))
 #: The drone starts this far west of the border and flies to as far east of it.
@@ -63,7 +56,10 @@ def test_reports_go_straight_to_their_areas_and_a_drone_is_handed_over_in_real_t
             }
         ],
     }
-    with InProcessCluster(frontends=1, doc=DOC) as cluster, connect(cluster.endpoints) as client:
+    with (
+        InProcessCluster(frontends=1, doc=TWO_CELLS) as cluster,
+        connect(cluster.endpoints) as client,
+    ):
         client.load_environment(scenario, clock="realtime")
         drone = client.drone("a")
         assert drone.register([_lla(START_X_M), _lla(GOAL_X_M)]).status == "ok"

@@ -59,6 +59,7 @@ import zenoh
 from aatc.constants import TICK_S
 from aatc.geo.areas import AssignmentTable
 from aatc.nodes.airspace import take_zone
+from aatc.nodes.commands import put_commands
 from aatc.nodes.gate import TelemetryGate
 from aatc.nodes.live_manned import take_live_manned
 from aatc.nodes.reports import decode_reports
@@ -101,7 +102,6 @@ from aatc.wire.messages import (
     RegisterRequest,
     TickReply,
     WireError,
-    command_bytes,
 )
 from aatc.wire.ring import declare_ring, take_waiting
 from aatc.wire.seq import SeqFilter
@@ -953,26 +953,12 @@ class AreaMember:
     def _publish_direct(self, cmds: CommandBatch) -> None:
         """Real time: each command straight to its drone's key, numbered by its tick like
         every member's (``command_seq``), with this member's term."""
-        seq = command_seq(cmds.tick_s)
-        tick = float(cmds.tick_s)
-        vel = cmds.vel_enu_mps.tolist()
-        wp = cmds.next_waypoint.tolist()
-        has_wp = np.isfinite(cmds.next_waypoint).all(axis=1).tolist()
-        kind = cmds.kind.tolist()
-        wi = cmds.waypoint_index.tolist()
-        reason = cmds.reason
-        node, term, epoch = self.node_id, self.term, self._epoch
-        put, block = self.session.put, zenoh.CongestionControl.BLOCK
-        for i, uid in enumerate(cmds.uids):  # one message per drone, by nature of the link
-            key = self._cmd_keys.get(uid)
-            if key is None:
-                key = self._cmd_keys[uid] = zenoh.KeyExpr(keys.drone_command(uid))
-            payload = command_bytes(
-                uid, seq, tick, kind[i], vel[i], wp[i] if has_wp[i] else None, wi[i],
-                reason[i], node, term, epoch,
-            )  # fmt: skip
-            put(key, payload, congestion_control=block)
-        self.served["commands"] += len(cmds.uids)
+        n = len(cmds.uids)
+        put_commands(
+            self.session, self._cmd_keys, cmds, [command_seq(cmds.tick_s)] * n,
+            [float(cmds.tick_s)] * n, self.node_id, self.term, self._epoch,
+        )  # fmt: skip
+        self.served["commands"] += n
 
     def _send_handovers(self, area: Area) -> None:
         """Route records of this area's drones to the areas whose halo they are in."""

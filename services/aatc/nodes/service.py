@@ -55,6 +55,7 @@ import zenoh
 
 from aatc.constants import MAX_ACCEL_MPS2, MAX_SPEED_MPS, TICK_S
 from aatc.nodes.airspace import take_zone
+from aatc.nodes.commands import put_commands
 from aatc.nodes.gate import TelemetryGate
 from aatc.nodes.live_manned import take_live_manned
 from aatc.nodes.reports import KeyedPayload, Report, decode_reports
@@ -91,7 +92,6 @@ from aatc.wire.messages import (
     StatusReply,
     TickReply,
     WireError,
-    command_bytes,
 )
 from aatc.wire.ring import declare_ring, take_waiting
 from aatc.wire.seq import SeqFilter
@@ -724,33 +724,19 @@ class ServiceNode:
         self, cmds: CommandBatch, ticks: list[float] | None = None
     ) -> list[tuple[str, int]]:
         """One message per command; ``ticks`` (per command) overrides ``cmds.tick_s``."""
-        out = []
         tick = [float(cmds.tick_s)] * len(cmds) if ticks is None else ticks
-        vel = cmds.vel_enu_mps.tolist()
-        wp = cmds.next_waypoint.tolist()
-        has_wp = np.isfinite(cmds.next_waypoint).all(axis=1).tolist()
-        kind = cmds.kind.tolist()
-        wi = cmds.waypoint_index.tolist()
-        reason = cmds.reason
-        node, term, epoch = self.node_id, self.term, self._epoch_ms
-        put, block = self.session.put, zenoh.CongestionControl.BLOCK
-        for i, uid in enumerate(cmds.uids):  # one message per drone, by nature of the link
+        out = []
+        for uid in cmds.uids:
             seq = self._cmd_seq.get(uid)
             # A drone new to this node (or forgotten after a silence) starts at the wall
             # clock in ms: above any seq it had before (far below 1000 commands a second).
             seq = (max(self._cmd_seq_base, int(time.time() * 1000)) if seq is None else seq) + 1
             self._cmd_seq[uid] = seq
-            payload = command_bytes(
-                uid, seq, tick[i], kind[i], vel[i], wp[i] if has_wp[i] else None, wi[i],
-                reason[i], node, term, epoch,
-            )  # fmt: skip
-            # A plain put on a cached key: declaring a publisher per drone costs the
-            # worker about a millisecond each (10 s of stall for 10,000 new drones).
-            key = self._cmd_keys.get(uid)
-            if key is None:
-                key = self._cmd_keys[uid] = zenoh.KeyExpr(keys.drone_command(uid))
-            put(key, payload, congestion_control=block)
             out.append((uid, seq))
+        put_commands(
+            self.session, self._cmd_keys, cmds, [s for _, s in out], tick, self.node_id,
+            self.term, self._epoch_ms,
+        )  # fmt: skip
         self.served["commands"] += len(out)
         return out
 
