@@ -84,9 +84,11 @@ class InProcessCluster:
         frontends: int = 1,
         pairs: bool = True,
         doc: dict[str, Any] | None = None,
+        governors: dict[str, Any] | None = None,
         **member_args: Any,
     ):
-        """``member_args``: given to every ``AreaMember`` (e.g. ``route_timeout_s``)."""
+        """``member_args``: given to every ``AreaMember`` (e.g. ``route_timeout_s``);
+        ``governors``: a member's load governor by its name (``<area>-a``, ``<area>-b``)."""
         port = free_port()
         self.endpoints = [f"tcp/127.0.0.1:{port}"]
         body = dict(doc or local_areas())
@@ -106,7 +108,11 @@ class InProcessCluster:
         self.frontends: dict[str, Frontend] = {}
         for area in self.config.table.areas:
             for role in ("active", "backup") if pairs else ("active",):
-                self.start_member(area, role, **member_args)
+                name = f"{area}-{role[0]}"
+                gov = (governors or {}).get(name)
+                self.start_member(
+                    area, role, name, **member_args, **({"governor": gov} if gov else {})
+                )
         for fe in self.config.frontends:
             s = self._session()
             self.frontends[fe] = Frontend(s, fetch_table(s), fe)

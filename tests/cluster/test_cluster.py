@@ -222,11 +222,12 @@ def test_the_real_time_clock_answers_each_report_within_a_fraction_of_a_second()
             assert h.register(pts).status == "ok"
             handles.append((h, pts[0]))
         latencies = []
+        clock0 = time.monotonic()  # the drones' own clock
         for _ in range(5):
             sent = {}
             for h, p in handles:
                 sent[h.uid] = (time.monotonic(), h.latest.order() if h.latest else None)
-                h.send_telemetry(tuple(p), (0.0, 0.0, 0.0), t=0.0)
+                h.send_telemetry(tuple(p), (0.0, 0.0, 0.0), t=time.monotonic() - clock0)
             for h, _ in handles:
                 t0, before = sent[h.uid]
                 deadline = t0 + 1.0

@@ -287,7 +287,6 @@ def assert_member_serves(m: AreaMember, session: FakeSession) -> None:
 
 
 def assert_member_bounded(m: AreaMember, limit: int) -> None:
-    sizes = {"seq": len(m._seq), "halo_of": len(m._halo_of), "sent": len(m._sent),
-             "handover_pubs": len(m._handover_pubs)}  # fmt: skip
+    sizes = m.state_sizes()
     assert all(n <= limit for n in sizes.values()), sizes
     assert "internal" not in m.drops, m.drops

@@ -316,12 +316,12 @@ def test_a_member_that_lost_a_drone_of_its_halo_still_ticks() -> None:
         m._handle(("q", "ingest", FakeQuery(keys.area_key(AREA, "ingest"), AreaRows(
             EPOCH, 1.0, (uid,), np.ones(1, np.int64), np.ones(1), p, np.zeros((1, 3)),
             np.ones(1, bool), (("y",),)).encode())))  # fmt: skip
-    assert "ghost" not in m._halo_of
-    m._halo_of["gone"] = ("y",)  # as after a snapshot that did not have it
+    assert "ghost" not in m._handovers
+    m._handovers.owned_in("gone", ("y",))  # as after a snapshot that did not have it
     t = FakeQuery(keys.area_key(AREA, "tick"), AreaTick(EPOCH, 1.0).encode())
     m._handle(("q", "tick", t))
     assert t.replies and not t.errors, [ErrorReply.decode(e) for e in t.errors]
-    assert "gone" not in m._halo_of and m._halo_of.get("d1") == ("y",)
+    assert "gone" not in m._handovers and m._handovers.halos("d1") == ("y",)
     assert commands_for(session, "d1") or m.served["commands"]
 
 

@@ -3,12 +3,13 @@
 A cluster in one process (``cluster.harness.InProcessCluster``: a router, one frontend, two
 area pairs) on two neighbouring geohash cells of central London, ``west`` and ``east``.
 Drone ``a`` reports on the key of its position's cell (``keys.drone_telemetry``) and flies
-east across the border in real time, wall-clock seconds.  Every report is answered within
-a second, by west's active before the border and by east's after it (a hand-over with no
-frontend in between); the frontend sees none of the reports; west's active sends the
-drone's rows to east while it is in east's halo, and the other way round after the
-crossing.  A report put on the key of a cell its position is not in is dropped where it
-lands, and counted.
+east across the border in real time, wall-clock seconds, reporting once a second.  Every
+report is answered within a second, by west's active before the border and by east's
+after it (a hand-over with no frontend in between), each command labelled with the
+drone's next whole-second tick as the dev node does (the count goes on across the
+border); the frontend sees none of the reports; west's active sends the drone's rows to
+east while it is in east's halo, and the other way round after the crossing.  A report
+put on the key of a cell its position is not in is dropped where it lands, and counted.
 """
 
 from __future__ import annotations
@@ -32,8 +33,8 @@ _W, _S, _E, _N = cell_bounds(WEST)
 FRAME = LocalFrame.around(_E, 0.5 * (_S + _N))
 #: The drone starts this far west of the border and flies to as far east of it.
 START_X_M, GOAL_X_M = -25.0, 90.0
-#: Reports at most this often (the rate limit is 5 a second).
-REPORT_EVERY_S = 0.3
+#: Reports this often: one command per tick period answers each.
+REPORT_EVERY_S = 1.0
 
 
 def _lla(x: float) -> tuple[float, float, float]:
@@ -66,6 +67,7 @@ def test_reports_go_straight_to_their_areas_and_a_drone_is_handed_over_in_real_t
         t0 = time.monotonic()
         x, vx = START_X_M, 0.0
         answered_by: list[tuple[float, str]] = []
+        ticks: list[float] = []
         latencies = []
         last = time.monotonic()
         while x < GOAL_X_M - 20.0 and time.monotonic() - t0 < 60.0:
@@ -86,11 +88,14 @@ def test_reports_go_straight_to_their_areas_and_a_drone_is_handed_over_in_real_t
             assert cmd.kind == CommandKind.VELOCITY, cmd
             vx = cmd.vel[0]
             answered_by.append((x, cmd.node))
+            ticks.append(cmd.tick)
         assert x >= GOAL_X_M - 20.0, f"the drone only got to x = {x:.1f} m"
         # West's active answered before the border, east's after it, and no one else.
         west = {node for xi, node in answered_by if xi < -1.0}
         east = {node for xi, node in answered_by if xi > 1.0}
         assert west == {"west-a"} and east == {"east-a"}, answered_by
+        # One command per report, on whole-second ticks one apart, right across the border.
+        assert all(t == int(t) for t in ticks) and np.all(np.diff(ticks) == 1.0), ticks
         members = cluster.members
         assert members["east-a"]._area_core.status_of("a") == DroneStatus.ACTIVE
         # West keeps it as a halo drone, from east's rows (the drone is within its halo).

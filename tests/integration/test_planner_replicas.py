@@ -90,7 +90,7 @@ def test_two_replicas_one_dies_the_other_answers(store: Path) -> None:
                 assert second.length_m == pytest.approx(first.length_m, rel=1e-9)
                 assert second.patches == first.patches
                 # Bad input: an error reply naming the field, and the replica keeps serving.
-                bad = pack({"v": 1, "wps": [[0.0, 51.0, 1.0], [0.0, 95.0, 1.0]]})
+                bad = pack({"v": 2, "wps": [[0.0, 51.0, 1.0], [0.0, 95.0, 1.0]]})
                 with pytest.raises(ServiceError, match=r"route\.wps\[1\]\[1\]"):
                     client.query(keys.PLANNER_ROUTE, bad, 10.0)
                 assert _route(client, mode="auto").status == "ok"

@@ -129,11 +129,11 @@ class Attacker:
         reg = keys.drone_register(uid)
         self.ask(reg, b"\x92\x01", "malformed")
         self.ask(reg, b"x" * (MAX_BYTES["register"] + 1), "too_large")
-        self.ask(reg, _p({"v": 1, "uid": uid, "wps": "north"}), "invalid")
+        self.ask(reg, _p({"v": 2, "uid": uid, "wps": "north"}), "invalid")
         bad_wps = wps.copy()
         bad_wps[1, 0] = math.nan
-        self.ask(reg, _p({"v": 1, "uid": uid, "wps": bad_wps.tolist()}), "invalid")
-        self.ask(reg, _p({"v": 1, "uid": uid, "wps": [[0.0, 0.0, 1e300]] * 2}), "invalid")
+        self.ask(reg, _p({"v": 2, "uid": uid, "wps": bad_wps.tolist()}), "invalid")
+        self.ask(reg, _p({"v": 2, "uid": uid, "wps": [[0.0, 0.0, 1e300]] * 2}), "invalid")
         self.ask(reg, RegisterRequest("other", wps, t).encode(), "uid_mismatch")
         self.ask(reg, RegisterRequest(uid, wps, t, max_speed_mps=1.0).encode(), "invalid")
         # A duplicate uid: registering a drone that is flying.
@@ -146,7 +146,7 @@ class Attacker:
         self.ask(keys.LOCKSTEP_INGEST, LockstepIngest(session_no, t, (("ghost", 1),)).encode(),
                  "unknown_uid")  # fmt: skip
         self.ask(keys.LOCKSTEP_TICK, LockstepTick(session_no + 7, t).encode(), "session")
-        self.ask(keys.LOCKSTEP_TICK, _p({"v": 1, "sess": session_no, "t": -math.inf}), "invalid")
+        self.ask(keys.LOCKSTEP_TICK, _p({"v": 2, "sess": session_no, "t": -math.inf}), "invalid")
         if t >= 2.0:  # the bench ticked at t - 1: that tick cannot run again
             self.ask(keys.LOCKSTEP_TICK, LockstepTick(session_no, t - 1.0).encode(),
                      "out_of_order")  # fmt: skip

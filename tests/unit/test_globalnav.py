@@ -319,14 +319,14 @@ def test_route_messages_round_trip_and_name_bad_fields() -> None:
     again = RouteReply.decode(rep.encode())
     assert again.patches == rep.patches and again.length_m == rep.length_m
     with pytest.raises(WireError, match=r"route\.mode: must be one of"):
-        RouteRequest.decode(pack({"v": 1, "wps": [[0, 0, 0], [1, 1, 1]], "mode": "x"}))
+        RouteRequest.decode(pack({"v": 2, "wps": [[0, 0, 0], [1, 1, 1]], "mode": "x"}))
     with pytest.raises(WireError, match=r"route: missing field\(s\) wps"):
-        RouteRequest.decode(pack({"v": 1}))
+        RouteRequest.decode(pack({"v": 2}))
     with pytest.raises(WireError, match=r"route\.wps: must be an array of 2\.\."):
-        RouteRequest.decode(pack({"v": 1, "wps": [[0, 0, 0]]}))
+        RouteRequest.decode(pack({"v": 2, "wps": [[0, 0, 0]]}))
     with pytest.raises(WireError, match=r"route_reply\.patches\[0\]"):
         RouteReply.decode(
-            pack({"v": 1, "st": "ok", "route": [], "len": 1.0, "node": "p", "patches": [5]})
+            pack({"v": 2, "st": "ok", "route": [], "len": 1.0, "node": "p", "patches": [5]})
         )
 
 

@@ -169,6 +169,11 @@ def test_a_ramp_step_is_judged_from_when_its_drones_are_registered() -> None:
     # ... and behind after it, however well the others were served.
     late = _ramp_step(cfg, ledger, 10.0, None, 31.0, 100, flying)
     assert late is not None and not late["ok"] and "registrations" in late["why"]
+    assert "busy" not in late["why"] and "registrations_busy" not in late
+    # A service at capacity refused some as busy: the verdict says so.
+    full = _ramp_step(cfg, ledger, 10.0, None, 31.0, 100, flying, busy=37)
+    assert not full["ok"] and full["registrations_busy"] == 37
+    assert "refused 37 as busy: at capacity" in full["why"]
     # Registered at 16 s: judged 20 s on, over the seconds after it settled.
     assert _ramp_step(cfg, ledger, 10.0, 16.0, 35.0, 100, flying) is None
     v = _ramp_step(cfg, ledger, 10.0, 16.0, 36.0, 100, flying)

@@ -138,6 +138,13 @@ def test_roles_get_what_the_protocol_gives_them() -> None:
     assert not _allowed(acl, be, "put", "ingress", keys.drone_telemetry("d1", "gcpvj0"))
     assert _allowed(acl, be, "put", "ingress", keys.area_key("a1", "cmd"))
     assert not _allowed(acl, fe, "put", "ingress", keys.area_key("a1", "cmd"))
+    # An active's load report reaches the frontends; nobody else may put one.
+    load = keys.area_key("a1", "load")
+    assert _allowed(acl, be, "put", "ingress", load)
+    assert _allowed(acl, fe, "declare_subscriber", "ingress", keys.AREA_LOAD_ALL)
+    assert _allowed(acl, fe, "put", "egress", load)
+    for cn in (fe, op, D1, "aatc-fleet.loadgen"):
+        assert not _allowed(acl, cn, "put", "ingress", load)
     # Only operators load the environment; frontends pass it on to the pairs.
     assert _allowed(acl, op, "query", "ingress", keys.ENV)
     assert not _allowed(acl, fe, "query", "ingress", keys.ENV)

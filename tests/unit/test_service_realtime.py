@@ -1,24 +1,25 @@
-"""The real-time clock's scheduling: which report is due a command, for which tick."""
+"""The real-time clock's scheduling (``aatc.service.schedule``): which report is due a
+command, for which tick; and the dev node's pull of waiting reports."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from aatc.nodes.service import ServiceNode
+from aatc.service.schedule import RealtimeSchedule
 from aatc.wire import keys
 
 
-def _node() -> ServiceNode:
-    # Only the scheduling state: no Zenoh session is needed to decide who is due.
-    node = ServiceNode.__new__(ServiceNode)
-    node._rt_phase, node._rt_label, node._rt_label_arr, node._rt_due = {}, {}, {}, {}
-    return node
+def _node() -> RealtimeSchedule:
+    return RealtimeSchedule()
 
 
-def _due(node: ServiceNode, uid: str, arr_s: float) -> int | None:
-    node._rt_due.clear()
-    node._rt_mark_due(uid, arr_s)
-    return node._rt_due.get(uid)
+def _due(node: RealtimeSchedule, uid: str, arr_s: float) -> int | None:
+    node.take_due()
+    got = node.report(uid, arr_s)
+    due = node.take_due()
+    assert due.get(uid) == got  # what it answers is what the next batch takes
+    return got
 
 
 def test_a_1hz_drone_gets_one_command_per_report_with_consecutive_ticks_despite_jitter() -> None:
@@ -74,7 +75,7 @@ class _Sample:
 def _pulled(clock: str, waiting: list, monkeypatch) -> tuple[ServiceNode, list]:
     from collections import Counter
 
-    node = _node()
+    node = ServiceNode.__new__(ServiceNode)  # only the pull: no Zenoh session needed
     node._clock, node.served, node.errors, node._area = clock, Counter(), Counter(), None
     node._telemetry = _Ring(waiting)
     handled: list[tuple] = []
@@ -96,3 +97,14 @@ def test_of_a_drones_waiting_reports_real_time_decodes_only_the_newest(monkeypat
     node, handled = _pulled("lockstep", waiting, monkeypatch)
     assert [p for _, p in handled] == [b"a1", b"b1", b"a2", b"a3"]
     assert node.served["superseded"] == 0
+
+
+def test_a_forgotten_drone_starts_on_a_new_phase_and_nothing_of_it_is_kept() -> None:
+    sched = RealtimeSchedule()
+    assert sched.report("a", 10.3) == 10
+    assert sched.report("a", 10.5) is None  # tick 10 answered already
+    sched.forget("a")
+    assert sched.sizes() == {"rt_phase": 0, "rt_due": 0}
+    assert sched.report("a", 10.6) == 11  # a new first report: its own phase again
+    sched.clear()
+    assert sched.take_due() == {} and sched.sizes() == {"rt_phase": 0, "rt_due": 0}

@@ -45,7 +45,7 @@ def _p(obj: object) -> bytes:
 
 
 def _tel(**over: object) -> bytes:
-    base = {"v": 1, "uid": "d1", "seq": 3, "t": 2.5, "pos": [-0.13, 51.5, 60.0],
+    base = {"v": 2, "uid": "d1", "seq": 3, "t": 2.5, "pos": [-0.13, 51.5, 60.0],
             "vel": [1.0, -2.0, 0.5], "st": "flying"}  # fmt: skip
     return _p({**base, **over})
 
@@ -178,7 +178,7 @@ def test_bad_airspace_requests_are_refused_naming_the_field(
     obj: dict, code: str, names: str
 ) -> None:
     with pytest.raises(WireError) as exc:
-        AirspaceRequest.decode(_p({"v": 1, **obj}))
+        AirspaceRequest.decode(_p({"v": 2, **obj}))
     assert exc.value.code == code and names in exc.value.message
 
 
@@ -198,10 +198,10 @@ def test_numpy_values_in_events_are_sent_as_plain_numbers() -> None:
         (_tel() + b"\x00", "malformed", "malformed msgpack"),
         (_p([1, 2]), "malformed", "expected a msgpack map"),
         (_p({1: 2}), "malformed", "malformed msgpack"),
-        (_tel(v=2), "version", "telemetry.v"),
+        (_tel(v=1), "version", "telemetry.v"),
         (_tel(v=True), "version", "telemetry.v"),
         (_tel(extra=1), "invalid", "unknown field(s) extra"),
-        (_p({"v": 1, "uid": "d1"}), "invalid", "missing field(s) seq, t, pos, vel"),
+        (_p({"v": 2, "uid": "d1"}), "invalid", "missing field(s) seq, t, pos, vel"),
         (_tel(uid=""), "invalid", "telemetry.uid"),
         (_tel(uid="a\nb"), "invalid", "telemetry.uid"),
         (_tel(uid="x" * 65), "invalid", "telemetry.uid"),
@@ -237,7 +237,7 @@ def test_integral_floats_and_ints_are_accepted_where_they_make_sense() -> None:
 
 def test_registration_waypoints_are_checked_row_by_row() -> None:
     good = [[-0.13, 51.5, 60.0], [-0.12, 51.51, 70.0]]
-    assert RegisterRequest.decode(_p({"v": 1, "uid": "d1", "wps": good})).waypoints.shape == (2, 3)
+    assert RegisterRequest.decode(_p({"v": 2, "uid": "d1", "wps": good})).waypoints.shape == (2, 3)
     for wps, where in [
         ([good[0]], "register.wps"),
         ([good[0], [-0.12, math.nan, 1.0]], "register.wps[1][1]"),
@@ -246,12 +246,12 @@ def test_registration_waypoints_are_checked_row_by_row() -> None:
         ([good[0]] * 1001, "register.wps"),
     ]:
         with pytest.raises(WireError) as err:
-            RegisterRequest.decode(_p({"v": 1, "uid": "d1", "wps": wps}))
+            RegisterRequest.decode(_p({"v": 2, "uid": "d1", "wps": wps}))
         assert where in err.value.message, err.value.message
     with pytest.raises(WireError, match=r"register\.lim\.vmax"):
-        RegisterRequest.decode(_p({"v": 1, "uid": "d1", "wps": good, "lim": {"vmax": -1}}))
+        RegisterRequest.decode(_p({"v": 2, "uid": "d1", "wps": good, "lim": {"vmax": -1}}))
     with pytest.raises(WireError, match="unknown field"):
-        RegisterRequest.decode(_p({"v": 1, "uid": "d1", "wps": good, "lim": {"jerk": 1}}))
+        RegisterRequest.decode(_p({"v": 2, "uid": "d1", "wps": good, "lim": {"jerk": 1}}))
 
 
 def test_command_kind_and_environment_clock_are_closed_sets() -> None:
@@ -260,9 +260,9 @@ def test_command_kind_and_environment_clock_are_closed_sets() -> None:
     with pytest.raises(WireError, match=r"command\.k"):
         Command.decode(_p({**raw, "k": 3}))
     with pytest.raises(WireError, match=r"env\.clock"):
-        EnvRequest.decode(_p({"v": 1, "scn": {}, "clock": "sundial"}))
+        EnvRequest.decode(_p({"v": 2, "scn": {}, "clock": "sundial"}))
     with pytest.raises(WireError, match=r"lockstep_ingest\.exp\[0\]\[1\]"):
-        LockstepIngest.decode(_p({"v": 1, "sess": 1, "t": 1.0, "exp": [["d1", -1]]}))
+        LockstepIngest.decode(_p({"v": 2, "sess": 1, "t": 1.0, "exp": [["d1", -1]]}))
 
 
 @settings(max_examples=300, deadline=None, database=None)

@@ -33,9 +33,9 @@ EDGE_VALUES = [
     {"a": 1}, b"raw", "abc",
 ]  # fmt: skip
 
-TELEMETRY = {"v": 1, "uid": "lt1-7", "seq": 12, "t": 3.5, "pos": [-0.12, 51.5, 80.0],
+TELEMETRY = {"v": 2, "uid": "lt1-7", "seq": 12, "t": 3.5, "pos": [-0.12, 51.5, 80.0],
              "vel": [3.0, -4.0, 0.5], "st": "flying"}  # fmt: skip
-COMMAND = {"v": 1, "uid": "lt1-7", "seq": 5, "tick": 3.0, "k": 0, "vel": [3.0, -4.0, 0.5],
+COMMAND = {"v": 2, "uid": "lt1-7", "seq": 5, "tick": 3.0, "k": 0, "vel": [3.0, -4.0, 0.5],
            "wp": [-0.1, 51.6, 60.0], "wi": 2, "why": "", "node": "svc-1", "term": 1,
            "ses": 1_700_000_000_000}  # fmt: skip
 

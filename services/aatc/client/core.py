@@ -74,10 +74,12 @@ class ConnectError(RuntimeError):
 class ServiceError(RuntimeError):
     """The service refused a request; ``code`` is machine-readable (docs/protocol.md)."""
 
-    def __init__(self, code: str, message: str) -> None:
+    def __init__(self, code: str, message: str, retry_s: float | None = None) -> None:
         super().__init__(f"{code}: {message}")
         self.code = code
         self.message = message
+        #: The service's retry-after (s) for a request it may take later (``busy``).
+        self.retry_s = retry_s
 
 
 class ServiceUnavailableError(TimeoutError):
@@ -150,7 +152,7 @@ class Client:
                 raise ServiceUnavailableError(
                     f"no answer on {key} within {timeout_s:g} s ({text})"
                 ) from None
-            raise ServiceError(err.code, err.message)
+            raise ServiceError(err.code, err.message, err.retry_s)
         raise ServiceUnavailableError(f"no AATC service answered on {key} within {timeout_s:g} s")
 
     def status(self, timeout_s: float = QUERY_TIMEOUT_S) -> StatusReply:

@@ -193,6 +193,11 @@ class _Poller(threading.Thread):
                 rec["svc_commands"] = d.get("commands", 0)
                 rec["svc_telemetry"] = d.get("telemetry", 0)
             rec["svc_batch_max_ms"] = served.get("batch_max_us", 0) / 1000.0
+            # Load shedding (a dev node): its measured load, and the drones it holds.
+            if "load_pct" in served:
+                rec["svc_load_pct"] = served["load_pct"]
+                rec["svc_held"] = served.get("held", 0)
+                rec["svc_delay_ms"] = served.get("delay_ms")
         except (ServiceError, TimeoutError) as exc:
             rec["status_error"] = str(exc)
         rec["procs"] = {
@@ -381,6 +386,8 @@ def _run(
     steps: list[dict[str, Any]] = []
     ramp_verdict: dict[str, Any] | None = None
     step_start = 0.0
+    #: Registrations refused as busy (a service at capacity) before this ramp step.
+    busy_at_step = 0
     #: When every drone of the current ramp step was registered (None: not yet).
     step_ready: float | None = 0.0
     #: The current ramp step's drones whose registration has not come back yet.
@@ -511,8 +518,9 @@ def _run(
                     if step_ready is None and not awaiting.any():
                         step_ready = now
                     verdict = _ramp_step(
-                        cfg, ledger, step_start, step_ready, now, len(fleet), n_by_sec
-                    )
+                        cfg, ledger, step_start, step_ready, now, len(fleet), n_by_sec,
+                        registrar.busy - busy_at_step,
+                    )  # fmt: skip
                     if verdict is not None:
                         steps.append(verdict)
                         say(
@@ -533,6 +541,7 @@ def _run(
                         awaiting = np.concatenate([np.zeros(len(awaiting), bool), np.ones(k, bool)])
                         registrar.submit(new, [missions[i] for i in new.tolist()])
                         step_start, step_ready = now, None
+                        busy_at_step = registrar.busy
             time.sleep(max(0.0, cfg.step_s - (time.monotonic() - t0 - now)))
         # Let the last commands in (a report sent now has a second to be answered).
         stop_at = time.monotonic() + 1.5 * TICK_S
@@ -582,6 +591,8 @@ def _run(
             "ramp_steps": steps,
             "ramp_verdict": ramp_verdict,
             "registrar_error": registrar.error,
+            # Refused as busy (the service at capacity) and asked again after its retry-after.
+            "registrations_busy": registrar.busy,
             # The flooding drone is not in the fleet: every latency above is the others'.
             "flood": flood_doc,
             "zone": probe.result() if probe is not None else None,
@@ -612,6 +623,7 @@ def _ramp_step(
     now: float,
     n: int,
     flying_by_sec: dict[int, int],
+    busy: int = 0,
 ) -> dict[str, Any] | None:
     """At the end of a ramp step, its verdict over the reports sent after it settled.
 
@@ -619,7 +631,8 @@ def _ramp_step(
     so it is judged with the drones it asked for; ``flying`` is the fewest
     that reported in a second of its window (the others wait on their pads).
     A step whose registrations are not all answered within a step's time is
-    behind: the service does not take new drones in at that load.
+    behind: the service does not take new drones in at that load (``busy``: how
+    many of its registrations the service refused as at capacity).
     """
     if ready is None and now - step_start < cfg.ramp_step_s:
         return None
@@ -649,8 +662,12 @@ def _ramp_step(
         **p,
         "ok": bool(ready is not None and sent and within >= cfg.ramp_within_1s),
     }
+    if busy:
+        out["registrations_busy"] = busy
     if ready is None:
-        out["why"] = f"registrations not all answered within {cfg.ramp_step_s:g} s"
+        out["why"] = f"registrations not all answered within {cfg.ramp_step_s:g} s" + (
+            f" (the service refused {busy} as busy: at capacity, retry later)" if busy else ""
+        )
     return out
 
 
@@ -719,7 +736,8 @@ def _result(
         smp = samples.get(s, {})
         for k in (
             "svc_compute_ms_per_s", "svc_cpu_ms_per_s", "svc_area_ms_per_s",
-            "svc_batch_mean_ms", "svc_batch_max_ms",
+            "svc_batch_mean_ms", "svc_batch_max_ms", "svc_load_pct", "svc_held",
+            "svc_delay_ms",
         ):  # fmt: skip
             if smp.get(k) is not None:
                 rec[k] = round(float(smp[k]), 2)

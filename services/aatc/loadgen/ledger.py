@@ -66,6 +66,11 @@ class SecondStats:
         self.latencies_s = []
 
 
+#: A command's tick further than this from its mapped report's sending (service clock)
+#: means the mapping went wrong (s): the report is found again by the tick.
+MISMATCH_S = 0.75
+
+
 class Ledger:
     """Reports sent and commands received, per drone (see the module docstring)."""
 
@@ -145,7 +150,19 @@ class Ledger:
         if anchored:
             k = int(self._anchor_rep[i]) + round((tick - self._anchor_tick[i]) / TICK_S)
         slot = k % RING
-        if not anchored or not (latest - RING < k <= latest) or self._sent_t[i, slot] > recv:
+        # A tick more than ``MISMATCH_S`` from the mapped report's sending (the clock
+        # known) is no answer to it: a real-time service labels a report with the whole
+        # second nearest to it on the drone's phase (docs/protocol.md, "Clocks").
+        off = self.service_offset_s
+        mismatched = (
+            anchored and off is not None and abs(self._sent_t[i, slot] - off - tick) > MISMATCH_S
+        )
+        if (
+            not anchored
+            or not (latest - RING < k <= latest)
+            or self._sent_t[i, slot] > recv
+            or mismatched
+        ):
             # First command of the drone, or one the mapping cannot place.
             k = self._anchor(i, latest, recv, tick)
             slot = k % RING

@@ -8,12 +8,21 @@ and got through about 21 a second at 8,000 drones, where another process got
 not bring in.  Here one child process (its own Zenoh session, ``in_flight``
 queries at a time) registers what it is given and sends back, per drone,
 whether the service accepted it and why not.
+
+A registration refused as ``busy`` with a retry-after (a service at capacity,
+``docs/protocol.md``) is asked again after it, with a second of jitter, as a
+real fleet would; it comes back only once it is answered otherwise, and the
+parent counts the refusals (``Registrar.busy``).
 """
 
 from __future__ import annotations
 
+import heapq
+import itertools
 import multiprocessing as mp
 import queue
+import random
+import time
 from typing import Any
 
 import numpy as np
@@ -61,6 +70,8 @@ class Registrar:
         self._uids = uids
         self.failures: dict[str, int] = {} if failures is None else failures
         self.error: str | None = None
+        #: Registrations refused as ``busy`` (each asked again after its retry-after).
+        self.busy = 0
 
     @property
     def pid(self) -> int | None:
@@ -91,6 +102,9 @@ class Registrar:
             if what == "error":
                 self.error = str(doc)
                 continue
+            if what == "busy":
+                self.busy += int(doc)
+                continue
             idx, results = doc
             for _, why in results:
                 tally(self.failures, why)
@@ -119,20 +133,49 @@ def _serve(
     except Exception as exc:  # reported, not raised: the parent says what went wrong
         done.put(("error", f"cannot open a session: {type(exc).__name__}: {exc}"))
         return
+    #: Refused as busy: (when to ask again, a tie-breaker, the job), soonest first.
+    later: list[tuple[float, int, tuple[list[int], list[str], list[Any]]]] = []
+    order = itertools.count()
     try:
         done.put(("ready", None))
         while True:
-            job = jobs.get()
-            if job is None:
-                return
+            if later and later[0][0] <= time.monotonic():
+                job = heapq.heappop(later)[2]
+            else:
+                try:
+                    wait = None if not later else max(later[0][0] - time.monotonic(), 0.0)
+                    job = jobs.get(timeout=wait)
+                except queue.Empty:
+                    continue
+                if job is None:
+                    return
             idx, uids, wps = job
             for a in range(0, len(idx), CHUNK):
                 replies = register_many(
                     client, uids[a : a + CHUNK], [np.asarray(w) for w in wps[a : a + CHUNK]],
                     in_flight,
                 )  # fmt: skip
-                done.put(("done", (idx[a : a + CHUNK], [outcome(r) for r in replies])))
+                busy = [_retry_after(r) for r in replies]
+                again = [j for j, r in enumerate(busy) if r is not None]
+                if again:
+                    when = time.monotonic() + max(busy[j] or 0.0 for j in again)
+                    retry = ([idx[a + j] for j in again], [uids[a + j] for j in again],
+                             [wps[a + j] for j in again])  # fmt: skip
+                    heapq.heappush(later, (when + random.uniform(0.0, 1.0), next(order), retry))
+                    done.put(("busy", len(again)))
+                answered = [j for j, r in enumerate(busy) if r is None]
+                done.put((
+                    "done",
+                    ([idx[a + j] for j in answered], [outcome(replies[j]) for j in answered]),
+                ))  # fmt: skip
     except Exception as exc:  # the parent counts the drones it never heard of as not back
         done.put(("error", f"{type(exc).__name__}: {exc}"))
     finally:
         client.close()
+
+
+def _retry_after(reply: object) -> float | None:
+    """The retry-after of a ``busy`` refusal (ask again after it), else None."""
+    if getattr(reply, "code", None) == "busy" and getattr(reply, "retry_s", None) is not None:
+        return float(reply.retry_s)  # type: ignore[attr-defined]
+    return None

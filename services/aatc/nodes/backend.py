@@ -60,6 +60,7 @@ from aatc.constants import TICK_S
 from aatc.geo.areas import AssignmentTable
 from aatc.nodes.airspace import take_zone
 from aatc.nodes.commands import put_commands
+from aatc.nodes.environment import build_environment
 from aatc.nodes.gate import TelemetryGate
 from aatc.nodes.live_manned import take_live_manned
 from aatc.nodes.reports import decode_reports
@@ -72,16 +73,18 @@ from aatc.nodes.routes import (
     fetcher_for,
     submit_route_asks,
 )
-from aatc.reactive.constants import ConstantsBook, ConstantsError
-from aatc.scenario.io import ScenarioError, parse_scenario
+from aatc.nodes.worker import NodeWorker
+from aatc.service.admission import Admissions, LoadGovernor
 from aatc.service.airspace import AreaAirspace
-from aatc.service.area import Area, DroneStatus
-from aatc.service.environment import Environment, RegionTooLargeError
+from aatc.service.area import Area
+from aatc.service.handover import HandoverBook
 from aatc.service.live_manned import LiveManned
+from aatc.service.schedule import RealtimeSchedule
 from aatc.service.types import CommandBatch, Registration, TelemetryBatch
 from aatc.wire import keys
 from aatc.wire.cluster import (
     AreaEnv,
+    AreaLoad,
     AreaRows,
     AreaTick,
     CommandBatchMsg,
@@ -89,14 +92,13 @@ from aatc.wire.cluster import (
     MemberReply,
     SnapshotReply,
 )
-from aatc.wire.guard import DroneGuard, DropLog
+from aatc.wire.guard import DroneGuard
 from aatc.wire.live_manned import LIVE_MANNED
 from aatc.wire.messages import (
     AirspaceReply,
     AirspaceRequest,
     EnvReply,
     EnvRequest,
-    ErrorReply,
     IngestReply,
     RegisterReply,
     RegisterRequest,
@@ -156,7 +158,7 @@ def command_seq(t: float) -> int:
     return round(t / TICK_S) + 1
 
 
-class AreaMember:
+class AreaMember(NodeWorker):
     """Serve area ``area`` in role ``role`` on ``session`` until ``close``."""
 
     def __init__(
@@ -171,6 +173,7 @@ class AreaMember:
         route_attempts: int = ROUTE_ATTEMPTS,
         airspace: AreaAirspace | None = None,
         guard: DroneGuard | None = None,
+        governor: LoadGovernor | None = None,
     ) -> None:
         """``start_worker`` False: no worker thread; the caller drives ``_handle`` itself
         (the in-process fuzzers do).  ``route_timeout_s``, ``route_attempts``: asking the
@@ -178,7 +181,9 @@ class AreaMember:
         area's share of a region's airspace (``aatc.service.airspace``): the area then
         plans by it, in its own frame over its own box, whatever zones a posted scenario
         has, and every route that leaves the box is asked of the planner replicas.
-        ``guard``: the admission rules for the telemetry of this area's cells (real time)."""
+        ``guard``: the admission rules for the telemetry of this area's cells (real time).
+        ``governor``: measures the real-time load and decides what to shed
+        (``aatc.service.admission``; a test may script it), else a new one."""
         if area not in table.areas:
             raise ValueError(
                 f"area {area!r} is not in the assignment table (areas: {', '.join(table.areas)})"
@@ -196,10 +201,7 @@ class AreaMember:
         self.node_id = node_id
         self.role = role
         self.term = 1 if role == "active" else 0
-        self.drops: Counter[str] = Counter()
-        self.served: Counter[str] = Counter()
-        self._inbox: queue.SimpleQueue[tuple[Any, ...] | None] = queue.SimpleQueue()
-        self._stop = threading.Event()
+        super().__init__(f"area {area}", log)
         # Worker-owned state.
         self._area_core: Area | None = None
         self._env_req: EnvRequest | None = None
@@ -213,8 +215,10 @@ class AreaMember:
         self._seq = SeqFilter()
         self._last_tick = -np.inf
         self._last_batch: tuple[float, CommandBatch] | None = None
-        self._halo_of: dict[str, tuple[str, ...]] = {}
-        self._sent: dict[tuple[str, str], tuple[int, int]] = {}
+        #: The route records this area owes its neighbours (``aatc.service.handover``).
+        self._handovers = HandoverBook()
+        #: Real time: which drones are due a command, for which whole-second tick.
+        self._schedule = RealtimeSchedule()
         self._events: list[dict[str, Any]] = []
         # Other members, from their liveliness tokens: key -> (node, role, term).
         self._members: dict[str, tuple[str, str, int]] = {}
@@ -229,8 +233,9 @@ class AreaMember:
         #: Real time: the reports of this area's cells come straight from the routers
         #: (``keys.telemetry_in_cell``), admitted from their keys by this gate.
         self._gate = TelemetryGate(
-            guard if guard is not None else DroneGuard(), f"area {area} member {node_id}", new=True
-        )
+            guard if guard is not None else DroneGuard(), f"area {area} member {node_id}",
+            new=True, delays=True,
+        )  # fmt: skip
         self._cells = cell_cover(table, area)
         self._rings: list[Any] = []
         self._next_rt = 0.0
@@ -238,10 +243,15 @@ class AreaMember:
         self._next_expiry = 0.0
         self._cmd_keys: dict[str, zenoh.KeyExpr] = {}
         self._halo_pubs: dict[str, zenoh.Publisher] = {}
-        self._drop_log = DropLog()
         #: Real time: registrations waiting for the worker's planning budget, oldest first.
         self._registrations: deque[tuple[Any, ...]] = deque()
         self._register_spent_s = 0.0
+        #: Load shedding (real time, the active): the measured share of the worker's time
+        #: the batches take; each drone's admission number here (registered or handed
+        #: over: the newest are held first), and the drones held for overload.
+        self._load = governor if governor is not None else LoadGovernor()
+        self._admitted = Admissions(self._load)
+        self._held: tuple[str, ...] = ()
 
         put = self._inbox.put
         self._live_sub = session.liveliness().declare_subscriber(
@@ -254,7 +264,9 @@ class AreaMember:
             keys.area_key(area, "cmd"), congestion_control=block
         )
         self._handover_pubs: dict[str, zenoh.Publisher] = {}
+        self._load_pub = session.declare_publisher(keys.area_key(area, "load"))
         self._entities = [
+            self._load_pub,
             session.declare_subscriber(
                 keys.area_key(area, "handover"), lambda s: put(("handover", s.payload.to_bytes()))
             ),
@@ -366,6 +378,8 @@ class AreaMember:
                 self._load_env(snap.env, snap.epoch)
                 assert self._area_core is not None
                 self._area_core.import_state(snap.state)
+                for uid in snap.state["uids"]:  # in the rows' order, oldest rows first
+                    self._admitted.admit(str(uid), waiting=False)
                 self._ask_routes(self._area_core)
                 self._last_tick = snap.last_tick
                 self.term = max(self.term, snap.term)
@@ -444,11 +458,18 @@ class AreaMember:
                     self._handle(self._registrations.popleft(), waited=True)
                     self._register_spent_s += time.monotonic() - t0
                 if self._rings and time.monotonic() >= self._next_rt:
+                    # Started late: busy, or the machine did not run it (load too).
+                    late_s = min(time.monotonic() - self._next_rt, RT_BATCH_S)
                     self._next_rt = max(self._next_rt + RT_BATCH_S, time.monotonic())
                     self._register_spent_s = 0.0
-                    self._realtime_batch()
-            except Exception:
-                log.exception("area %s: internal error (still serving)", self.area)
+                    t0 = time.perf_counter()
+                    commanded = self._realtime_batch()
+                    delays = self._gate.take_delays()
+                    self._load.note(time.perf_counter() - t0 + late_s, commanded, delays)
+                    if self._load.update(time.monotonic(), self._admitted.waiting):
+                        self._shed_load()
+            except Exception:  # never let one bad moment stop the member
+                self._internal()
 
     def _handle(self, item: tuple[Any, ...], waited: bool = False) -> None:
         """One inbox item.  In real time with a worker, a registration waits for the
@@ -477,28 +498,20 @@ class AreaMember:
             self._on_route_news(item[1])
             return
         _, kind, query = item
-        with query:
-            payload = query.payload.to_bytes() if query.payload is not None else b""
-            try:
-                if kind == "snapshot":
-                    if self.role != "active" or self._area_core is None or self._env_req is None:
-                        return  # only the active answers; the querier takes its reply
-                    out = self._snapshot().encode()
-                    query.reply(query.key_expr, out)
-                    return
-                body, published = self._answer(kind, payload)
-                reply = MemberReply(self.area, self.node_id, self.role, self.term, body, published)
-                query.reply(query.key_expr, reply.encode())
-            except WireError as exc:
-                self.drops[exc.code] += 1
-                log.warning("area %s: refused a %s query: %s", self.area, kind, exc.message)
-                query.reply_err(ErrorReply.of(exc).encode())
-            except Exception as exc:  # never leave a querier without an answer
-                self.drops["internal"] += 1
-                log.exception("area %s: internal error on a %s query", self.area, kind)
-                query.reply_err(ErrorReply("internal", f"internal error: {exc}").encode())
+        if kind == "snapshot":
+            if self.role != "active" or self._area_core is None or self._env_req is None:
+                with query:
+                    return  # only the active answers; the querier takes its reply
+            self._answer(query, kind, lambda _p: self._snapshot().encode())
+            return
+        self._answer(query, kind, lambda p: self._member_reply(kind, p))
 
-    def _answer(self, kind: str, payload: bytes) -> tuple[bytes, bool]:
+    def _member_reply(self, kind: str, payload: bytes) -> bytes:
+        """This member's answer to an area query, saying who answers and in which role."""
+        body, published = self._member_answer(kind, payload)
+        return MemberReply(self.area, self.node_id, self.role, self.term, body, published).encode()
+
+    def _member_answer(self, kind: str, payload: bytes) -> tuple[bytes, bool]:
         if kind == "env":
             return self._on_env(payload), False
         if kind == "register":
@@ -546,28 +559,11 @@ class AreaMember:
         return EnvReply(msg.epoch, self._env_name, msg.env.clock, self.node_id, self.term).encode()
 
     def _load_env(self, req: EnvRequest, epoch: int) -> None:
-        try:
-            scenario = parse_scenario(req.scenario, source="env.scn")
-            constants = (
-                ConstantsBook.from_dict(req.constants, "env.apf")
-                if req.constants
-                else ConstantsBook()
-            )
-            if self.airspace is not None:
-                # The region's airspace, not the scenario's: the scenario's zones must be
-                # some of it (the bench checks against them), and the grid is this area's.
-                scenario = self.airspace.scenario_for(scenario)
-                env = Environment.over_box(scenario, self.airspace.frame, self.airspace.bounds_m)
-            else:
-                try:
-                    env = Environment.from_scenario(scenario)
-                except RegionTooLargeError:
-                    # Too large for a grid: every route comes from the planner replicas.
-                    env = Environment.from_scenario(scenario, grid=False)
-        except (ScenarioError, ConstantsError, ValueError) as exc:
-            raise WireError("invalid", str(exc)) from None
-        region = scenario.settings.region or self.airspace is not None
-        self._area_core = Area(env, constants=constants, remote_routes=region)
+        # A region's member plans by its share of the region's airspace, not the
+        # scenario's: the scenario's zones must be some of it, and the grid is this area's.
+        loaded = build_environment(req, self.airspace)
+        scenario, env, region = loaded.scenario, loaded.env, loaded.remote_routes
+        self._area_core = Area(env, constants=loaded.constants, remote_routes=region)
         self._routes = fetcher_for(
             self._routes, region, self.session, self._inbox.put, self.node_id,
             self._route_attempts, self._route_timeout_s,
@@ -580,14 +576,17 @@ class AreaMember:
         self._subscribe_cells(req.clock == "realtime")
         self._gate.clear()
         self._cmd_keys.clear()
+        self._load.reset()
+        self._admitted.clear()
+        self._held = ()
         self._next_handover = 0.0
         self._env_name = scenario.name
         self._epoch = epoch
         self._seq.clear()
         self._last_tick = -np.inf
         self._last_batch = None
-        self._halo_of.clear()
-        self._sent.clear()
+        self._handovers.clear()
+        self._schedule.clear()
         self._events.clear()
 
     def _on_live_manned(self, payload: bytes) -> None:
@@ -607,6 +606,7 @@ class AreaMember:
             raise WireError("refused", res.message)
         self._ask_routes(area)
         self._seq.reset(req.uid)
+        self._admitted.admit(req.uid)
         self.served["registrations"] += 1
         return RegisterReply(
             req.uid, True, res.status, res.message, res.route, res.route_length_m, events
@@ -714,26 +714,22 @@ class AreaMember:
             tuple(tuple(sorted(h)) for h in halo),
         )  # fmt: skip
 
-    def _drop(self, exc: WireError) -> None:
-        self.drops[exc.code] += 1
-        n = self._drop_log.note(exc.code, time.monotonic())
-        if n is not None:
-            log.warning("area %s: telemetry dropped (%s, %d since the last line): %s",
-                        self.area, exc.code, n, exc.message)  # fmt: skip
-
-    def _realtime_batch(self) -> None:
+    def _realtime_batch(self) -> int:
         """Real time, every ``RT_BATCH_S``: take this area's reports, command their drones
-        (active), send the border drones' rows to the neighbours whose halo they are in."""
+        (active), send the border drones' rows to the neighbours whose halo they are in;
+        returns how many drones it commanded (a backup: how many reports it took)."""
         area = self._area_core
         gap = time.monotonic() - self._last_rt
         self._last_rt = time.monotonic()
         if area is None or self._clock != "realtime" or not self._epoch:
-            return
+            return 0
         now = self._service_time()
         if now >= self._next_expiry:
             self._next_expiry = now + 1.0
             for uid in self._gate.expire(now):
                 self._cmd_keys.pop(uid, None)
+                self._admitted.forget(uid)
+                self._schedule.forget(uid)
         msg = self._take_cells(now)
         if self.role == "active" and gap > FROZEN_GAP_S:
             # Frozen (or starved) for longer than the pair's lease: a backup may have taken
@@ -744,23 +740,28 @@ class AreaMember:
         if msg is None:
             if self.role != "active" and now >= self._last_tick + BACKUP_TICK_S:
                 self._backup_tick(area, now)
-            return
+            return 0
         rep = self._ingest_rows(area, msg)
         self.served["rt_batches"] += 1
+        # Both members label the reports alike (the same arrivals, the same rule), so a
+        # backup that takes over goes on with the same ticks and command seqs.
+        refused = {u for u, _ in rep.rejected}
+        for uid in msg.uids:
+            if uid not in refused:
+                self._schedule.report(uid, now)
+        due = self._schedule.take_due()
         if self.role != "active":
             if now >= self._last_tick + BACKUP_TICK_S:
                 self._backup_tick(area, now)
-            return
+            return len(msg.uids)
         self._send_halo_rows(msg)
-        refused = {u for u, _ in rep.rejected}
-        due = [u for u in msg.uids if u not in refused]
         now = max(now, self._last_tick)
         self._last_tick = now
-        cmds = area.tick(now, uids=due)
+        cmds = area.tick(now, uids=tuple(due), hold=self._held) if due else CommandBatch.empty(now)
         self._events.extend(area.drain_events())
         self._ask_routes(area)
         if len(cmds):
-            self._publish_direct(cmds)
+            self._publish_direct(cmds, [float(due[u] * TICK_S) for u in cmds.uids])
         # Records every half second are enough at 5 m/s against a 400 m halo.
         if time.monotonic() >= self._next_handover:
             self._next_handover = time.monotonic() + HANDOVER_EVERY_S
@@ -768,6 +769,34 @@ class AreaMember:
         for ev in self._events:  # nobody collects events in real time: log them
             log.info("area %s event: %s", self.area, ev)
         self._events.clear()
+        return len(cmds)
+
+    def _shed_load(self) -> None:
+        """Once a second: hold the newest drones while the governor says so (the active),
+        and tell the frontends whether this area takes new drones."""
+        before = len(self._held)
+        frac = self._load.hold_fraction if self.role == "active" else 0.0
+        self._held = self._admitted.newest_share(frac)
+        self.served["load_pct"] = round(100 * self._load.share)
+        self.served["delay_ms"] = round(1000 * self._load.delay_s)
+        self.served["held"] = len(self._held)
+        if self.role != "active" or self._clock != "realtime":
+            return
+        refusal = self._load.refusal()
+        self._load_pub.put(
+            AreaLoad(
+                self.area, self.node_id, self.term, round(self._load.share, 4), len(self._held),
+                -1 if self._load.room is None else max(self._load.room, 0),
+                None if refusal is None else refusal[0], 0.0 if refusal is None else refusal[1],
+            ).encode()
+        )  # fmt: skip
+        if len(self._held) != before:
+            log.warning(
+                "area %s: real-time work at %.0f %% of the worker: %d of %d drones held "
+                "(the newest), new drones %s",
+                self.area, 100 * self._load.share, len(self._held), len(self._admitted),
+                "refused" if refusal else "admitted",
+            )  # fmt: skip
 
     def _backup_tick(self, area: Area, now: float) -> None:
         """A backup only keeps its model: it ingests every batch, and advances waypoints
@@ -849,6 +878,7 @@ class AreaMember:
             tuple(msg.uids[i] for i in idx), msg.time_s[idx], msg.pos[idx], msg.vel[idx]
         )
         rep = area.ingest(batch, owned=msg.owned[idx])
+        self._admitted.reported(batch.uids)  # flying now: their load shows
         refused = {u for u, _ in rep.rejected}
         for i in idx:
             uid = msg.uids[i]
@@ -857,15 +887,9 @@ class AreaMember:
             elif uid not in area:
                 continue  # refused and unknown here: nothing of it to hand over
             if msg.owned[i]:
-                # Leaving a neighbour's halo: it forgets the drone in time, so a
-                # record must go again when the drone comes back.
-                for gone in set(self._halo_of.get(uid, ())) - set(msg.halo[i]):
-                    self._sent.pop((uid, gone), None)
-                self._halo_of[uid] = msg.halo[i]
-            elif uid in self._halo_of:
-                # Handed over: its records now come from the new owner only.
-                for other in self._halo_of.pop(uid):
-                    self._sent.pop((uid, other), None)
+                self._handovers.owned_in(uid, msg.halo[i])
+            else:  # a halo row: if it was ours, its records now come from its new owner
+                self._handovers.handed_over(uid)
         self._events.extend(area.drain_events())
         owned = {msg.uids[i] for i in np.nonzero(msg.owned)[0]}
         rejected = [(u, why) for u, why in rep.rejected if u in owned]
@@ -891,6 +915,8 @@ class AreaMember:
                 log.warning("area %s: bad hand-over record from %s: %r", self.area, msg.source,
                             exc)  # fmt: skip
                 continue
+            if taken and rec.get("uid") not in self._admitted:
+                self._admitted.admit(str(rec["uid"]), waiting=False)
             if not taken:
                 log.debug(
                     "area %s: record of %s from %s not taken", self.area, rec.get("uid"),
@@ -950,37 +976,19 @@ class AreaMember:
         self._cmd_pub.put(msg.encode())
         self.served["commands"] += n
 
-    def _publish_direct(self, cmds: CommandBatch) -> None:
-        """Real time: each command straight to its drone's key, numbered by its tick like
-        every member's (``command_seq``), with this member's term."""
-        n = len(cmds.uids)
+    def _publish_direct(self, cmds: CommandBatch, ticks: list[float]) -> None:
+        """Real time: each command straight to its drone's key, with its drone's own
+        whole-second tick (``aatc.service.schedule``), numbered by it like every
+        member's (``command_seq``), with this member's term."""
         put_commands(
-            self.session, self._cmd_keys, cmds, [command_seq(cmds.tick_s)] * n,
-            [float(cmds.tick_s)] * n, self.node_id, self.term, self._epoch,
+            self.session, self._cmd_keys, cmds, [command_seq(t) for t in ticks], ticks,
+            self.node_id, self.term, self._epoch,
         )  # fmt: skip
-        self.served["commands"] += n
+        self.served["commands"] += len(cmds.uids)
 
     def _send_handovers(self, area: Area) -> None:
         """Route records of this area's drones to the areas whose halo they are in."""
-        out: dict[str, list[dict[str, Any]]] = {}
-        # A drone this core no longer holds (a snapshot taken over without it) has
-        # nothing to hand over: one unknown uid must not fail the area's every tick.
-        for uid in [u for u in self._halo_of if u not in area]:
-            del self._halo_of[uid]
-        for uid, halo in self._halo_of.items():  # drones near a border only
-            if not halo:
-                continue
-            status = area.status_of(uid)
-            if status == DroneStatus.HALO:
-                continue
-            ver = area.record_version(uid)
-            terminal = status in (DroneStatus.LANDED, DroneStatus.LOST)
-            for other in halo:
-                if self._sent.get((uid, other)) != ver or terminal:
-                    out.setdefault(other, []).append(area.handover_record(uid))
-                    self._sent[(uid, other)] = ver
-            if terminal:
-                self._halo_of[uid] = ()
+        out = self._handovers.records_due(area)
         for other, records in out.items():
             pub = self._handover_pubs.get(other)
             if pub is None:
@@ -990,6 +998,16 @@ class AreaMember:
                 )
                 self._handover_pubs[other] = pub
             pub.put(HandoverMsg(self.area, self._epoch, tuple(records)).encode())
+
+    def state_sizes(self) -> dict[str, int]:
+        """Sizes of every per-drone structure (bounded: the fuzzers check it)."""
+        sizes = self._gate.sizes()
+        sizes.update(
+            seq=len(self._seq), **self._handovers.sizes(), **self._schedule.sizes(),
+            handover_pubs=len(self._handover_pubs), cmd_keys=len(self._cmd_keys),
+            admitted=len(self._admitted), waiting=self._admitted.waiting,
+        )  # fmt: skip
+        return sizes
 
     def _snapshot(self) -> SnapshotReply:
         assert self._area_core is not None and self._env_req is not None

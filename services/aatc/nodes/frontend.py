@@ -44,7 +44,6 @@ import logging
 import queue
 import threading
 import time
-from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -57,11 +56,12 @@ from aatc.nodes.backend import cell_cover, command_seq
 from aatc.nodes.gate import TelemetryGate
 from aatc.nodes.reports import Report, decode_reports
 from aatc.nodes.service import INGEST_DEADLINE_S, MAX_BACKLOG
+from aatc.nodes.worker import NodeWorker
 from aatc.service.geofence import ZoneError, check_lnglat_zone
 from aatc.service.types import CommandKind
 from aatc.wire import keys
-from aatc.wire.cluster import AreaEnv, AreaRows, AreaTick, CommandBatchMsg, MemberReply
-from aatc.wire.guard import DroneGuard, DropLog
+from aatc.wire.cluster import AreaEnv, AreaLoad, AreaRows, AreaTick, CommandBatchMsg, MemberReply
+from aatc.wire.guard import DroneGuard
 from aatc.wire.messages import (
     AirspaceReply,
     AirspaceRequest,
@@ -101,6 +101,11 @@ AIRSPACE_TIMEOUT_S = 30.0
 MAX_EPOCH_MS = 2**53
 #: How long a registration may wait for its area's members (a long route is planned).
 REGISTER_TIMEOUT_S = 120.0
+#: An area's load report (``AreaLoad``) counts this long after it came; older, the area
+#: is taken to admit (its active is gone or silent: failover decides, not load).
+LOAD_FRESH_S = 3.0
+#: The retry-after for a drone refused because its area's room is used up.
+LOAD_RETRY_S = 5.0
 #: Registrations asked of the members at once; more are refused ``busy`` (retry).
 MAX_REGISTERING = 5_000
 
@@ -116,7 +121,7 @@ class _Registering:
     error: ErrorReply | None = None
 
 
-class Frontend:
+class Frontend(NodeWorker):
     def __init__(
         self,
         session: zenoh.Session,
@@ -133,10 +138,7 @@ class Frontend:
         self.env_retries = env_retries
         self.table = table
         self.node_id = node_id
-        self.drops: Counter[str] = Counter()
-        self.served: Counter[str] = Counter()
-        self._inbox: queue.SimpleQueue[tuple[Any, ...] | None] = queue.SimpleQueue()
-        self._stop = threading.Event()
+        super().__init__(f"frontend {node_id}", log)
         self._latest: dict[str, Report] = {}
         self._barrier: tuple[Any, LockstepIngest, float] | None = None
         #: Registrations being planned by their areas' members (``_start_register``).
@@ -164,10 +166,13 @@ class Frontend:
         self._gate = TelemetryGate(
             guard if guard is not None else DroneGuard(), f"frontend {node_id}", new=True
         )
-        self._drop_log = DropLog()
         #: Lockstep: the last tick's time, the clock of rate limits and expiry.
         self._last_t = 0.0
         self._next_expiry = 0.0
+        #: Real time: each area's latest load report (``AreaLoad``) and when it came, and
+        #: this frontend's share of the area's room left (None: no limit known).
+        self._area_load: dict[str, tuple[AreaLoad, float]] = {}
+        self._area_room: dict[str, int | None] = {}
 
         put = self._inbox.put
         live = session.liveliness()
@@ -187,6 +192,9 @@ class Frontend:
             ),
             session.declare_subscriber(
                 keys.FE_SESSION, lambda s: put(("session", s.payload.to_bytes()))
+            ),
+            session.declare_subscriber(
+                keys.AREA_LOAD_ALL, lambda s: put(("load", s.payload.to_bytes()))
             ),
             *(
                 session.declare_queryable(key, lambda q, k=kind: put(("q", k, q)), complete=True)
@@ -319,15 +327,6 @@ class Frontend:
             return None
         return parsed if self._gate.admit(uid, self._clock_s(), limit=realtime) else None
 
-    def _drop(self, exc: WireError) -> None:
-        self.drops[exc.code] += 1
-        n = self._drop_log.note(exc.code, time.monotonic())
-        if n is not None:
-            log.warning(
-                "frontend %s: telemetry dropped (%s, %d since the last line): %s",
-                self.node_id, exc.code, n, exc.message,
-            )  # fmt: skip
-
     def _expire(self) -> None:
         """Forget the drones silent too long, and free all their state."""
         now = self._clock_s()
@@ -389,8 +388,8 @@ class Frontend:
                 if time.monotonic() >= self._next_expiry:
                     self._next_expiry = time.monotonic() + EXPIRY_CHECK_S
                     self._expire()
-            except Exception:
-                log.exception("frontend %s: internal error (still serving)", self.node_id)
+            except Exception:  # never let one bad moment stop the frontend
+                self._internal()
 
     def _handle(self, item: tuple[Any, ...]) -> None:
         if item[0] == "tel":
@@ -408,6 +407,9 @@ class Frontend:
         if item[0] == "reg_done":
             self._end_register(item[1])
             return
+        if item[0] == "load":
+            self._on_area_load(item[1])
+            return
         _, kind, query = item
         if kind in ("ingest", "register"):  # answered later, when their answers are in
             try:
@@ -419,29 +421,12 @@ class Frontend:
                 with query:
                     self._reply_error(query, kind, exc)
             return
-        with query:
-            try:
-                payload = query.payload.to_bytes() if query.payload is not None else b""
-                if kind == "env":
-                    out = self._on_env(payload)
-                elif kind == "tick":
-                    out = self._on_tick(payload)
-                elif kind == "airspace":
-                    out = self._on_airspace(payload)
-                else:
-                    out = self._status().encode()
-                query.reply(query.key_expr, out)
-            except Exception as exc:
-                self._reply_error(query, kind, exc)
-
-    def _reply_error(self, query: Any, kind: str, exc: Exception) -> None:
-        if isinstance(exc, WireError):
-            self.drops[exc.code] += 1
-            log.warning("frontend %s: refused a %s query: %s", self.node_id, kind, exc.message)
-            query.reply_err(ErrorReply.of(exc).encode())
-        else:
-            log.exception("frontend %s: internal error on a %s query", self.node_id, kind)
-            query.reply_err(ErrorReply("internal", f"internal error: {exc}").encode())
+        answers: dict[str, Callable[[bytes], bytes]] = {
+            "env": self._on_env,
+            "tick": self._on_tick,
+            "airspace": self._on_airspace,
+        }
+        self._answer(query, kind, answers.get(kind, lambda _p: self._status().encode()))
 
     def _on_telemetry(self, admitted: tuple[str, str], payload: bytes) -> None:
         """A report admitted from its key (``admitted``: the uid and cell the key names)."""
@@ -675,6 +660,54 @@ class Frontend:
             return
         self._set_session(epoch, clock)
 
+    def _on_area_load(self, payload: bytes) -> None:
+        """An active member's load: while it says so, its area's new drones are refused."""
+        try:
+            msg = AreaLoad.decode(payload)
+        except WireError as exc:
+            self.drops[exc.code] += 1
+            log.warning("frontend %s: bad area load report: %s", self.node_id, exc.message)
+            return
+        if msg.area not in self.table.areas:
+            self.drops["unknown_area"] += 1
+            return
+        before = self._area_load.get(msg.area)
+        self._area_load[msg.area] = (msg, time.monotonic())
+        with self._view_lock:
+            live = max(len(self._frontends), 1)
+        # Every live frontend takes its share of the room, so that together they cannot
+        # admit more than the area has (each hears the same report).
+        self._area_room[msg.area] = None if msg.room < 0 else msg.room // live
+        if (before is None or not before[0].refuse) and msg.refuse:
+            log.warning("frontend %s: area %s refuses new drones: %s", self.node_id, msg.area,
+                        msg.refuse)  # fmt: skip
+        elif before is not None and before[0].refuse and not msg.refuse:
+            log.warning("frontend %s: area %s takes new drones again", self.node_id, msg.area)
+
+    def _check_area_load(self, uid: str, area: str) -> None:
+        """Real time: refuse (``busy``) a drone whose area is at capacity by its latest
+        load report, or has no room left of this frontend's share; count it in if not."""
+        loaded = self._area_load.get(area) if self._clock == "realtime" else None
+        if loaded is None or time.monotonic() - loaded[1] >= LOAD_FRESH_S:
+            return  # no recent report: failover, not load, decides
+        msg = loaded[0]
+        room = self._area_room.get(area)
+        if msg.refuse:
+            why = msg.refuse
+        elif room is not None and room <= 0:
+            why = (
+                f"the area is at capacity: it has no room for more drones before its load "
+                f"shows them (its real-time work takes {100 * msg.share:.0f} % of its time): "
+                f"retry in {LOAD_RETRY_S:g} s"
+            )
+        else:
+            if room is not None:
+                self._area_room[area] = room - 1
+            return
+        raise WireError(
+            "busy", f"register from {uid!r}: area {area}: {why}", msg.retry_s or LOAD_RETRY_S
+        )
+
     def _start_register(self, query: Any) -> None:
         """Check a registration and ask the pair owning its start to plan it; the drone is
         answered when the active member's answer comes (``_on_register_reply``).
@@ -701,9 +734,12 @@ class Frontend:
                 f"drone {req.uid!r}: start position ({start[0]:.6f}, {start[1]:.6f}) is in cell "
                 f"{cell}, which no area of this cluster owns",
             )
+        self._check_area_load(req.uid, area)
         if len(self._registering) >= MAX_REGISTERING:
             raise WireError(
-                "busy", f"{len(self._registering)} registrations are being planned: retry in 1 s"
+                "busy",
+                f"{len(self._registering)} registrations are being planned: retry in 1 s",
+                1.0,
             )
         token = self._next_register = self._next_register + 1
         self._registering[token] = _Registering(query, area)
@@ -1104,10 +1140,25 @@ class Frontend:
         self.drops.update(self._gate.take_drops())
         with self._view_lock:
             members = {a: len(m) for a, m in self._members.items()}
+        # Real time: the most loaded area's share and the drones held, by the areas'
+        # latest reports (what the admission above goes by).
+        now = time.monotonic()
+        fresh = [m for m, at in self._area_load.values() if now - at < LOAD_FRESH_S]
+        load = (
+            {
+                "load_pct": round(100 * max(m.share for m in fresh)),
+                "held": sum(m.held for m in fresh),
+            }
+            if fresh
+            else {}
+        )
+        # The cluster's clock in real time (a client learns its offset from it), else the
+        # last lockstep tick.
+        t = max(self._clock_s(), 0.0) if self._epoch else 0.0
         return StatusReply(
-            self.node_id, 0, self._clock, None, self._epoch, 0.0,
+            self.node_id, 0, self._clock, None, self._epoch, t,
             {f"area:{a}": n for a, n in sorted(members.items())},
-            dict(self.drops), {}, dict(self.served, elsewhere=self._elsewhere),
+            dict(self.drops), {}, dict(self.served, elsewhere=self._elsewhere, **load),
         )  # fmt: skip
 
 

@@ -10,7 +10,10 @@ first report) and the name in the log lines.
 Nodes reach their guard only through the gate, which takes its lock for
 every call (a frontend admits on Zenoh threads while its worker tracks and
 expires drones), and once per report: ``admit`` from the key, then
-``accept`` for the decoded report.
+``accept`` for the decoded report.  A gate may also keep each accepted
+report's delay on the way (``take_delays``): how much later than its drone's
+fastest report it came, the queueing a load shedder must see
+(``aatc.service.admission``).
 """
 
 from __future__ import annotations
@@ -20,11 +23,16 @@ import threading
 import time
 from collections import Counter
 
+import numpy as np
+
 from aatc.wire.guard import DroneGuard, DropLog
 
 __all__ = ["TelemetryGate"]
 
 log = logging.getLogger("aatc.nodes.gate")
+
+#: Report delays kept between two ``take_delays`` (a second's worth, and more).
+MAX_DELAYS = 200_000
 
 
 class TelemetryGate:
@@ -35,13 +43,17 @@ class TelemetryGate:
     ``guard`` stays readable for its settings (``expiry_s``, ``max_tracked``).
     """
 
-    def __init__(self, guard: DroneGuard, who: str, new: bool = False) -> None:
+    def __init__(
+        self, guard: DroneGuard, who: str, new: bool = False, delays: bool = False
+    ) -> None:
+        """``delays``: keep each accepted report's delay on the way (``take_delays``)."""
         self.guard = guard
         self._lock = threading.Lock()
         self.who = who
         self.new = new
         self._drops: Counter[str] = Counter()
         self._log = DropLog()
+        self._delays: list[float] | None = [] if delays else None
 
     # --- reports ------------------------------------------------------------------------
 
@@ -84,8 +96,20 @@ class TelemetryGate:
                 if late is not None:
                     return late
             if seen:
-                guard.seen(uid, t_s, now_s)
+                delay = guard.seen(uid, t_s, now_s)
+                keep = self._delays
+                if keep is not None and delay is not None and len(keep) < MAX_DELAYS:
+                    keep.append(delay)
         return None
+
+    def take_delays(self) -> np.ndarray:
+        """The delays (s) of the reports taken since the last call: how much later each
+        came than its drone's fastest report (``DroneGuard.seen``)."""
+        with self._lock:
+            out = self._delays or []
+            if self._delays is not None:
+                self._delays = []
+        return np.asarray(out, float)
 
     def count(self, reason: str) -> None:
         """A drop the node decided itself (a frontend's full backlog: ``overload``)."""

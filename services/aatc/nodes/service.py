@@ -39,6 +39,12 @@ alone (nothing decoded, nothing allocated);
 registrations are rate limited per uid and refused once the node tracks its
 maximum of drones; in real time, reports off the drone's clock are rejected
 and drones silent for ``SILENT_EXPIRY_S`` are forgotten.
+
+Past its capacity (real time) the node sheds load, never safety
+(``aatc.service.admission``): it measures the share of the worker's wall time
+its per-report work takes, refuses new registrations with ``busy`` and a
+retry-after above one share, and commands the newest drones HOLD above a
+higher one.
 """
 
 from __future__ import annotations
@@ -48,6 +54,7 @@ import queue
 import threading
 import time
 from collections import Counter
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -56,6 +63,7 @@ import zenoh
 from aatc.constants import MAX_ACCEL_MPS2, MAX_SPEED_MPS, TICK_S
 from aatc.nodes.airspace import take_zone
 from aatc.nodes.commands import put_commands
+from aatc.nodes.environment import build_environment
 from aatc.nodes.gate import TelemetryGate
 from aatc.nodes.live_manned import take_live_manned
 from aatc.nodes.reports import KeyedPayload, Report, decode_reports
@@ -68,14 +76,14 @@ from aatc.nodes.routes import (
     fetcher_for,
     submit_route_asks,
 )
-from aatc.reactive.constants import ConstantsBook, ConstantsError
-from aatc.scenario.io import ScenarioError, parse_scenario
+from aatc.nodes.worker import NodeWorker
+from aatc.service.admission import Admissions, LoadGovernor, LoadLimits
 from aatc.service.area import Area
-from aatc.service.environment import Environment, RegionTooLargeError
 from aatc.service.live_manned import LiveManned
+from aatc.service.schedule import RealtimeSchedule
 from aatc.service.types import CommandBatch, Registration, TelemetryBatch
 from aatc.wire import keys
-from aatc.wire.guard import DroneGuard, DropLog
+from aatc.wire.guard import DroneGuard
 from aatc.wire.live_manned import LIVE_MANNED
 from aatc.wire.messages import (
     AirspaceReply,
@@ -117,12 +125,9 @@ TELEMETRY_POLL_S = 0.005
 #: under load (about 25 a second with 10,000 drones reporting); a whole second's
 #: worth at once would delay the real-time batches.
 QUERY_BUDGET_S = 0.025
-#: A drone whose reports drift off its phase of the second is re-anchored when
-#: its report comes this long after the one it was last answered for.
-_RT_REANCHOR_S = 0.9 * TICK_S
 
 
-class ServiceNode:
+class ServiceNode(NodeWorker):
     """Declare the service's queryables and subscribers on ``session``; serve until ``close``."""
 
     def __init__(
@@ -137,11 +142,15 @@ class ServiceNode:
         start_worker: bool = True,
         route_timeout_s: float = ATTEMPT_TIMEOUT_S,
         route_attempts: int = ROUTE_ATTEMPTS,
+        load_limits: LoadLimits | None = None,
+        governor: LoadGovernor | None = None,
     ) -> None:
         """``start_worker`` False: no worker thread; the caller drives ``_handle`` and
         ``_realtime_tick`` itself (the in-process fuzzers do).  ``route_timeout_s`` and
         ``route_attempts``: how long one ask of a planner replica waits, and how many
-        replicas are tried, for a long route (``aatc.nodes.routes``)."""
+        replicas are tried, for a long route (``aatc.nodes.routes``).  ``load_limits``:
+        when the real-time clock sheds load (``aatc.service.admission``); ``governor``:
+        the one that measures and decides (a test may script its load), else a new one."""
         if not 0.0 < rt_batch_s <= TICK_S:
             raise ValueError(f"rt_batch_s must be in (0, {TICK_S:g}] s, got {rt_batch_s!r}")
         self.session = session
@@ -149,11 +158,9 @@ class ServiceNode:
         self.node_id = node_id
         self.term = term
         self.ingest_deadline_s = ingest_deadline_s
-        self._inbox: queue.SimpleQueue[tuple[Any, ...] | None] = queue.SimpleQueue()
-        self._stop = threading.Event()
-        self.drops: Counter[str] = Counter()
+        #: Refused queries by code (``drops``: dropped publications).
         self.errors: Counter[str] = Counter()
-        self.served: Counter[str] = Counter()
+        super().__init__(f"service node {node_id}", log, refusals=self.errors)
         # State owned by the worker thread only.
         self._area: Area | None = None
         self._env_name: str | None = None
@@ -163,25 +170,19 @@ class ServiceNode:
         #: The registered drones and their buckets (the worker's; the lock lets
         #: ``state_sizes`` be read from any thread).
         self._gate = TelemetryGate(
-            guard if guard is not None else DroneGuard(), f"service node {node_id}"
+            guard if guard is not None else DroneGuard(), f"service node {node_id}", delays=True
         )
         #: A drone is forgotten no sooner than its core declares it lost: until then it
         #: may come back, and the core would refuse it a new registration.
         self._expiry_floor_s = self._gate.guard.expiry_s
-        self._drop_log = DropLog()
         self._next_expiry_s = 0.0
         self._seq = SeqFilter()
         self._pending: dict[str, tuple[Report, float]] = {}
         self._barrier: tuple[Any, LockstepIngest, float] | None = None
         self._last_tick = -np.inf
         self._next_rt_tick = 0.0
-        # Real-time clock, per drone: the phase of the second its reports come at,
-        # the whole-second tick it was last answered for and when that report came;
-        # and the drones due a command in the next batch (uid -> its tick).
-        self._rt_phase: dict[str, float] = {}
-        self._rt_label: dict[str, int] = {}
-        self._rt_label_arr: dict[str, float] = {}
-        self._rt_due: dict[str, int] = {}
+        #: Real-time clock: which drones are due a command in the next batch.
+        self._schedule = RealtimeSchedule()
         #: Real-time compute of the last whole second (worst batch), for status.
         self._rt_max_us = 0
         self._rt_max_us_prev = 0
@@ -191,6 +192,12 @@ class ServiceNode:
         self._cmd_seq_base = int(time.time() * 1000)
         self._events: list[dict[str, Any]] = []
         self._epoch_ms = 0
+        # Load shedding (real time): the measured share of the worker's time the
+        # per-report work takes; each drone's admission number (the newest are held
+        # first) and the drones held for overload this second.
+        self._load = governor if governor is not None else LoadGovernor(load_limits)
+        self._admitted = Admissions(self._load)
+        self._held: tuple[str, ...] = ()
         #: Long routes from the planner replicas: started with the first region scenario.
         self._routes: RouteFetcher | None = None
         self._route_timeout_s = route_timeout_s
@@ -275,11 +282,12 @@ class ServiceNode:
     def _run(self) -> None:
         while not self._stop.is_set():
             try:
+                t0 = time.perf_counter()
                 took = self._pull_telemetry()
+                self._load.note(time.perf_counter() - t0)
             except Exception:  # never let one bad moment stop the service
                 took = 0
-                self.errors["internal"] += 1
-                log.exception("service node %s: internal error (still serving)", self.node_id)
+                self._internal()
             # Queries wake the worker at once; the ring is looked at again this soon.
             wait = 0.0 if took else TELEMETRY_POLL_S
             if self._barrier is not None:
@@ -297,8 +305,7 @@ class ServiceNode:
                 if self._clock == "realtime" and self._now() >= self._next_rt_tick:
                     self._realtime_tick()
             except Exception:  # never let one bad moment stop the service
-                self.errors["internal"] += 1
-                log.exception("service node %s: internal error (still serving)", self.node_id)
+                self._internal()
 
     def _handle_waiting(self, item: tuple[Any, ...]) -> None:
         """``item``, then the queries behind it until the inbox is empty, the round's
@@ -308,8 +315,7 @@ class ServiceNode:
             try:
                 self._handle(item)
             except Exception:  # one bad query must not cost the others
-                self.errors["internal"] += 1
-                log.exception("service node %s: internal error (still serving)", self.node_id)
+                self._internal()
             if time.monotonic() >= until or self._stop.is_set():
                 return
             if self._clock == "realtime" and self._now() >= self._next_rt_tick:
@@ -347,8 +353,7 @@ class ServiceNode:
                 [(uid, cell, smp.payload.to_bytes()) for (uid, cell), smp in keyed], arrived
             )
         except Exception:  # never let one bad moment stop the service
-            self.errors["internal"] += 1
-            log.exception("service node %s: internal error (still serving)", self.node_id)
+            self._internal()
         return len(samples)
 
     def _handle(self, item: tuple[Any, ...]) -> None:
@@ -371,43 +376,13 @@ class ServiceNode:
                 with query:
                     self._reply_error(query, kind, exc)
             return
-        with query:
-            try:
-                payload = self._payload(query)
-                if kind == "register":
-                    out = self._on_register(str(query.key_expr), payload)
-                elif kind == "env":
-                    out = self._on_env(payload)
-                elif kind == "tick":
-                    out = self._on_tick(payload)
-                elif kind == "airspace":
-                    out = self._on_airspace(payload)
-                else:
-                    out = self._status().encode()
-                query.reply(query.key_expr, out)
-            except Exception as exc:
-                self._reply_error(query, kind, exc)
-
-    @staticmethod
-    def _payload(query: Any) -> bytes:
-        return query.payload.to_bytes() if query.payload is not None else b""
-
-    def _reply_error(self, query: Any, kind: str, exc: Exception) -> None:
-        if isinstance(exc, WireError):
-            self.errors[exc.code] += 1
-            self._log_bad(f"error reply to a {kind} query", exc, self.errors[exc.code])
-            query.reply_err(ErrorReply.of(exc).encode())
-        else:
-            self.errors["internal"] += 1
-            log.exception("service node %s: internal error on a %s query", self.node_id, kind)
-            query.reply_err(ErrorReply("internal", f"internal error: {exc}").encode())
-
-    def _log_bad(self, what: str, exc: WireError, count: int) -> None:
-        # Per reason: the first one, then at most one line every few seconds.
-        n = self._drop_log.note(f"{what}/{exc.code}", time.monotonic())
-        if n is not None:
-            log.warning("%s (%s #%d, %d since the last line): %s", what, exc.code, count, n,
-                        exc.message)  # fmt: skip
+        answers: dict[str, Callable[[bytes], bytes]] = {
+            "register": lambda p: self._on_register(str(query.key_expr), p),
+            "env": self._on_env,
+            "tick": self._on_tick,
+            "airspace": self._on_airspace,
+        }
+        self._answer(query, kind, answers.get(kind, lambda _p: self._status().encode()))
 
     def _need_area(self, clock: str | None = None) -> Area:
         if self._area is None:
@@ -431,26 +406,8 @@ class ServiceNode:
         ).encode()
 
     def _load_env(self, req: EnvRequest) -> None:
-        try:
-            scenario = parse_scenario(req.scenario, source="env.scn")
-        except ScenarioError as exc:
-            raise WireError("invalid", str(exc)) from None
-        try:
-            constants = (
-                ConstantsBook.from_dict(req.constants, "env.apf")
-                if req.constants is not None
-                else ConstantsBook()
-            )
-        except ConstantsError as exc:
-            raise WireError("invalid", str(exc)) from None
-        region = scenario.settings.region
-        try:
-            env = Environment.from_scenario(scenario)
-        except RegionTooLargeError:
-            # Too large for a grid: every route comes from the planner replicas.
-            env = Environment.from_scenario(scenario, grid=False)
-        except ValueError as exc:  # GridError: an area too large for the grid
-            raise WireError("invalid", f"env.scn: {exc}") from None
+        loaded = build_environment(req)
+        scenario, env, region = loaded.scenario, loaded.env, loaded.remote_routes
         if self._barrier is not None:
             query = self._barrier[0]
             self._barrier = None
@@ -460,7 +417,7 @@ class ServiceNode:
                         "session", "the environment was replaced during this ingest"
                     ).encode()
                 )
-        self._area = Area(env, constants=constants, remote_routes=region)
+        self._area = Area(env, constants=loaded.constants, remote_routes=region)
         self._routes = fetcher_for(
             self._routes, region, self.session, self._inbox.put, self.node_id,
             self._route_attempts, self._route_timeout_s,
@@ -476,12 +433,12 @@ class ServiceNode:
             self._area.live_manned = LiveManned(env.frame)
             self._area.live_epoch_s = time.time() - self._now()
         self._next_rt_tick = self.rt_batch_s
-        self._rt_phase.clear()
-        self._rt_label.clear()
-        self._rt_label_arr.clear()
-        self._rt_due.clear()
+        self._schedule.clear()
         self._gate.clear()
         self._cmd_keys.clear()
+        self._load.reset()
+        self._admitted.clear()
+        self._held = ()
         # Forget command seqs too, but never let a drone's next one go back.
         self._cmd_seq_base = max(self._cmd_seq_base, *self._cmd_seq.values(), 0)
         self._cmd_seq.clear()
@@ -512,6 +469,9 @@ class ServiceNode:
         why = self._gate.admit_register(key_uid, self._clock_s(), limit=self._clock == "realtime")
         if why is not None:
             raise WireError(*why)
+        refusal = self._load.refusal() if self._clock == "realtime" else None
+        if refusal is not None:  # at capacity: the drones flying keep their service
+            raise WireError("busy", f"register from {key_uid!r}: {refusal[0]}", refusal[1])
         req = RegisterRequest.decode(payload)
         if key_uid != req.uid:
             raise WireError(
@@ -544,6 +504,7 @@ class ServiceNode:
             raise WireError("full", f"register from {req.uid!r}: this node tracks its limit")
         self._seq.reset(req.uid)
         self._pending.pop(req.uid, None)
+        self._admitted.admit(req.uid)
         self.served["registrations"] += 1
         events, self._events = self._events, []
         return RegisterReply(
@@ -583,10 +544,6 @@ class ServiceNode:
 
     # --- telemetry -----------------------------------------------------------------------
 
-    def _drop(self, exc: WireError) -> None:
-        self.drops[exc.code] += 1
-        self._log_bad("telemetry dropped", exc, self.drops[exc.code])
-
     def _on_telemetry(self, admitted: tuple[str, str], payload: bytes, arrived: float) -> None:
         """One report admitted from its key (``admitted``: the uid and cell it names)."""
         self._take_reports([(*admitted, payload)], arrived)
@@ -601,8 +558,7 @@ class ServiceNode:
             try:
                 self._accept_report(msg, arrived)
             except Exception:  # one bad report must not cost the others
-                self.errors["internal"] += 1
-                log.exception("service node %s: internal error (still serving)", self.node_id)
+                self._internal()
 
     def _accept_report(self, msg: Report, arrived: float) -> None:
         try:
@@ -626,11 +582,12 @@ class ServiceNode:
             self._drop(exc)
             return
         self._seq.accept(msg.uid, msg.seq)
+        self._admitted.reported((msg.uid,))
         self.served["telemetry"] += 1
         # The latest report per drone is what the next tick uses.
         self._pending[msg.uid] = (msg, arrived - self._t0)
         if self._clock == "realtime":
-            self._rt_mark_due(msg.uid, arrived - self._t0)
+            self._schedule.report(msg.uid, arrived - self._t0)
 
     def _take_pending(self, lockstep: bool) -> tuple[TelemetryBatch, list[tuple[str, str]]]:
         """Ingest every pending report as one batch; (batch, refused rows)."""
@@ -740,42 +697,20 @@ class ServiceNode:
         self.served["commands"] += len(out)
         return out
 
-    def _rt_mark_due(self, uid: str, arr_s: float) -> None:
-        """Real time: is this report (arrived at ``arr_s``) due a command, and for which tick?
-
-        A drone reports at its own phase of the second; its reports are labelled
-        with whole-second ticks, ``round(arrival - phase)``, which keeps them apart
-        however much they jitter (up to half a second).  A drone is due a command
-        when its report carries a tick it was not answered for yet: one command
-        per tick period, however fast it reports.  A drone whose clock drifts
-        off its phase is re-anchored rather than skipped.
-        """
-        phase = self._rt_phase.get(uid)
-        if phase is None:
-            phase = self._rt_phase[uid] = arr_s - round(arr_s / TICK_S) * TICK_S
-        label = round((arr_s - phase) / TICK_S)
-        last = self._rt_label.get(uid)
-        if last is not None and label <= last:
-            if arr_s - self._rt_label_arr[uid] < _RT_REANCHOR_S:
-                return  # already answered for this tick; the report still updates its state
-            label = last + 1
-            self._rt_phase[uid] = arr_s - label * TICK_S
-        self._rt_label[uid] = label
-        self._rt_label_arr[uid] = arr_s
-        self._rt_due[uid] = label
-
     def _realtime_tick(self) -> None:
         """Command the drones due one, from what has arrived; announce each whole second."""
         area = self._need_area("realtime")
         now = self._now()
+        # Started late: the worker was busy, or the machine did not run it (load too).
+        late_s = min(max(now - self._next_rt_tick, 0.0), self.rt_batch_s)
         # The next batch one period on; batches missed while busy are not made up.
         self._next_rt_tick = max(self._next_rt_tick + self.rt_batch_s, now)
         t0 = time.perf_counter()
         c0 = time.thread_time()
         self._pull_telemetry()  # what arrived since the worker last looked
         self._take_pending(lockstep=False)
-        due, self._rt_due = self._rt_due, {}
-        cmds = area.tick(now, uids=tuple(due)) if due else CommandBatch.empty(now)
+        due = self._schedule.take_due()
+        cmds = area.tick(now, uids=tuple(due), hold=self._held) if due else CommandBatch.empty(now)
         t1 = time.perf_counter()
         self._events.extend(area.drain_events())
         self._ask_routes(area)
@@ -789,6 +724,9 @@ class ServiceNode:
         self.served["area_us"] += int((t1 - t0) * 1e6)
         self.served["batch_us"] += int((t2 - t0) * 1e6)
         self._rt_max_us = max(self._rt_max_us, int((t2 - t0) * 1e6))
+        self._load.note(t2 - t0 + late_s, len(cmds), self._gate.take_delays())
+        if self._load.update(now, self._admitted.waiting):
+            self._shed_load()
         if now >= self._next_expiry_s:
             self._next_expiry_s = now + TICK_S
             self._expire(now)
@@ -801,6 +739,21 @@ class ServiceNode:
         for ev in self._events:  # nobody collects events in real time: log them
             log.info("event: %s", ev)
         self._events.clear()
+
+    def _shed_load(self) -> None:
+        """Once a second: hold the newest drones while the governor says so."""
+        before = len(self._held)
+        self._held = self._admitted.newest_share(self._load.hold_fraction)
+        self.served["load_pct"] = round(100 * self._load.share)
+        self.served["delay_ms"] = round(1000 * self._load.delay_s)
+        self.served["held"] = len(self._held)
+        if len(self._held) != before:
+            log.warning(
+                "service node %s: real-time work at %.0f %% of the worker: %d of %d drones "
+                "held (the newest), new drones %s",
+                self.node_id, 100 * self._load.share, len(self._held), len(self._admitted),
+                "refused" if self._load.refusal() else "admitted",
+            )  # fmt: skip
 
     def _expire(self, now: float) -> None:
         """Real time: forget the drones silent too long, and free all their state."""
@@ -821,19 +774,18 @@ class ServiceNode:
     def _forget(self, uid: str) -> None:
         self._seq.reset(uid)
         self._pending.pop(uid, None)
-        self._rt_phase.pop(uid, None)
-        self._rt_label.pop(uid, None)
-        self._rt_label_arr.pop(uid, None)
-        self._rt_due.pop(uid, None)
+        self._schedule.forget(uid)
         self._cmd_keys.pop(uid, None)
+        self._admitted.forget(uid)
         self._cmd_seq_base = max(self._cmd_seq_base, self._cmd_seq.pop(uid, 0))
 
     def state_sizes(self) -> dict[str, int]:
         """Sizes of every per-drone structure (bounded: the fuzzers check it)."""
         sizes = self._gate.sizes()
         sizes.update(
-            seq=len(self._seq), pending=len(self._pending), rt_phase=len(self._rt_phase),
-            rt_due=len(self._rt_due), cmd_keys=len(self._cmd_keys), cmd_seq=len(self._cmd_seq),
+            seq=len(self._seq), pending=len(self._pending), **self._schedule.sizes(),
+            cmd_keys=len(self._cmd_keys), cmd_seq=len(self._cmd_seq),
+            admitted=len(self._admitted), waiting=self._admitted.waiting,
             inbox=self._inbox.qsize(), area_rows=len(self._area) if self._area is not None else 0,
         )  # fmt: skip
         return sizes

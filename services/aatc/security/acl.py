@@ -118,7 +118,9 @@ def _alive(suffix: str, own: Sequence[str], watch: Sequence[str]) -> list[Rule]:
 ROLE_RULES: dict[str, list[Rule]] = {
     "router": [("all", ALL_MESSAGES, [IN, OUT], ["**"])],
     "frontend": [
-        *_listen("in", [keys.DRONE_TELEMETRY_ALL, keys.AREA_CMD_ALL, keys.FE_SESSION]),
+        *_listen(
+            "in", [keys.DRONE_TELEMETRY_ALL, keys.AREA_CMD_ALL, keys.AREA_LOAD_ALL, keys.FE_SESSION]
+        ),
         *_publish("out", [keys.DRONE_COMMAND_ALL, keys.FE_SESSION]),
         *_serve("front", _FRONT_SERVES),
         *_ask("area", [*_area_all(*_FRONT_ASKS), keys.ASSIGN_TABLE, keys.PLANNER_AIRSPACE]),
@@ -127,7 +129,7 @@ ROLE_RULES: dict[str, list[Rule]] = {
     "backend": [
         # Real time: each member takes its cells' telemetry from the routers and commands
         # its drones itself; the active sends its border drones' rows to the neighbours.
-        *_publish("out", [*_area_all("cmd", "handover", "halo"), keys.DRONE_COMMAND_ALL]),
+        *_publish("out", [*_area_all("cmd", "handover", "halo", "load"), keys.DRONE_COMMAND_ALL]),
         *_listen("in", [*_area_all("handover", "halo"), keys.DRONE_TELEMETRY_ALL]),
         *_listen("manned", [keys.MANNED_LIVE]),
         *_serve("member", _area_all(*_MEMBER_SERVES)),

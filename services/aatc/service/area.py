@@ -57,7 +57,7 @@ from aatc.service.types import (
     TelemetryBatch,
 )
 
-__all__ = ["Area", "AreaConfig", "DroneStatus", "Route"]
+__all__ = ["OVERLOAD_REASON", "Area", "AreaConfig", "DroneStatus", "Route"]
 
 
 class DroneStatus(IntEnum):
@@ -84,6 +84,8 @@ class DroneStatus(IntEnum):
 _TERMINAL = (DroneStatus.LANDED, DroneStatus.LOST)
 #: Statuses of drones this area holds on the spot: no route (yet).
 _HOLDING = (DroneStatus.NO_ROUTE, DroneStatus.ROUTE_PENDING)
+#: The reason of a HOLD given to a drone held while its worker sheds load.
+OVERLOAD_REASON = "overload: the service is at capacity; hover until told otherwise"
 #: A route point within this of a goal waypoint is that goal (a replica's route passes
 #: every goal exactly, up to the lng/lat round trip).
 _GOAL_MATCH_M = 1.0
@@ -421,7 +423,9 @@ class Area:
             np.concatenate([pred.vel_mps, live.vel_mps]),
         )
 
-    def tick(self, now_s: float, uids: Sequence[str] | None = None) -> CommandBatch:
+    def tick(
+        self, now_s: float, uids: Sequence[str] | None = None, hold: Sequence[str] = ()
+    ) -> CommandBatch:
         """One command for every drone that reported within ``stale_after_s``.
 
         With ``uids``, only those of them get a command (the rest of the area
@@ -430,6 +434,11 @@ class Area:
         report instead of everyone at one whole-second tick.  Rogue detection
         and waypoint progress then run for the commanded drones only, so a
         drone's state advances once per command, as it does on a full tick.
+
+        The drones of ``hold`` that are due a command are told HOLD with the reason
+        ``OVERLOAD_REASON`` instead of being steered (a worker shedding load,
+        ``aatc.service.admission``): no guidance for them, their route progress
+        waits, and they stay obstacles for everyone else.
         """
         if self._zones:
             self._zone_clock(now_s)
@@ -459,7 +468,9 @@ class Area:
         obstacle_of_row = np.full(n, -1, np.int64)
         obstacle_of_row[obstacle_rows] = np.arange(len(obstacle_rows))
 
-        flying = due & (status == DroneStatus.ACTIVE)
+        held = due & (status == DroneStatus.ACTIVE)
+        held &= self._rows_mask(hold, n) if len(hold) else False
+        flying = due & (status == DroneStatus.ACTIVE) & ~held
         rows = np.nonzero(flying)[0]
         self._ensure_flat()
         land = self._advance_waypoints(rows)
@@ -494,7 +505,7 @@ class Area:
 
         # Assemble: steered drones, drones landing now, drones with no route.
         landing = rows[land]
-        holding = np.nonzero(due & np.isin(status, _HOLDING))[0]
+        holding = np.nonzero((due & np.isin(status, _HOLDING)) | held)[0]
         out_rows = np.concatenate([steer, landing, holding])
         kinds = np.concatenate(
             [
@@ -520,7 +531,7 @@ class Area:
                 wp[has_route], self._flat_len[out_rows[has_route]] - 1
             )
             nxt[has_route] = self._flat_lla[idx]
-        reasons = tuple(self._reason[r] for r in out_rows)
+        reasons = tuple(OVERLOAD_REASON if held[r] else self._reason[r] for r in out_rows)
         return CommandBatch(
             now_s, tuple(self._uids[r] for r in out_rows), kinds, vel, nxt, wp, reasons
         )

@@ -14,6 +14,8 @@ the same field readers, so a malformed message between nodes is a clear
   to the drones by the frontends.
 * ``HandoverMsg``: route records of drones entering a neighbour's halo.
 * ``SnapshotReply``: a member's whole state for one catching up.
+* ``AreaLoad``: an active member's measured load, once a second, for the frontends'
+  admission of new drones (``aatc.service.admission``).
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ import numpy as np
 from aatc.wire.messages import (
     MAX_BYTES,
     MAX_INT,
+    MAX_RETRY_S,
     MAX_TIME_S,
     POS_RANGES,
     SCHEMA_VERSION,
@@ -39,6 +42,7 @@ from aatc.wire.messages import (
 
 __all__ = [
     "AreaEnv",
+    "AreaLoad",
     "AreaRows",
     "AreaTick",
     "CommandBatchMsg",
@@ -55,6 +59,7 @@ MAX_BYTES.update(
         "area_env": 16 * _MIB,
         "area_rows": 64 * _MIB,
         "area_tick": 1024,
+        "area_load": 4096,
         "member_reply": 64 * _MIB,
         "command_batch": 64 * _MIB,
         "handover": 64 * _MIB,
@@ -188,6 +193,56 @@ class AreaTick:
     def decode(cls, data: bytes) -> AreaTick:
         f = _Fields(unpack(data, cls.KIND), cls.KIND, ("ep", "t"))
         return cls(f.integer("ep", 1, MAX_INT), f.number("t", 0.0, MAX_TIME_S))
+
+
+@dataclass(frozen=True)
+class AreaLoad:
+    """An active member -> the frontends, once a second: its load and whether it takes new
+    drones; a frontend refuses a registration into the area with ``busy`` while the
+    latest one it heard (within a few seconds) says ``refuse``."""
+
+    area: str
+    node: str
+    term: int
+    #: The share of the member's wall time its real-time work took (smoothed).
+    share: float
+    #: Drones it holds for overload (``OVERLOAD_REASON``).
+    held: int
+    #: How many more drones it can take (shared out among the live frontends); -1: no
+    #: limit known yet (too few drones to measure a cost by).
+    room: int = -1
+    #: None: new drones welcome; else why not, and the retry-after it asks for.
+    refuse: str | None = None
+    retry_s: float = 0.0
+
+    KIND: ClassVar[str] = "area_load"
+
+    def encode(self) -> bytes:
+        return pack(
+            {
+                "v": SCHEMA_VERSION, "area": self.area, "node": self.node, "term": self.term,
+                "share": self.share, "held": self.held, "room": self.room, "refuse": self.refuse,
+                "retry": self.retry_s,
+            }
+        )  # fmt: skip
+
+    @classmethod
+    def decode(cls, data: bytes) -> AreaLoad:
+        f = _Fields(
+            unpack(data, cls.KIND), cls.KIND,
+            ("area", "node", "term", "share", "held", "room", "retry"),
+            ("refuse",),
+        )  # fmt: skip
+        return cls(
+            f.uid("area"),
+            f.uid("node"),
+            f.integer("term", 0, MAX_INT),
+            f.number("share", 0.0, 1.0),
+            f.integer("held", 0, _MAX_ROWS),
+            f.integer("room", -1, _MAX_ROWS),
+            f.text("refuse", 1024) if f.has("refuse") else None,
+            f.number("retry", 0.0, MAX_RETRY_S),
+        )
 
 
 @dataclass(frozen=True)

@@ -117,6 +117,9 @@ class _Drone:
     last_seen_s: float
     #: Drone clock minus service clock, from its first accepted report (real time).
     offset_s: float | None = None
+    #: The largest such difference seen: the report that came the fastest.  Another
+    #: report's delay beyond that one's is time it spent queued on the way.
+    best_offset_s: float | None = None
 
 
 class DroneGuard:
@@ -251,14 +254,20 @@ class DroneGuard:
             )
         return None
 
-    def seen(self, uid: str, t_s: float, now_s: float) -> None:
-        """An accepted report: the drone is alive; its first report sets its clock offset."""
+    def seen(self, uid: str, t_s: float, now_s: float) -> float | None:
+        """An accepted report: the drone is alive; its first report sets its clock offset.
+        Returns how much later than the drone's fastest report this one came (s): the
+        time it waited on the way (None for an untracked drone)."""
         d = self._drones.get(uid)
         if d is None:
-            return
+            return None
         d.last_seen_s = now_s
+        offset = t_s - now_s
         if d.offset_s is None:
-            d.offset_s = t_s - now_s
+            d.offset_s = offset
+        if d.best_offset_s is None or offset > d.best_offset_s:
+            d.best_offset_s = offset
+        return d.best_offset_s - offset
 
     # --- registration ---------------------------------------------------------------
 

@@ -31,6 +31,8 @@ Cluster mode (``docs/cluster.md``) adds, between its own nodes::
     aatc/area/<area>/cmd           put       active -> frontends: the tick's command batch
     aatc/area/<area>/handover      put       neighbour's active -> both members: route records
     aatc/area/<area>/airspace      query     frontend -> both members: add or remove a live zone
+    aatc/area/<area>/load          put       active -> frontends: its load, once a second (real
+                                             time; a loaded area's new drones are refused)
     aatc/alive/area/<area>/<node>/<role>/<term>   liveliness token of an area member
     aatc/alive/fe/<node>           liveliness token of a frontend
     aatc/fe/session                put       frontend -> frontends: a new session (epoch, clock)
@@ -59,6 +61,7 @@ __all__ = [
     "ALIVE_FE_ALL",
     "ALIVE_SVC_ALL",
     "AREA_CMD_ALL",
+    "AREA_LOAD_ALL",
     "AREA_TICK_ALL",
     "ASSIGN_TABLE",
     "CLOCK_TICK",
@@ -213,11 +216,12 @@ _AREA = f"{PREFIX}/area"
 #: What an area pair serves or receives: ``area_key(area, kind)``.
 AREA_KINDS = (
     "env", "register", "ingest", "halo", "tick", "takeover", "snapshot", "cmd", "handover",
-    "airspace",
+    "airspace", "load",
 )  # fmt: skip
 AREA_TICK_ALL = f"{_AREA}/*/tick"
 AREA_ENV_ALL = f"{_AREA}/*/env"
 AREA_CMD_ALL = f"{_AREA}/*/cmd"
+AREA_LOAD_ALL = f"{_AREA}/*/load"
 ALIVE_FE_ALL = f"{PREFIX}/alive/fe/*"
 #: Frontend -> frontends: a new cluster session (its epoch and clock).
 FE_SESSION = f"{PREFIX}/fe/session"

@@ -1,7 +1,7 @@
 """Live manned traffic on the wire: what ``aatc adsb-feed`` publishes to the service.
 
 Key ``aatc/manned/live`` (put, feed -> every service node and area member).
-A msgpack map ``{"v": 1, "src": feed id, "ac": [row, ...]}``, one row per
+A msgpack map ``{"v": 2, "src": feed id, "ac": [row, ...]}``, one row per
 aircraft report, ``[icao24, callsign, t, lng, lat, alt, ve, vn, vu]``:
 
 * ``t``: the report's time, Unix epoch seconds (UTC);

@@ -32,6 +32,7 @@ from aatc.reactive.constants import DRONE_CLASS_RULE, drone_class_problem
 __all__ = [
     "CLOCKS",
     "MAX_BYTES",
+    "MAX_RETRY_S",
     "SCHEMA_VERSION",
     "TELEMETRY_STATUSES",
     "ClockTick",
@@ -54,7 +55,10 @@ __all__ = [
     "unpack",
 ]
 
-SCHEMA_VERSION = 1
+#: 2: error replies may carry ``retry`` (seconds to wait: a service shedding load).
+SCHEMA_VERSION = 2
+#: The longest retry-after an error reply may ask for (s).
+MAX_RETRY_S = 3600.0
 _M = TypeVar("_M")
 
 #: Largest accepted payload per message kind (bytes).  Telemetry and commands
@@ -93,10 +97,12 @@ CLOCKS = ("lockstep", "realtime")
 class WireError(ValueError):
     """A message that cannot be accepted; ``code`` is the machine-readable reason."""
 
-    def __init__(self, code: str, message: str) -> None:
+    def __init__(self, code: str, message: str, retry_s: float | None = None) -> None:
         super().__init__(message)
         self.code = code
         self.message = message
+        #: Seconds after which the same request may succeed (an error reply's ``retry``).
+        self.retry_s = retry_s
 
 
 # --- msgpack ------------------------------------------------------------------
@@ -1007,20 +1013,27 @@ class ErrorReply:
 
     code: str
     message: str
+    #: Seconds to wait before asking again (``busy``: a service shedding load); None:
+    #: the request will not succeed as it is.
+    retry_s: float | None = None
 
     KIND: ClassVar[str] = "error"
 
     def encode(self) -> bytes:
-        return pack({"v": SCHEMA_VERSION, "err": self.code, "msg": self.message})
+        out: dict[str, Any] = {"v": SCHEMA_VERSION, "err": self.code, "msg": self.message}
+        if self.retry_s is not None:
+            out["retry"] = self.retry_s
+        return pack(out)
 
     @classmethod
     def decode(cls, data: bytes) -> ErrorReply:
-        f = _Fields(unpack(data, cls.KIND), cls.KIND, ("err", "msg"))
-        return cls(f.text("err", 64), f.text("msg", MAX_BYTES["error"]))
+        f = _Fields(unpack(data, cls.KIND), cls.KIND, ("err", "msg"), ("retry",))
+        retry = f.number("retry", 0.0, MAX_RETRY_S) if f.has("retry") else None
+        return cls(f.text("err", 64), f.text("msg", MAX_BYTES["error"]), retry)
 
     @classmethod
     def of(cls, exc: WireError) -> ErrorReply:
-        return cls(exc.code, exc.message)
+        return cls(exc.code, exc.message, exc.retry_s)
 
 
 # --- Global planner replicas (``docs/protocol.md``, "Global planner replicas") ----------
