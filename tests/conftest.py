@@ -70,6 +70,10 @@ SERIAL: tuple[str, ...] = (
     # ticks before the fault ran late in a clean-clone run: they run alone.
     "tests/cluster/test_cluster.py::test_failover_drill",
     "tests/compose/test_compose.py::test_drill_",
+    # The globe flies the camera after a drone through CesiumJS in software WebGL: 23 s
+    # alone, and one webdriver call hung past its 120 s beside four busy workers in a
+    # clean-clone run.  Alone in the second pass it judges the page, not the neighbours.
+    "tests/browser/test_globe.py::test_globe_follows_a_drone_where_the_log_has_it",
 )
 
 
