@@ -74,6 +74,9 @@ SERIAL: tuple[str, ...] = (
     # alone, and one webdriver call hung past its 120 s beside four busy workers in a
     # clean-clone run.  Alone in the second pass it judges the page, not the neighbours.
     "tests/browser/test_globe.py::test_globe_follows_a_drone_where_the_log_has_it",
+    # Times page loads and playback (a benchmark of the visualiser): 8 s alone, past its
+    # 120 s beside the busy workers in a clean-clone run.
+    "tests/browser/test_viz_bench.py",
 )
 
 
